@@ -1,0 +1,76 @@
+#include "mapglue/core/runtime.h"
+
+#include <gdal.h>
+#include <torch/torch.h>
+
+#include <ATen/Parallel.h>
+#include <cstdlib>
+#include <mutex>
+#include <opencv2/core.hpp>
+#include <opencv2/core/utility.hpp>
+#include <sstream>
+#include <thread>
+
+#ifndef MAPGLUE_VERSION
+#define MAPGLUE_VERSION "dev"
+#endif
+
+namespace mapglue {
+
+std::string Version() { return MAPGLUE_VERSION; }
+
+void InitRuntime(int threads) {
+  if (threads <= 0) {
+    const char* env = std::getenv("MAPGLUE_THREADS");
+    threads = env ? std::atoi(env) : 0;
+    if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  }
+  torch::set_num_threads(threads);
+  // Inter-op threads can only be set once, before any inter-op work starts.
+  static std::once_flag interop_once;
+  std::call_once(interop_once, [&] {
+    try {
+      torch::set_num_interop_threads(threads);
+    } catch (const std::exception&) {
+    }
+  });
+  cv::setNumThreads(threads);
+}
+
+namespace {
+// The BLAS line of libtorch's build configuration ("BLAS_INFO=open", ...).
+std::string TorchBlas() {
+  std::istringstream config(at::show_config());
+  std::string line, blas = "unknown";
+  while (std::getline(config, line)) {
+    const auto pos = line.find("BLAS_INFO=");
+    if (pos != std::string::npos) {
+      blas = line.substr(pos + 10);
+      const auto end = blas.find(',');
+      if (end != std::string::npos) blas = blas.substr(0, end);
+    }
+  }
+  return blas;
+}
+}  // namespace
+
+std::vector<std::pair<std::string, std::string>> RuntimeInfo() {
+  std::vector<std::pair<std::string, std::string>> info;
+  info.emplace_back("mapglue", Version());
+  info.emplace_back("libtorch", TORCH_VERSION);
+  info.emplace_back("opencv", CV_VERSION);
+  info.emplace_back("gdal", GDALVersionInfo("RELEASE_NAME"));
+  info.emplace_back("cores", std::to_string(std::thread::hardware_concurrency()));
+  info.emplace_back("torch threads", std::to_string(torch::get_num_threads()) + " intra-op, " +
+                                         std::to_string(torch::get_num_interop_threads()) + " inter-op");
+  info.emplace_back("opencv threads", std::to_string(cv::getNumThreads()));
+  info.emplace_back("torch BLAS", TorchBlas());
+  const char* omp = std::getenv("OMP_NUM_THREADS");
+  info.emplace_back("OMP_NUM_THREADS", omp ? omp : "(unset)");
+  std::string devices = "cpu";
+  if (torch::cuda::is_available()) devices += ", cuda x" + std::to_string(torch::cuda::device_count());
+  info.emplace_back("devices", devices);
+  return info;
+}
+
+}  // namespace mapglue

@@ -1,0 +1,18 @@
+// Process-wide runtime settings: threads for libtorch/OpenMP/OpenCV, and version information.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace mapglue {
+
+std::string Version();
+
+// Sets the thread counts of libtorch (intra- and inter-op), OpenMP/BLAS and OpenCV. `threads` <= 0
+// means: $MAPGLUE_THREADS when set, else every core. Safe to call more than once.
+void InitRuntime(int threads = 0);
+
+// Lines of "key: value" describing versions, threads, BLAS and devices (for `mapglue info`).
+std::vector<std::pair<std::string, std::string>> RuntimeInfo();
+
+}  // namespace mapglue

@@ -1,0 +1,32 @@
+// Keypoints with descriptors, and the extractor interface every method implements.
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "mapglue/io/image.h"
+
+namespace mapglue {
+
+struct Features {
+  std::vector<cv::Point2f> keypoints;  // [N], pixels of the image the extractor saw
+  std::vector<float> scores;           // [N], detector response (higher is better)
+  cv::Mat descriptors;                 // [N, D]: CV_32F (real) or CV_8U (binary, Hamming)
+  cv::Mat semantic;                    // [N, 256] CV_32F semantic descriptors, or empty
+  cv::Size image_size;                 // size of the image the keypoints live in
+
+  size_t size() const { return keypoints.size(); }
+  bool binary() const { return descriptors.type() == CV_8U; }
+};
+
+// Detects keypoints and describes them. Implementations: OpenCV SIFT/ORB/AKAZE here, SES and
+// SuperPoint later. Extract() may be called from one thread at a time per instance.
+class Extractor {
+ public:
+  virtual ~Extractor() = default;
+  virtual std::string Name() const = 0;
+  virtual Features Extract(const Image& image) = 0;
+};
+
+}  // namespace mapglue
