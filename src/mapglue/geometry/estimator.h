@@ -1,0 +1,36 @@
+// Robust homography estimation over OpenCV's USAC framework (MAGSAC++ scoring).
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "mapglue/geometry/homography.h"
+
+namespace mapglue {
+
+struct RansacOptions {
+  double threshold = 1.5;      // inlier threshold in pixels (paper: 1.5)
+  int max_iterations = 10000;  // paper: 10,000
+  double confidence = 0.9999;  // paper: 0.9999
+  int seed = 0;                // USAC's random generator state (same seed, same result)
+  void Check() const;
+};
+
+// The outcome of one estimate. On failure H is the identity, inliers are all false and `failure`
+// says why (too few matches, no model found, degenerate model).
+struct HomographyResult {
+  bool success = false;
+  Homography H = Homography::eye();  // maps points0 to points1
+  std::vector<bool> inliers;         // [M], one flag per input match
+  int num_matches = 0;
+  int num_inliers = 0;
+  std::string failure;
+};
+
+// Estimates H with points1 ~ H points0. Fewer than 4 matches, an exception inside OpenCV, a
+// non-finite or (nearly) singular H are failed results, never a crash or NaN.
+HomographyResult EstimateHomography(const std::vector<cv::Point2f>& points0, const std::vector<cv::Point2f>& points1,
+                                    const RansacOptions& options = {});
+
+}  // namespace mapglue

@@ -1,0 +1,90 @@
+#include "mapglue/geometry/estimator.h"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "mapglue/core/error.h"
+#include "mapglue/geometry/metrics.h"
+#include "mapglue/geometry/transforms.h"
+
+namespace mapglue {
+namespace {
+
+struct Scene {
+  std::vector<cv::Point2f> p0, p1;
+  std::vector<bool> is_inlier;
+};
+
+// `n` matches under `h`, with Gaussian noise `sigma` on inliers and a fraction of uniform outliers.
+Scene MakeScene(const Homography& h, int n, double outlier_fraction, double sigma, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> ux(0, 640), uy(0, 480);
+  std::normal_distribution<double> noise(0, sigma);
+  Scene s;
+  for (int i = 0; i < n; ++i) {
+    const cv::Point2d a(ux(rng), uy(rng));
+    const bool inlier = i >= outlier_fraction * n;
+    cv::Point2d b = inlier ? Project(h, a) + cv::Point2d(noise(rng), noise(rng)) : cv::Point2d(ux(rng), uy(rng));
+    s.p0.emplace_back(a);
+    s.p1.emplace_back(b);
+    s.is_inlier.push_back(inlier);
+  }
+  return s;
+}
+
+TEST(Estimator, RecoversHomographyWithOutliers) {
+  const Homography truth =
+      SimilarityAboutCentre({640, 480}, 30, 1.1, 20, -15) * Homography{1, 0.02, 0, 0.01, 1, 0, 1e-5, -2e-5, 1};
+  const Scene s = MakeScene(truth, 500, 0.6, 0.5, 1);
+  const HomographyResult r = EstimateHomography(s.p0, s.p1);
+  ASSERT_TRUE(r.success) << r.failure;
+  EXPECT_LT(MeanCornerError(r.H, truth, {640, 480}), 1.0);
+  int agree = 0;
+  for (size_t i = 0; i < s.p0.size(); ++i) agree += r.inliers[i] == s.is_inlier[i];
+  EXPECT_GT(agree, 0.95 * s.p0.size());
+  EXPECT_EQ(r.num_matches, 500);
+  EXPECT_NEAR(r.num_inliers, 200, 15);
+}
+
+TEST(Estimator, Deterministic) {
+  const Scene s = MakeScene(SimilarityAboutCentre({640, 480}, -50, 0.9, 5, 5), 300, 0.5, 1.0, 2);
+  const auto a = EstimateHomography(s.p0, s.p1), b = EstimateHomography(s.p0, s.p1);
+  ASSERT_TRUE(a.success);
+  for (int i = 0; i < 9; ++i) EXPECT_EQ(a.H.val[i], b.H.val[i]);
+  EXPECT_EQ(a.inliers, b.inliers);
+}
+
+TEST(Estimator, TooFewOrDegenerateMatchesFailCleanly) {
+  const std::vector<cv::Point2f> three{{0, 0}, {1, 0}, {0, 1}};
+  auto r = EstimateHomography(three, three);
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.inliers.size(), 3u);
+  EXPECT_NE(r.failure.find("fewer than 4"), std::string::npos);
+
+  // All points on one line, and all points identical: no valid model.
+  std::vector<cv::Point2f> line, same;
+  for (int i = 0; i < 50; ++i) line.emplace_back(i, 2 * i), same.emplace_back(5, 5);
+  r = EstimateHomography(line, line);
+  EXPECT_FALSE(r.success);
+  EXPECT_TRUE(IsFinite(r.H));
+  r = EstimateHomography(same, same);
+  EXPECT_FALSE(r.success);
+
+  std::vector<cv::Point2f> with_nan(10, {1, 1});
+  with_nan[3].x = std::nanf("");
+  EXPECT_FALSE(EstimateHomography(with_nan, with_nan).success);
+  EXPECT_THROW(EstimateHomography(three, line), Error);
+}
+
+TEST(Estimator, OptionsAreChecked) {
+  RansacOptions o;
+  o.confidence = 1.0;
+  EXPECT_THROW(o.Check(), Error);
+  o = {};
+  o.threshold = 0;
+  EXPECT_THROW(o.Check(), Error);
+}
+
+}  // namespace
+}  // namespace mapglue
