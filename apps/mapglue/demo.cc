@@ -1,11 +1,107 @@
+// `mapglue demo`: generate a map/aerial pair, warp the aerial image by a Normal transform, match
+// it back, and write pictures and numbers of the result.
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+
 #include "commands.h"
+#include "mapglue/core/error.h"
+#include "mapglue/core/files.h"
+#include "mapglue/data/synthetic.h"
+#include "mapglue/geometry/metrics.h"
+#include "mapglue/geometry/transforms.h"
+#include "mapglue/io/image.h"
+#include "mapglue/pipeline/pipeline.h"
+#include "mapglue/viz/draw.h"
+
 namespace mapglue::cli {
 namespace {
+
+nlohmann::json MatrixJson(const Homography& h) {
+  nlohmann::json rows = nlohmann::json::array();
+  for (int r = 0; r < 3; ++r) rows.push_back({h(r, 0), h(r, 1), h(r, 2)});
+  return rows;
+}
+
 class DemoCommand : public Command {
  public:
-  CLI::App* Add(CLI::App& app) override { return app.add_subcommand("demo", "Match a generated map/aerial pair"); }
-  int Run() override { return 1; }
+  CLI::App* Add(CLI::App& app) override {
+    CLI::App* sub = app.add_subcommand("demo", "Match a generated map/aerial pair and write matches.png, "
+                                               "overlay.png and result.json");
+    sub->add_option("--out", out_, "Output folder")->capture_default_str();
+    sub->add_option("--method", method_, "Matching method")->capture_default_str();
+    sub->add_option("--seed", seed_, "Seed of the scene and of the transform")->capture_default_str();
+    sub->add_option("--width", scene_.size.width, "Scene width")->capture_default_str();
+    sub->add_option("--height", scene_.size.height, "Scene height")->capture_default_str();
+    return sub;
+  }
+
+  int Run() override {
+    scene_.seed = seed_;
+    scene_.Check();
+    const SyntheticScene scene = GenerateScene(scene_);
+    // The aerial image is the source: warp it by a Normal transform; the map is the reference.
+    std::mt19937_64 rng(CellSeed(seed_, "demo", Difficulty::kNormal, 0));
+    const SampledTransform t = SampleTransform(RangesFor(Difficulty::kNormal), scene_.size, rng);
+    cv::Mat warped;
+    cv::warpPerspective(scene.aerial, warped, cv::Mat(t.H), scene_.size);
+    const Image image0 = ImageFromRgb(warped, "synthetic aerial (warped)");
+    const Image image1 = ImageFromRgb(scene.map, "synthetic map");
+    const Homography truth = Invert(t.H);  // map pixels = aerial pixels before the warp
+
+    auto method = MakeMethod(method_);
+    const PairResult r = MatchPair(*method, image0, image1);
+    const double error = r.homography.success ? MeanCornerError(r.homography.H, truth, image0.size())
+                                              : std::numeric_limits<double>::infinity();
+
+    const std::filesystem::path dir(out_);
+    SaveImage((dir / "matches.png").string(),
+              DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers));
+    SaveImage((dir / "overlay.png").string(),
+              CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.success ? r.homography.H : truth));
+    nlohmann::json result = {
+        {"method", method->name()},
+        {"seed", seed_},
+        {"image_size", {scene_.size.width, scene_.size.height}},
+        {"transform", {{"rotation_deg", t.rotation_deg}, {"scale", t.scale}, {"tx", t.tx}, {"ty", t.ty}}},
+        {"success", r.homography.success},
+        {"H_1_from_0", MatrixJson(r.homography.H)},
+        {"H_1_from_0_true", MatrixJson(truth)},
+        {"keypoints", {r.features0.size(), r.features1.size()}},
+        {"matches", r.matches.size()},
+        {"inliers", r.homography.num_inliers},
+        {"corner_error_px", std::isfinite(error) ? nlohmann::json(error) : nlohmann::json(nullptr)},
+        {"seconds",
+         {{"extract0", r.times.extract0},
+          {"extract1", r.times.extract1},
+          {"match", r.times.match},
+          {"estimate", r.times.estimate},
+          {"total", r.times.total()}}}};
+    if (!r.homography.success) result["failure"] = r.homography.failure;
+    WriteTextAtomically((dir / "result.json").string(), result.dump(2) + "\n");
+
+    std::cout << "demo: " << method->name() << " matched a " << scene_.size.width << "x" << scene_.size.height
+              << " map/aerial pair warped by a Normal transform (rotation " << std::round(t.rotation_deg)
+              << " deg, scale " << t.scale << ")\n"
+              << "  matches " << r.matches.size() << ", inliers " << r.homography.num_inliers << ", corner error "
+              << (std::isfinite(error) ? std::to_string(error) + " px" : std::string("failed")) << ", "
+              << r.times.total() << " s\n"
+              << "  wrote " << (dir / "matches.png").string() << ", " << (dir / "overlay.png").string() << ", "
+              << (dir / "result.json").string() << "\n";
+    return r.homography.success ? 0 : 3;
+  }
+
+ private:
+  std::string out_ = "demo-out", method_ = "sift";
+  uint64_t seed_ = 1;
+  SceneOptions scene_;
 };
+
 }  // namespace
+
 std::unique_ptr<Command> MakeDemoCommand() { return std::make_unique<DemoCommand>(); }
+
 }  // namespace mapglue::cli

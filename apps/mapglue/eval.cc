@@ -1,11 +1,89 @@
+// `mapglue eval`: the paper's benchmark (section V.A) of one or more methods on one dataset.
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
 #include "commands.h"
+#include "mapglue/core/error.h"
+#include "mapglue/core/files.h"
+#include "mapglue/data/dataset.h"
+#include "mapglue/eval/benchmark.h"
+
 namespace mapglue::cli {
 namespace {
+
+std::vector<std::string> SplitCommas(const std::string& text) {
+  std::vector<std::string> parts;
+  std::stringstream in(text);
+  std::string part;
+  while (std::getline(in, part, ','))
+    if (!part.empty()) parts.push_back(part);
+  return parts;
+}
+
 class EvalCommand : public Command {
  public:
-  CLI::App* Add(CLI::App& app) override { return app.add_subcommand("eval", "Run the paper's benchmark"); }
-  int Run() override { return 1; }
+  CLI::App* Add(CLI::App& app) override {
+    CLI::App* sub = app.add_subcommand("eval", "Benchmark methods with the paper's protocol (AUC of corner error)");
+    sub->add_option("--dataset", dataset_,
+                    "KIND:PATH with KIND one of srif, nirvis, mapdata, aligned (DIR0,DIR1), "
+                    "suffix (DIR,SUF0,SUF1), csv (FILE)")
+        ->required();
+    sub->add_option("--method", methods_, "Method, or several separated by commas")->capture_default_str();
+    sub->add_option("--difficulty", difficulties_, "Comma-separated: easy,normal,hard")->capture_default_str();
+    sub->add_option("--repeats", options_.repeats, "Random transforms per pair and difficulty")->capture_default_str();
+    sub->add_option("--seed", options_.seed, "Base seed (same seed, same numbers)")->capture_default_str();
+    sub->add_option("--pairs", pairs_, "1-based positions to keep, e.g. 121-150 or 1,4,10-20");
+    sub->add_option("--max-side", options_.max_side, "Longer side images are scaled down to")->capture_default_str();
+    sub->add_option("--max-keypoints", method_options_.max_keypoints, "Keypoints per image")->capture_default_str();
+    sub->add_option("--ransac-threshold", options_.ransac.threshold, "Inlier threshold (px)")->capture_default_str();
+    sub->add_option("--ransac-iterations", options_.ransac.max_iterations)->capture_default_str();
+    sub->add_option("--ransac-confidence", options_.ransac.confidence)->capture_default_str();
+    sub->add_option("--weights", method_options_.weights, "Weights of a learned method");
+    sub->add_option("--device", method_options_.device, "cpu or cuda (learned methods)")->capture_default_str();
+    sub->add_option("--out", out_, "Write the options, summary and every per-pair number as JSON");
+    sub->add_flag("--quiet", quiet_, "No progress bar");
+    return sub;
+  }
+
+  int Run() override {
+    options_.difficulties.clear();
+    for (const auto& d : SplitCommas(difficulties_)) options_.difficulties.push_back(ParseDifficulty(d));
+    options_.progress = !quiet_;
+    options_.Check();
+    Dataset dataset = OpenDataset(dataset_);
+    if (!pairs_.empty()) dataset = SelectPairs(dataset, pairs_);
+    const auto methods = SplitCommas(methods_);
+    if (methods.empty()) throw Error("--method: no method given");
+    std::vector<EvalReport> reports;
+    for (const auto& name : methods) {
+      auto method = MakeMethod(name, method_options_);
+      reports.push_back(RunBenchmark(dataset, dataset_, *method, options_));
+    }
+    std::cout << FormatTables(reports);
+    if (!out_.empty()) {
+      nlohmann::json out;
+      if (reports.size() == 1) {
+        out = ReportToJson(reports.front());
+      } else {
+        out["runs"] = nlohmann::json::array();
+        for (const auto& r : reports) out["runs"].push_back(ReportToJson(r));
+      }
+      WriteTextAtomically(out_, out.dump(1) + "\n");
+      std::cerr << "wrote " << out_ << "\n";
+    }
+    return 0;
+  }
+
+ private:
+  std::string dataset_, methods_ = "sift", difficulties_ = "easy,normal,hard", pairs_, out_;
+  bool quiet_ = false;
+  EvalOptions options_;
+  MethodOptions method_options_;
 };
+
 }  // namespace
+
 std::unique_ptr<Command> MakeEvalCommand() { return std::make_unique<EvalCommand>(); }
+
 }  // namespace mapglue::cli

@@ -1,0 +1,233 @@
+#include "mapglue/eval/benchmark.h"
+
+#include <cmath>
+#include <iomanip>
+#include <limits>
+#include <optional>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "mapglue/core/error.h"
+#include "mapglue/core/progress.h"
+#include "mapglue/core/timer.h"
+#include "mapglue/geometry/metrics.h"
+#include "mapglue/io/image.h"
+#include "mapglue/pipeline/pipeline.h"
+
+namespace mapglue {
+
+void EvalOptions::Check() const {
+  Require(!difficulties.empty(), "at least one difficulty is needed");
+  Require(repeats > 0, "repeats must be > 0, got ", repeats);
+  Require(max_side >= 0, "max side must be >= 0 (0 = no resize), got ", max_side);
+  Require(!auc_thresholds.empty(), "at least one AUC threshold is needed");
+  for (double t : auc_thresholds) Require(t > 0, "AUC thresholds must be > 0, got ", t);
+  for (double t : correct_thresholds) Require(t > 0, "correct-match thresholds must be > 0, got ", t);
+  ransac.Check();
+}
+
+namespace {
+
+// One cell: warp the source, match against the (cached) reference features, score.
+CellRecord RunCell(Method& method, const Image& image0, const Features& features1, double extract1_seconds,
+                   const Homography& truth_1_from_0, const ImagePair& pair, Difficulty difficulty, int repeat,
+                   const EvalOptions& options) {
+  CellRecord c;
+  c.pair = pair.name;
+  c.difficulty = difficulty;
+  c.repeat = repeat;
+  c.seed = CellSeed(options.seed, pair.name, difficulty, repeat);
+  std::mt19937_64 rng(c.seed);
+  const SampledTransform t = SampleTransform(RangesFor(difficulty), image0.size(), rng);
+  c.rotation_deg = t.rotation_deg, c.scale = t.scale, c.tx = t.tx, c.ty = t.ty;
+
+  cv::Mat warped;
+  cv::warpPerspective(image0.rgb, warped, cv::Mat(t.H), image0.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  const Image source = ImageFromRgb(warped, pair.path0);
+  const Homography truth = Normalize(truth_1_from_0 * Invert(t.H));  // image1 from warped image0
+
+  Features features0;
+  const double extract0_seconds = TimeSeconds([&] { features0 = method.extractor().Extract(source); });
+  RansacOptions ransac = options.ransac;
+  ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
+  const PairResult r = MatchFeatures(method, std::move(features0), features1, ransac);
+
+  c.keypoints0 = static_cast<int>(r.features0.size());
+  c.keypoints1 = static_cast<int>(r.features1.size());
+  c.matches = static_cast<int>(r.matches.size());
+  c.inliers = r.homography.num_inliers;
+  const auto errors = ReprojectionErrors(truth, r.points0, r.points1);
+  for (double threshold : options.correct_thresholds) c.correct.push_back(CountBelow(errors, threshold));
+  c.success = r.homography.success;
+  c.failure = r.homography.failure;
+  c.error = c.success ? MeanCornerError(r.homography.H, truth, source.size()) : std::numeric_limits<double>::infinity();
+  c.seconds = extract0_seconds + extract1_seconds + r.times.match + r.times.estimate;
+  return c;
+}
+
+DifficultySummary Summarise(Difficulty difficulty, const std::vector<CellRecord>& cells, const EvalOptions& options) {
+  DifficultySummary s;
+  s.difficulty = difficulty;
+  s.correct.assign(options.correct_thresholds.size(), 0.0);
+  std::vector<double> errors;
+  for (const auto& c : cells) {
+    if (c.difficulty != difficulty) continue;
+    ++s.cells;
+    s.failures += !c.success;
+    errors.push_back(c.error);
+    for (size_t i = 0; i < c.correct.size(); ++i) s.correct[i] += c.correct[i];
+    s.matches += c.matches, s.inliers += c.inliers, s.seconds += c.seconds;
+  }
+  s.auc = PoseAuc(errors, options.auc_thresholds);
+  for (double& a : s.auc) a *= 100.0;
+  if (s.cells > 0) {
+    for (double& v : s.correct) v /= s.cells;
+    s.matches /= s.cells, s.inliers /= s.cells, s.seconds /= s.cells;
+  }
+  return s;
+}
+
+std::string Label(const char* prefix, double threshold) {
+  std::ostringstream os;
+  os << prefix << threshold;
+  return os.str();
+}
+
+}  // namespace
+
+EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec, Method& method,
+                        const EvalOptions& options) {
+  options.Check();
+  Require(!dataset.pairs.empty(), dataset_spec, ": no pairs to evaluate");
+  for (const auto& pair : dataset.pairs)
+    Require(pair.has_ground_truth, dataset_spec, ": pair ", pair.name, " has no ground truth; the benchmark needs ",
+            "aligned pairs or a homography for each pair");
+  EvalReport report;
+  report.method = method.name();
+  report.dataset = dataset_spec;
+  report.pairs = static_cast<int>(dataset.pairs.size());
+  report.options = options;
+
+  const int64_t total = static_cast<int64_t>(dataset.pairs.size() * options.difficulties.size() * options.repeats);
+  std::optional<Progress> progress;
+  if (options.progress) progress.emplace("eval " + method.name(), total);
+  LoadOptions load;
+  load.max_side = options.max_side;
+  for (const auto& pair : dataset.pairs) {
+    const Image image0 = LoadImage(pair.path0, load);
+    const Image image1 = LoadImage(pair.path1, load);
+    // Ground truth between the loaded (possibly resized) images.
+    const Homography truth = Normalize(image1.from_original * pair.H_1_from_0 * Invert(image0.from_original));
+    Features features1;  // the reference is the same in every cell of this pair: extract it once
+    const double extract1_seconds = TimeSeconds([&] { features1 = method.extractor().Extract(image1); });
+    for (Difficulty difficulty : options.difficulties) {
+      for (int repeat = 0; repeat < options.repeats; ++repeat) {
+        report.cells.push_back(
+            RunCell(method, image0, features1, extract1_seconds, truth, pair, difficulty, repeat, options));
+        if (options.progress) {
+          std::ostringstream status;
+          status << pair.name << " " << DifficultyName(difficulty) << " err "
+                 << std::setprecision(3) << report.cells.back().error;
+          progress->Advance(1, status.str());
+        }
+      }
+    }
+  }
+  if (progress) progress->Finish();
+  for (Difficulty d : options.difficulties) report.summary.push_back(Summarise(d, report.cells, options));
+  return report;
+}
+
+std::string FormatTables(const std::vector<EvalReport>& reports) {
+  std::ostringstream os;
+  if (reports.empty()) return "";
+  const EvalOptions& o = reports.front().options;
+  size_t width = 8;
+  for (const auto& r : reports) width = std::max(width, r.method.size() + 2);
+  os << std::fixed << std::setprecision(2);
+
+  os << "AUC (%) of the mean corner error, " << reports.front().dataset << ", " << reports.front().pairs
+     << " pairs x " << o.repeats << " repeats\n";
+  os << std::left << std::setw(static_cast<int>(width)) << "method";
+  for (Difficulty d : o.difficulties)
+    for (double t : o.auc_thresholds) os << std::right << std::setw(11) << (std::string(DifficultyName(d)) + Label("@", t));
+  os << "\n";
+  for (const auto& r : reports) {
+    os << std::left << std::setw(static_cast<int>(width)) << r.method;
+    for (const auto& s : r.summary)
+      for (double a : s.auc) os << std::right << std::setw(11) << a;
+    os << "\n";
+  }
+
+  os << "\nPer pair (means): correct matches within the thresholds, matches, inliers, failures, seconds\n";
+  os << std::left << std::setw(static_cast<int>(width)) << "method" << std::setw(8) << "level";
+  for (double t : o.correct_thresholds) os << std::right << std::setw(10) << Label("corr@", t);
+  os << std::setw(10) << "matches" << std::setw(10) << "inliers" << std::setw(10) << "failed" << std::setw(10)
+     << "seconds" << "\n";
+  for (const auto& r : reports) {
+    for (const auto& s : r.summary) {
+      os << std::left << std::setw(static_cast<int>(width)) << r.method << std::setw(8) << DifficultyName(s.difficulty);
+      for (double c : s.correct) os << std::right << std::setw(10) << std::setprecision(1) << c;
+      os << std::setw(10) << s.matches << std::setw(10) << s.inliers << std::setw(10) << s.failures << std::setw(10)
+         << std::setprecision(3) << s.seconds << "\n";
+    }
+  }
+  return os.str();
+}
+
+nlohmann::json ReportToJson(const EvalReport& report) {
+  using nlohmann::json;
+  const EvalOptions& o = report.options;
+  json difficulties = json::array();
+  for (Difficulty d : o.difficulties) difficulties.push_back(DifficultyName(d));
+  json options = {{"method", report.method},
+                  {"dataset", report.dataset},
+                  {"pairs", report.pairs},
+                  {"difficulties", difficulties},
+                  {"repeats", o.repeats},
+                  {"seed", o.seed},
+                  {"max_side", o.max_side},
+                  {"auc_thresholds", o.auc_thresholds},
+                  {"correct_thresholds", o.correct_thresholds},
+                  {"ransac",
+                   {{"method", "USAC MAGSAC++"},
+                    {"threshold", o.ransac.threshold},
+                    {"max_iterations", o.ransac.max_iterations},
+                    {"confidence", o.ransac.confidence}}}};
+  json summary = json::object();
+  for (const auto& s : report.summary) {
+    json entry;
+    for (size_t i = 0; i < s.auc.size(); ++i) entry[Label("auc@", o.auc_thresholds[i])] = s.auc[i];
+    for (size_t i = 0; i < s.correct.size(); ++i) entry[Label("correct@", o.correct_thresholds[i])] = s.correct[i];
+    entry["matches"] = s.matches;
+    entry["inliers"] = s.inliers;
+    entry["seconds"] = s.seconds;
+    entry["cells"] = s.cells;
+    entry["failures"] = s.failures;
+    summary[DifficultyName(s.difficulty)] = entry;
+  }
+  json pairs = json::array();
+  for (const auto& c : report.cells) {
+    json entry = {{"pair", c.pair},
+                  {"difficulty", DifficultyName(c.difficulty)},
+                  {"repeat", c.repeat},
+                  {"seed", c.seed},
+                  {"transform", {{"rotation_deg", c.rotation_deg}, {"scale", c.scale}, {"tx", c.tx}, {"ty", c.ty}}},
+                  {"keypoints0", c.keypoints0},
+                  {"keypoints1", c.keypoints1},
+                  {"matches", c.matches},
+                  {"inliers", c.inliers},
+                  {"success", c.success},
+                  // JSON has no infinity: a failed estimate has error null.
+                  {"error", std::isfinite(c.error) ? json(c.error) : json(nullptr)},
+                  {"seconds", c.seconds}};
+    for (size_t i = 0; i < c.correct.size(); ++i) entry[Label("correct@", o.correct_thresholds[i])] = c.correct[i];
+    if (!c.failure.empty()) entry["failure"] = c.failure;
+    pairs.push_back(entry);
+  }
+  return {{"options", options}, {"method", report.method}, {"dataset", report.dataset},
+          {"summary", summary}, {"pairs", pairs}};
+}
+
+}  // namespace mapglue

@@ -1,0 +1,74 @@
+// The paper's evaluation protocol (section V.A): each aligned pair (or pair made aligned by its
+// ground truth) is scaled to a 640 px longer side, the source image is warped by a random
+// Easy/Normal/Hard transform, the method matches it against the reference, a robust homography
+// is estimated, and the mean corner error against the known total homography is scored by AUC.
+#pragma once
+
+#include <cstdint>
+#include <nlohmann/json_fwd.hpp>
+#include <string>
+#include <vector>
+
+#include "mapglue/data/dataset.h"
+#include "mapglue/geometry/estimator.h"
+#include "mapglue/geometry/transforms.h"
+#include "mapglue/pipeline/method.h"
+
+namespace mapglue {
+
+struct EvalOptions {
+  std::vector<Difficulty> difficulties{Difficulty::kEasy, Difficulty::kNormal, Difficulty::kHard};
+  int repeats = 5;          // paper: 5 draws per pair and difficulty
+  uint64_t seed = 0;        // base seed; each (pair, difficulty, repeat) cell derives its own
+  int max_side = 640;       // paper: longer side scaled down to 640 px
+  RansacOptions ransac;     // paper: 1.5 px, 10,000 iterations, 0.9999
+  std::vector<double> auc_thresholds{3, 5, 10};
+  std::vector<double> correct_thresholds{3, 5, 10};
+  bool progress = true;     // progress bar on stderr
+  void Check() const;
+};
+
+// One (pair, difficulty, repeat) cell.
+struct CellRecord {
+  std::string pair;
+  Difficulty difficulty = Difficulty::kEasy;
+  int repeat = 0;
+  uint64_t seed = 0;
+  double rotation_deg = 0, scale = 1, tx = 0, ty = 0;  // the drawn transform
+  int keypoints0 = 0, keypoints1 = 0, matches = 0, inliers = 0;
+  std::vector<int> correct;  // matches within each correct threshold of the truth
+  bool success = false;      // a homography was estimated
+  double error = 0;          // mean corner error in px (infinity on failure)
+  double seconds = 0;        // extraction of both images + matching + estimation
+  std::string failure;
+};
+
+struct DifficultySummary {
+  Difficulty difficulty = Difficulty::kEasy;
+  int cells = 0, failures = 0;
+  std::vector<double> auc;      // percent, one per auc threshold
+  std::vector<double> correct;  // mean per cell, one per correct threshold
+  double matches = 0, inliers = 0, seconds = 0;  // means per cell
+};
+
+struct EvalReport {
+  std::string method;
+  std::string dataset;  // the spec it was opened from
+  int pairs = 0;
+  EvalOptions options;
+  std::vector<DifficultySummary> summary;
+  std::vector<CellRecord> cells;
+};
+
+// Runs the protocol on every pair. Pairs without ground truth are an Error (nothing to score).
+EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec, Method& method,
+                        const EvalOptions& options);
+
+// Table II-style text: one row per report, AUC@thresholds per difficulty; then correct matches,
+// matches, inliers and seconds per pair.
+std::string FormatTables(const std::vector<EvalReport>& reports);
+
+// {"options": {...}, "method", "dataset", "summary": {"easy": {"auc@3": ...}}, "pairs": [...]}.
+nlohmann::json ReportToJson(const EvalReport& report);
+
+}  // namespace mapglue

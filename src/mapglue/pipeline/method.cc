@@ -1,0 +1,58 @@
+#include "mapglue/pipeline/method.h"
+
+#include <functional>
+#include <utility>
+
+#include "mapglue/core/error.h"
+#include "mapglue/features/classical.h"
+#include "mapglue/matcher/nearest_neighbour.h"
+
+namespace mapglue {
+
+void MethodOptions::Check() const {
+  Require(max_keypoints > 0, "max keypoints must be > 0, got ", max_keypoints);
+  Require(device == "cpu" || device == "cuda", "device must be cpu or cuda, got '", device, "'");
+}
+
+Method::Method(std::string name, std::unique_ptr<Extractor> extractor, std::unique_ptr<Matcher> matcher)
+    : name_(std::move(name)), extractor_(std::move(extractor)), matcher_(std::move(matcher)) {}
+
+namespace {
+
+using Factory = std::function<std::unique_ptr<Method>(const MethodOptions&)>;
+
+std::unique_ptr<Method> Classical(const std::string& name, ClassicalKind kind, NearestNeighbourOptions nn,
+                                  const MethodOptions& options) {
+  ClassicalOptions extractor;
+  extractor.kind = kind;
+  extractor.max_keypoints = options.max_keypoints;
+  return std::make_unique<Method>(name, MakeClassicalExtractor(extractor), MakeNearestNeighbourMatcher(nn));
+}
+
+const std::vector<std::pair<std::string, Factory>>& Registry() {
+  static const std::vector<std::pair<std::string, Factory>> registry = {
+      {"sift", [](const MethodOptions& o) { return Classical("sift", ClassicalKind::kSift, {0.8, false}, o); }},
+      {"orb", [](const MethodOptions& o) { return Classical("orb", ClassicalKind::kOrb, {0.8, true}, o); }},
+      {"akaze", [](const MethodOptions& o) { return Classical("akaze", ClassicalKind::kAkaze, {0.8, true}, o); }},
+  };
+  return registry;
+}
+
+}  // namespace
+
+std::vector<std::string> MethodNames() {
+  std::vector<std::string> names;
+  for (const auto& entry : Registry()) names.push_back(entry.first);
+  return names;
+}
+
+std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions& options) {
+  options.Check();
+  for (const auto& [known, factory] : Registry())
+    if (known == name) return factory(options);
+  std::string list;
+  for (const auto& known : MethodNames()) list += (list.empty() ? "" : ", ") + known;
+  Fail("unknown method '", name, "' (known: ", list, ")");
+}
+
+}  // namespace mapglue

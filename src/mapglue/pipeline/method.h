@@ -1,0 +1,41 @@
+// A matching method: an extractor plus a matcher, built by name. The benchmark, the demo and
+// `mapglue match` only see this interface, so learned models plug in beside the baselines.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "mapglue/features/features.h"
+#include "mapglue/matcher/matches.h"
+
+namespace mapglue {
+
+struct MethodOptions {
+  int max_keypoints = 2048;   // per image (paper: 2048 for all sparse methods)
+  std::string device = "cpu"; // for learned methods: cpu or cuda
+  std::string weights;        // for learned methods: a safetensors file ("" = the default model)
+  void Check() const;
+};
+
+class Method {
+ public:
+  Method(std::string name, std::unique_ptr<Extractor> extractor, std::unique_ptr<Matcher> matcher);
+  const std::string& name() const { return name_; }
+  Extractor& extractor() { return *extractor_; }
+  Matcher& matcher() { return *matcher_; }
+
+ private:
+  std::string name_;
+  std::unique_ptr<Extractor> extractor_;
+  std::unique_ptr<Matcher> matcher_;
+};
+
+// The names MakeMethod knows, in the order they are listed to users.
+std::vector<std::string> MethodNames();
+
+// Builds a method: "sift" (ratio test 0.8), "orb" and "akaze" (Hamming, ratio test 0.8, mutual).
+// Throws Error listing the known names for an unknown one.
+std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions& options = {});
+
+}  // namespace mapglue
