@@ -1,0 +1,83 @@
+// The mapglue program end to end: exit codes, messages, outputs.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "test_util.h"
+
+namespace mapglue {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string Cli(const std::string& args) { return std::string(MAPGLUE_CLI) + " " + args; }
+
+nlohmann::json ReadJson(const std::string& path) {
+  std::ifstream in(path);
+  return nlohmann::json::parse(in);
+}
+
+TEST(Cli, InfoPrintsVersionsThreadsAndDevices) {
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli("info"), &out), 0) << out;
+  for (const char* key : {"libtorch", "opencv", "gdal", "torch threads", "BLAS", "devices"})
+    EXPECT_NE(out.find(key), std::string::npos) << key << " missing in:\n" << out;
+}
+
+TEST(Cli, DemoRegistersTheSyntheticPairAndWritesItsOutputs) {
+  const std::string dir = test::TempDir("cli-demo");
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli("demo --out " + dir), &out), 0) << out;
+  for (const char* file : {"matches.png", "overlay.png", "result.json"})
+    EXPECT_TRUE(fs::exists(fs::path(dir) / file)) << file;
+  const auto result = ReadJson(dir + "/result.json");
+  EXPECT_TRUE(result["success"].get<bool>());
+  EXPECT_LT(result["corner_error_px"].get<double>(), 3.0);
+  EXPECT_GT(result["inliers"].get<int>(), 20);
+  EXPECT_EQ(result["H_1_from_0"].size(), 3u);
+  for (const auto& entry : fs::directory_iterator(dir))
+    EXPECT_EQ(entry.path().filename().string().find(".tmp"), std::string::npos) << "temporary file left behind";
+}
+
+TEST(Cli, BadInputIsAClearErrorNamingIt) {
+  std::string out;
+  EXPECT_EQ(test::RunCommand(Cli("eval --dataset srif:/no/such/folder --quiet"), &out), 1);
+  EXPECT_NE(out.find("/no/such/folder"), std::string::npos) << out;
+  EXPECT_EQ(test::RunCommand(Cli("eval --dataset nonsense --quiet"), &out), 1);
+  EXPECT_NE(out.find("nonsense"), std::string::npos) << out;
+  EXPECT_NE(test::RunCommand(Cli("eval --dataset srif:x --method nosuch --quiet"), &out), 0);
+  EXPECT_NE(test::RunCommand(Cli("frobnicate"), &out), 0);
+
+  // A CSV list pointing at an image that is not an image.
+  const std::string dir = test::TempDir("cli-bad");
+  std::ofstream(dir + "/broken.png") << "not a png";
+  std::ofstream(dir + "/list.csv") << "broken.png,broken.png,1,0,0,0,1,0,0,0,1\n";
+  EXPECT_EQ(test::RunCommand(Cli("eval --dataset csv:" + dir + "/list.csv --quiet --repeats 1"), &out), 1);
+  EXPECT_NE(out.find("broken.png"), std::string::npos) << out;
+}
+
+TEST(Cli, EvalOnRealPairsWritesTheDocumentedJson) {
+  MAPGLUE_REQUIRE_SHARED(srif, "srif/Optical-Optical");
+  const std::string json_path = test::TempDir("cli-eval") + "/sift.json";
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli("eval --dataset srif:" + srif +
+                                 " --method sift --difficulty easy,hard --repeats 1 --pairs 1-4 --quiet --out " +
+                                 json_path),
+                             &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("easy@3"), std::string::npos) << out;
+  const auto j = ReadJson(json_path);
+  EXPECT_EQ(j["method"], "sift");
+  EXPECT_EQ(j["pairs"].size(), 8u);
+  for (const char* level : {"easy", "hard"})
+    for (const char* key : {"auc@3", "auc@5", "auc@10", "correct@3", "correct@5", "correct@10", "matches", "seconds"})
+      EXPECT_TRUE(j["summary"][level].contains(key)) << level << " " << key;
+  EXPECT_EQ(j["options"]["repeats"], 1);
+  EXPECT_EQ(j["options"]["max_side"], 640);
+}
+
+}  // namespace
+}  // namespace mapglue

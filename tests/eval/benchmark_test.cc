@@ -1,0 +1,109 @@
+#include "mapglue/eval/benchmark.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "mapglue/core/error.h"
+#include "mapglue/data/synthetic.h"
+#include "mapglue/io/image.h"
+#include "test_util.h"
+
+namespace mapglue {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A dataset of synthetic aerial pairs: image1 is image0 warped by a known homography and given a
+// photometric change. Images are 800x600, so the protocol's resize to 640 px is exercised too.
+Dataset SyntheticDataset(const std::string& dir, int pairs, bool wrong_truth = false) {
+  Dataset d;
+  d.kind = "test";
+  d.root = dir;
+  for (int i = 0; i < pairs; ++i) {
+    SceneOptions o;
+    o.size = {800, 600};
+    o.seed = 100 + i;
+    const cv::Mat aerial = GenerateScene(o).aerial;
+    const Homography h = Homography{1.02, 0.03, 12, -0.02, 0.99, -8, 1e-5, 0, 1};
+    cv::Mat other;
+    cv::warpPerspective(aerial, other, cv::Mat(h), aerial.size());
+    other.convertTo(other, -1, 0.8, 30);
+    ImagePair p;
+    p.name = "synthetic/" + std::to_string(i);
+    p.path0 = (fs::path(dir) / (std::to_string(i) + "_0.png")).string();
+    p.path1 = (fs::path(dir) / (std::to_string(i) + "_1.png")).string();
+    SaveImage(p.path0, aerial);
+    SaveImage(p.path1, other);
+    p.H_1_from_0 = wrong_truth ? Translation(15, 0) * h : h;
+    d.pairs.push_back(p);
+  }
+  return d;
+}
+
+EvalOptions Quick() {
+  EvalOptions o;
+  o.difficulties = {Difficulty::kEasy, Difficulty::kHard};
+  o.repeats = 2;
+  o.progress = false;
+  return o;
+}
+
+TEST(Benchmark, SiftRecoversKnownTransformsOnSyntheticPairs) {
+  const Dataset d = SyntheticDataset(test::TempDir("bench-synth"), 2);
+  auto sift = MakeMethod("sift");
+  const EvalReport r = RunBenchmark(d, "test:synthetic", *sift, Quick());
+  ASSERT_EQ(r.cells.size(), 2u * 2 * 2);
+  ASSERT_EQ(r.summary.size(), 2u);
+  for (const auto& s : r.summary) {
+    EXPECT_EQ(s.cells, 4);
+    EXPECT_GT(s.auc[2], 70.0) << DifficultyName(s.difficulty);  // AUC@10
+    EXPECT_GT(s.correct[0], 50.0);
+    EXPECT_GE(s.matches, s.inliers);
+    EXPECT_GT(s.seconds, 0.0);
+  }
+  for (const auto& c : r.cells) EXPECT_LT(c.error, 3.0) << c.pair << " " << DifficultyName(c.difficulty);
+
+  // Same seed, same numbers; another seed draws other transforms.
+  const EvalReport again = RunBenchmark(d, "test:synthetic", *sift, Quick());
+  for (size_t i = 0; i < r.cells.size(); ++i) {
+    EXPECT_EQ(r.cells[i].error, again.cells[i].error);
+    EXPECT_EQ(r.cells[i].matches, again.cells[i].matches);
+  }
+  EvalOptions other = Quick();
+  other.seed = 9;
+  EXPECT_NE(RunBenchmark(d, "test:synthetic", *sift, other).cells[0].rotation_deg, r.cells[0].rotation_deg);
+
+  const nlohmann::json j = ReportToJson(r);
+  EXPECT_EQ(j["pairs"].size(), r.cells.size());
+  EXPECT_NEAR(j["summary"]["easy"]["auc@10"].get<double>(), r.summary[0].auc[2], 1e-9);
+  EXPECT_TRUE(j["summary"]["hard"].contains("correct@5"));
+  EXPECT_EQ(j["options"]["ransac"]["max_iterations"], 10000);
+  EXPECT_NE(FormatTables({r}).find("easy@3"), std::string::npos);
+}
+
+TEST(Benchmark, WrongGroundTruthScoresZero) {
+  // The same pairs with the truth shifted by 15 px: every estimate is ~15 px off.
+  const Dataset d = SyntheticDataset(test::TempDir("bench-wrong"), 1, /*wrong_truth=*/true);
+  auto sift = MakeMethod("sift");
+  const EvalReport r = RunBenchmark(d, "test:wrong", *sift, Quick());
+  for (const auto& s : r.summary) {
+    EXPECT_LT(s.auc[2], 1.0);
+    EXPECT_LT(s.correct[2], 5.0);
+  }
+}
+
+TEST(Benchmark, RejectsPairsWithoutGroundTruthAndBadOptions) {
+  Dataset d;
+  d.pairs.push_back({"x", "a.png", "b.png", Homography::eye(), false});
+  auto sift = MakeMethod("sift");
+  EXPECT_THROW(RunBenchmark(d, "csv:list.csv", *sift, Quick()), Error);
+  EvalOptions o = Quick();
+  o.repeats = 0;
+  EXPECT_THROW(o.Check(), Error);
+}
+
+}  // namespace
+}  // namespace mapglue

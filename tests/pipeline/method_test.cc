@@ -1,0 +1,49 @@
+#include "mapglue/pipeline/method.h"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "mapglue/core/error.h"
+#include "mapglue/data/synthetic.h"
+#include "mapglue/geometry/metrics.h"
+#include "mapglue/pipeline/pipeline.h"
+
+namespace mapglue {
+namespace {
+
+TEST(Method, RegistryKnowsTheBaselinesAndNamesTheUnknown) {
+  const auto names = MethodNames();
+  ASSERT_GE(names.size(), 3u);
+  for (const auto& n : names) EXPECT_EQ(MakeMethod(n)->name(), n);
+  try {
+    MakeMethod("superglue");
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("superglue"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("sift"), std::string::npos);
+  }
+  MethodOptions bad;
+  bad.device = "tpu";
+  EXPECT_THROW(MakeMethod("sift", bad), Error);
+}
+
+TEST(Method, EveryBaselineRegistersARotatedPair) {
+  SceneOptions o;
+  o.size = {480, 360};
+  const cv::Mat aerial = GenerateScene(o).aerial;
+  const Homography h = Translation(240, 180) * Homography{0.87, -0.5, 0, 0.5, 0.87, 0, 0, 0, 1} * Translation(-240, -180);
+  cv::Mat rotated;
+  cv::warpPerspective(aerial, rotated, cv::Mat(h), aerial.size());
+  for (const auto& name : MethodNames()) {
+    auto method = MakeMethod(name);
+    const PairResult r = MatchPair(*method, ImageFromRgb(aerial), ImageFromRgb(rotated));
+    ASSERT_TRUE(r.homography.success) << name << ": " << r.homography.failure;
+    EXPECT_LT(MeanCornerError(r.homography.H, h, aerial.size()), 3.0) << name;
+    EXPECT_EQ(r.points0.size(), r.matches.size());
+    EXPECT_GE(r.times.total(), r.times.match);
+  }
+}
+
+}  // namespace
+}  // namespace mapglue
