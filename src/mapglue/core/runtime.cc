@@ -5,6 +5,7 @@
 
 #include <ATen/Parallel.h>
 #include <cstdlib>
+#include <fstream>
 #include <mutex>
 #include <opencv2/core.hpp>
 #include <opencv2/core/utility.hpp>
@@ -52,6 +53,21 @@ std::string TorchBlas() {
   }
   return blas;
 }
+// The BLAS shared library actually loaded into this process (libtorch links the generic libblas.so.3,
+// which Debian's alternatives point at OpenBLAS when libopenblas0-openmp is installed).
+std::string LoadedBlas() {
+  std::ifstream maps("/proc/self/maps");
+  std::string line, found;
+  while (std::getline(maps, line)) {
+    const auto pos = line.find('/');
+    if (pos == std::string::npos) continue;
+    const std::string path = line.substr(pos);
+    if (path.find("blas") != std::string::npos && found.find(path) == std::string::npos)
+      found += (found.empty() ? "" : ", ") + path;
+  }
+  return found.empty() ? "none loaded" : found;
+}
+
 }  // namespace
 
 std::vector<std::pair<std::string, std::string>> RuntimeInfo() {
@@ -64,7 +80,7 @@ std::vector<std::pair<std::string, std::string>> RuntimeInfo() {
   info.emplace_back("torch threads", std::to_string(torch::get_num_threads()) + " intra-op, " +
                                          std::to_string(torch::get_num_interop_threads()) + " inter-op");
   info.emplace_back("opencv threads", std::to_string(cv::getNumThreads()));
-  info.emplace_back("torch BLAS", TorchBlas());
+  info.emplace_back("torch BLAS", TorchBlas() + " interface; loaded: " + LoadedBlas());
   const char* omp = std::getenv("OMP_NUM_THREADS");
   info.emplace_back("OMP_NUM_THREADS", omp ? omp : "(unset)");
   std::string devices = "cpu";
