@@ -29,10 +29,15 @@ struct Dataset {
 //   srif:DIR                 SRIF group folder (pair{i}_1, pair{i}_2, gt_{i}.txt; 1-based affine)
 //   nirvis:DIR               NIR-VIS-RS scene folder or the folder of scene folders
 //                            (VIS_{i}, NIR_TF_{i}, GT_{i}.txt; 0-based 3x3, VIS -> NIR_TF)
-//   mapdata:DIR              MapData layout NNN/k/L.*, NNN/k/R.*, NNN/k/H_R_from_L.txt
+//   mapdata:DIR              MapData layout NNN/k/L.*, NNN/k/R.*, NNN/k/H_R_from_L.txt (3x3 rows,
+//                            0-based, L -> R). Without H_R_from_L.txt the pair is taken as aligned
+//                            (identity ground truth); the annotation tool always writes the file.
 //   aligned:DIR0,DIR1        two folders of aligned images with equal file names (identity)
 //   suffix:DIR,SUF0,SUF1     one folder of aligned pairs X{SUF0}.ext / X{SUF1}.ext (identity)
-//   csv:FILE                 rows image0,image1[,9 numbers of H_1_from_0 row-major, 0-based]
+//   csv:FILE                 rows image0,image1[,9 numbers of H_1_from_0 row-major, 0-based];
+//                            paths relative to the CSV's folder; optional `image0,...` header line,
+//                            blank lines and # comments skipped; no ground truth without the numbers
+// Images: png, jpg, jpeg, tif, tiff, bmp (any case).
 // Pairs come in a stable order (numeric where the layout numbers them). Throws Error naming
 // the spec or file on any problem (unknown kind, missing folder, unreadable ground truth, no pairs).
 Dataset OpenDataset(const std::string& spec);
