@@ -182,38 +182,37 @@ TEST(DatasetConvention, NirvisGroundTruthMapsVisToNir) {
   }
 }
 
-// SRIF: the reader converts the stored 2x3 affine H with FromOneBased (README: 1-based pixels).
-// H0 x = H (x + 1) - 1 differs from H x by A (1, 1) - (1, 1), A the linear part: about 2 px for
-// the 90-degree rotations of Optical-Depth pairs 31 and 95 (and pairs 2, 6), well under a pixel
-// for small rotations, where the images cannot tell the conventions apart.
-//
-// Measured (gradient NCC, 0.25 px search): on Optical-Depth the best alignment lies HALFWAY
-// between H and H0 on every pair tried (alpha 0.42-0.56 along H -> H0 for pairs 2, 4, 6, 10, 15,
-// 16, 25, 31, 95), i.e. the files are consistent with pixel-corner coordinates, T = translate(0.5,
-// 0.5), not with 1-based ones; so the converted H0 does NOT beat the raw H (they tie, each about a
-// pixel off). Optical-Optical and Optical-Infrared pairs correlate too weakly or too noisily to
-// resolve a pixel. The reader follows the README until that is decided; this test checks that
-// the converted H fits the images to within the 3 px shifts, and records the half-pixel finding.
-TEST(DatasetConvention, SrifGroundTruthFitsImagesAndIsHalfPixel) {
+// SRIF: which origin do the stored 2x3 affines use? Reading the file's H with origin offset o gives
+// H0 x = H (x + o) - o, which differs between conventions by A (o, o) - (o, o), A the linear part:
+// about 2 px between o = 1 and o = 0 for the 90-degree rotations of Optical-Depth pairs 2, 6, 31
+// and 95, well under a pixel for small rotations, where the images cannot tell them apart.
+// Measured (gradient NCC, 0.25 px search): on Optical-Depth the best alignment lies halfway
+// between o = 0 and o = 1 on every pair tried (0.42-0.56 of the way for pairs 2, 4, 6, 10, 15, 16,
+// 25, 31, 95): the files use pixel-corner coordinates (o = 0.5), which the reader therefore uses.
+// Optical-Optical and Optical-Infrared correlate too weakly to resolve a pixel.
+TEST(DatasetConvention, SrifGroundTruthIsPixelCornerBased) {
+  // The reader takes SRIF's affine in pixel-corner coordinates (T = translate(0.5, 0.5)). On rotated
+  // pairs the 1-based reading (T = translate(1, 1)) and the raw matrix taken as 0-based differ from
+  // it by more than a pixel; the images must prefer the reader's choice.
   MAPGLUE_REQUIRE_SHARED(dir, "srif/Optical-Depth");
   const Dataset ds = OpenDataset("srif:" + dir);
-  const Homography t1 = Translation(1, 1), th = Translation(0.5, 0.5);
+  const Homography th = Translation(0.5, 0.5);
   for (const char* name :
        {"Optical-Depth/pair2", "Optical-Depth/pair6", "Optical-Depth/pair31", "Optical-Depth/pair95"}) {
     const ImagePair& pair = FindPair(ds, name);
     ExpectBeatsShifted(pair, pair.H_1_from_0, 3.0);
-    // Back to the matrix stored in the file, and its half-pixel conversion.
-    const Homography raw = Normalize(t1 * pair.H_1_from_0 * Invert(t1));
-    ExpectNear(FromOneBased(raw), pair.H_1_from_0, 1e-9);
-    const Homography half = Normalize(Invert(th) * raw * th);
-    const cv::Point2d d = Project(raw, {0, 0}) - Project(pair.H_1_from_0, {0, 0});
+    // Back to the matrix stored in the file, and its 1-based conversion.
+    const Homography raw = Normalize(th * pair.H_1_from_0 * Invert(th));
+    ExpectNear(FromPixelCorners(raw), pair.H_1_from_0, 1e-9);
+    const Homography one_based = FromOneBased(raw);
+    const cv::Point2d d = Project(raw, {0, 0}) - Project(one_based, {0, 0});
     ASSERT_GT(std::hypot(d.x, d.y), 1.4) << name << ": pick a pair where the conventions differ";
     const cv::Mat src = ReadGray(pair.path0), ref = ReadGray(pair.path1);
-    const double ncc_one = WarpedGradientCorrelation(src, ref, pair.H_1_from_0);
+    const double ncc_one = WarpedGradientCorrelation(src, ref, one_based);
     const double ncc_raw = WarpedGradientCorrelation(src, ref, raw);
-    const double ncc_half = WarpedGradientCorrelation(src, ref, half);
-    std::cout << "  " << name << " (conventions " << std::hypot(d.x, d.y) << " px apart): ncc 1-based "
-              << ncc_one << ", raw " << ncc_raw << ", half-pixel " << ncc_half << "\n";
+    const double ncc_half = WarpedGradientCorrelation(src, ref, pair.H_1_from_0);
+    std::cout << "  " << name << " (1-based and raw " << std::hypot(d.x, d.y) << " px apart): ncc 1-based "
+              << ncc_one << ", raw " << ncc_raw << ", pixel-corner " << ncc_half << "\n";
     EXPECT_GT(ncc_half, ncc_one + 0.01) << name;
     EXPECT_GT(ncc_half, ncc_raw + 0.01) << name;
   }
@@ -239,14 +238,14 @@ TEST(DatasetSrif, NumericOrderConversionAndErrors) {
     Touch(dir / ("pair" + std::to_string(i) + "_2.jpg"));
     WriteText(dir / ("gt_" + std::to_string(i) + ".txt"), "1 0 5\n0 1 -3\n");
   }
-  WriteText(dir / "gt_2.txt", "2 0 0\n0 2 0\n");  // scale 2 about the 1-based origin
+  WriteText(dir / "gt_2.txt", "2 0 0\n0 2 0\n");  // scale 2 about the top-left image corner
   const Dataset ds = OpenDataset("srif:" + dir.string());
   ASSERT_EQ(ds.pairs.size(), 3u);
   EXPECT_EQ(ds.pairs[0].name, "Group/pair1");
   EXPECT_EQ(ds.pairs[1].name, "Group/pair2");
   EXPECT_EQ(ds.pairs[2].name, "Group/pair10");
   ExpectNear(ds.pairs[0].H_1_from_0, Translation(5, -3));
-  ExpectNear(ds.pairs[1].H_1_from_0, Homography(2, 0, 1, 0, 2, 1, 0, 0, 1));
+  ExpectNear(ds.pairs[1].H_1_from_0, Homography(2, 0, 0.5, 0, 2, 0.5, 0, 0, 1));
 
   WriteText(dir / "gt_2.txt", "1 0\n0 1\n");
   std::string e = OpenError("srif:" + dir.string());

@@ -1,9 +1,11 @@
 // Readers of the supported dataset layouts (see dataset.h and ../shared/data/README.md).
 //
 // Ground-truth conventions, all converted to H_1_from_0 in 0-based pixels:
-//   srif     gt_{i}.txt: 2x3 affine, 1-based pixels, pair{i}_1 -> pair{i}_2; H0 = T^-1 [gt; 0 0 1] T.
-//            (Measured on Optical-Depth, the files fit a half-pixel shift T = translate(0.5, 0.5)
-//            better; see DatasetConvention.SrifGroundTruthFitsImagesAndIsHalfPixel.)
+//   srif     gt_{i}.txt: 2x3 affine, pair{i}_1 -> pair{i}_2, in pixel-corner coordinates (pixel
+//            centres at index + 0.5): H0 = T^-1 [gt; 0 0 1] T with T = translate(0.5, 0.5).
+//            The dataset's notes call it 1-based (T = translate(1, 1)), but on the rotated
+//            Optical-Depth pairs, where the two differ by 1.4-2 px, the images fit the half-pixel
+//            reading clearly better (DatasetConvention.SrifGroundTruthIsPixelCornerBased).
 //   nirvis   GT_{i}.txt: 3x3 rows, 0-based, VIS_{i} -> NIR_TF_{i}.
 //   mapdata  NNN/k/H_R_from_L.txt: 3x3 rows, 0-based, L -> R. When the file is absent the pair is
 //            taken as aligned (identity ground truth); the annotation tool always writes it.
@@ -150,12 +152,12 @@ Homography ReadHomography3x3(const fs::path& path) {
   return FromRowMajor(ReadNumbers(path, 9), path.string());
 }
 
-// The 1-based 2x3 affine of SRIF, converted to 0-based pixels.
+// The 2x3 affine of SRIF (pixel-corner coordinates, see the top of this file), to 0-based pixels.
 Homography ReadSrifAffine(const fs::path& path) {
   const std::vector<double> v = ReadNumbers(path, 6);
-  const Homography one_based =
+  const Homography stored =
       CheckedHomography(Homography(v[0], v[1], v[2], v[3], v[4], v[5], 0, 0, 1), path.string());
-  return CheckedHomography(FromOneBased(one_based), path.string());
+  return CheckedHomography(FromPixelCorners(stored), path.string());
 }
 
 // Numbered files of one folder: index -> path, for names matching `pattern` whose first group is

@@ -27,8 +27,8 @@ Homography Rescale(const Homography& h_1_from_0, const Homography& s0, const Hom
   return Normalize(s1 * h_1_from_0 * Invert(s0));
 }
 
-Homography FromOneBased(const Homography& h) {
-  const Homography t = Translation(1, 1);
+Homography ShiftOrigin(const Homography& h, double origin_offset) {
+  const Homography t = Translation(origin_offset, origin_offset);
   return Normalize(Invert(t) * h * t);
 }
 

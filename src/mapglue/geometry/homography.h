@@ -30,9 +30,12 @@ Homography ResizeTransform(const cv::Size& from, const cv::Size& to);
 // H expressed for resized images: S1 * H * S0^-1.
 Homography Rescale(const Homography& h_1_from_0, const Homography& s0, const Homography& s1);
 
-// Converts a homography between 1-based (MATLAB) pixel coordinates into 0-based ones:
-// T^-1 H T with T = translate(1, 1).
-Homography FromOneBased(const Homography& h);
+// Converts a homography between coordinates whose pixel centres sit at `origin_offset` + index
+// into 0-based ones: T^-1 H T with T = translate(offset, offset). Offset 1 is MATLAB's 1-based
+// convention, 0.5 the pixel-corner convention (origin at the top-left corner of the image).
+Homography ShiftOrigin(const Homography& h, double origin_offset);
+inline Homography FromOneBased(const Homography& h) { return ShiftOrigin(h, 1.0); }
+inline Homography FromPixelCorners(const Homography& h) { return ShiftOrigin(h, 0.5); }
 
 // Maps points; a point mapped to infinity (w ~ 0) becomes (inf, inf).
 cv::Point2d Project(const Homography& h, const cv::Point2d& p);

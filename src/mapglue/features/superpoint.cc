@@ -1,0 +1,140 @@
+#include <torch/torch.h>
+
+#include "mapglue/features/superpoint.h"
+
+#include "mapglue/core/error.h"
+
+namespace mapglue {
+
+namespace F = torch::nn::functional;
+
+SuperPointNetImpl::SuperPointNetImpl() {
+  auto conv = [this](const char* name, int in, int out, int k) {
+    return register_module(name, torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).padding(k / 2)));
+  };
+  conv1a = conv("conv1a", 1, 64, 3);
+  conv1b = conv("conv1b", 64, 64, 3);
+  conv2a = conv("conv2a", 64, 64, 3);
+  conv2b = conv("conv2b", 64, 64, 3);
+  conv3a = conv("conv3a", 64, 128, 3);
+  conv3b = conv("conv3b", 128, 128, 3);
+  conv4a = conv("conv4a", 128, 128, 3);
+  conv4b = conv("conv4b", 128, 128, 3);
+  convPa = conv("convPa", 128, 256, 3);
+  convPb = conv("convPb", 256, 65, 1);
+  convDa = conv("convDa", 128, 256, 3);
+  convDb = conv("convDb", 256, 256, 1);
+}
+
+std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::Tensor& image) {
+  auto pool = [](const torch::Tensor& x) { return F::max_pool2d(x, F::MaxPool2dFuncOptions(2).stride(2)); };
+  torch::Tensor x = torch::relu(conv1b(torch::relu(conv1a(image))));
+  x = pool(x);
+  x = torch::relu(conv2b(torch::relu(conv2a(x))));
+  x = pool(x);
+  x = torch::relu(conv3b(torch::relu(conv3a(x))));
+  x = pool(x);
+  x = torch::relu(conv4b(torch::relu(conv4a(x))));
+
+  torch::Tensor cells = torch::softmax(convPb(torch::relu(convPa(x))), 1);
+  const int64_t b = cells.size(0), h = cells.size(2), w = cells.size(3);
+  // Channel c = i * 8 + j of cell (y, x) is pixel (8y + i, 8x + j).
+  torch::Tensor scores = cells.slice(1, 0, 64).permute({0, 2, 3, 1}).reshape({b, h, w, 8, 8});
+  scores = scores.permute({0, 1, 3, 2, 4}).reshape({b, h * 8, w * 8});
+
+  torch::Tensor descriptors = convDb(torch::relu(convDa(x)));
+  descriptors = F::normalize(descriptors, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
+  return {scores, descriptors};
+}
+
+namespace {
+torch::Tensor MaxPool(const torch::Tensor& x, int radius) {
+  // Padding of max_pool2d is -inf, so border pixels compete only with real pixels.
+  return F::max_pool2d(x, F::MaxPool2dFuncOptions(2 * radius + 1).stride(1).padding(radius));
+}
+}  // namespace
+
+torch::Tensor SimpleNms(const torch::Tensor& scores, int radius) {
+  Require(radius >= 0, "NMS radius must be >= 0, got ", radius);
+  const torch::Tensor s = scores.unsqueeze(1);
+  const torch::Tensor zeros = torch::zeros_like(s);
+  torch::Tensor max_mask = s == MaxPool(s, radius);
+  for (int pass = 0; pass < 2; ++pass) {
+    const torch::Tensor suppressed = MaxPool(max_mask.to(s.scalar_type()), radius) > 0;
+    const torch::Tensor s2 = torch::where(suppressed, zeros, s);
+    max_mask = max_mask | ((s2 == MaxPool(s2, radius)) & ~suppressed);
+  }
+  return torch::where(max_mask, s, zeros).squeeze(1);
+}
+
+torch::Tensor SaliencyMap(const torch::Tensor& gray, double alpha, double eps) {
+  Require(gray.dim() == 2, "SaliencyMap: expected a [H, W] image");
+  const auto opts = gray.options();
+  const torch::Tensor kx = torch::tensor({-1.f, 0.f, 1.f, -2.f, 0.f, 2.f, -1.f, 0.f, 1.f}, opts).view({1, 1, 3, 3});
+  const torch::Tensor ky = kx.transpose(2, 3).contiguous();
+  // Reflect-101 borders, as OpenCV's Sobel.
+  const torch::Tensor padded = F::pad(gray.view({1, 1, gray.size(0), gray.size(1)}),
+                                      F::PadFuncOptions({1, 1, 1, 1}).mode(torch::kReflect));
+  const torch::Tensor gx = F::conv2d(padded, kx), gy = F::conv2d(padded, ky);
+  const torch::Tensor g = torch::sqrt(gx * gx + gy * gy).view({gray.size(0), gray.size(1)});
+  const torch::Tensor g_min = g.min(), g_max = g.max();
+  return torch::pow((g - g_min) / (g_max - g_min + eps), alpha);
+}
+
+torch::Tensor RadiusMap(const torch::Tensor& saliency, double r_min, double r_max) {
+  return r_min + (1.0 - saliency) * (r_max - r_min);
+}
+
+torch::Tensor AdaptiveNms(const torch::Tensor& scores, const torch::Tensor& radius) {
+  Require(scores.dim() == 2 && scores.sizes() == radius.sizes(), "AdaptiveNms: scores and radius must be [H, W]");
+  const torch::Tensor r = torch::round(radius).to(torch::kInt64);
+  const int r_lo = static_cast<int>(r.min().item<int64_t>()), r_hi = static_cast<int>(r.max().item<int64_t>());
+  Require(r_lo >= 0, "AdaptiveNms: negative radius");
+  const torch::Tensor s = scores.view({1, 1, scores.size(0), scores.size(1)});
+  // One max-pool per distinct radius; each pixel compares against the window of its own radius.
+  torch::Tensor keep = torch::zeros(scores.sizes(), scores.options().dtype(torch::kBool));
+  for (int k = r_lo; k <= r_hi; ++k) {
+    const torch::Tensor is_max = (s == MaxPool(s, k)).view(scores.sizes());
+    keep = keep | (is_max & (r == k));
+  }
+  return torch::where(keep, scores, torch::zeros_like(scores));
+}
+
+std::pair<torch::Tensor, torch::Tensor> SelectKeypoints(const torch::Tensor& scores, double threshold, int border,
+                                                        int max_keypoints) {
+  Require(scores.dim() == 2, "SelectKeypoints: expected [H, W] scores");
+  torch::Tensor s = scores;
+  if (border > 0) {
+    s = scores.clone();
+    const int64_t h = s.size(0), w = s.size(1);
+    s.slice(0, 0, std::min<int64_t>(border, h)).fill_(-1);
+    s.slice(0, std::max<int64_t>(h - border, 0), h).fill_(-1);
+    s.slice(1, 0, std::min<int64_t>(border, w)).fill_(-1);
+    s.slice(1, std::max<int64_t>(w - border, 0), w).fill_(-1);
+  }
+  const torch::Tensor yx = torch::nonzero(s > threshold);  // raster order
+  torch::Tensor values = s.index({yx.select(1, 0), yx.select(1, 1)});
+  torch::Tensor kept = yx;
+  const int64_t k = std::min<int64_t>(max_keypoints, values.size(0));
+  const auto top = torch::topk(values, k, /*dim=*/0, /*largest=*/true, /*sorted=*/true);
+  values = std::get<0>(top);
+  kept = yx.index_select(0, std::get<1>(top));
+  const torch::Tensor xy = kept.flip({1}).to(scores.scalar_type());
+  return {xy, values};
+}
+
+torch::Tensor SampleDescriptors(const torch::Tensor& keypoints, const torch::Tensor& dense, int stride) {
+  const int64_t d = dense.size(1), h = dense.size(2), w = dense.size(3);
+  if (keypoints.size(0) == 0) return torch::zeros({0, d}, dense.options());
+  const double s = stride;
+  const torch::Tensor size = torch::tensor({static_cast<float>(w * s - s / 2 - 0.5), static_cast<float>(h * s - s / 2 - 0.5)},
+                                           keypoints.options());
+  torch::Tensor grid = (keypoints - static_cast<float>(s / 2 - 0.5)) / size;
+  grid = (grid * 2 - 1).view({1, 1, -1, 2}).to(dense.scalar_type());
+  torch::Tensor out = F::grid_sample(dense, grid,
+                                     F::GridSampleFuncOptions().mode(torch::kBilinear).align_corners(true).padding_mode(torch::kZeros));
+  out = out.view({d, -1}).t();
+  return F::normalize(out, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
+}
+
+}  // namespace mapglue

@@ -1,0 +1,55 @@
+// The SuperPoint network (DeTone et al. 2018) with submodules named as the reference
+// implementation, so an official checkpoint converted to safetensors loads by name, and the
+// keypoint selection stages: SuperPoint's max-pool NMS and MapGlue's saliency-guided ANMS (SES).
+#pragma once
+
+#include <torch/torch.h>
+
+#include <utility>
+
+namespace mapglue {
+
+class SuperPointNetImpl : public torch::nn::Module {
+ public:
+  SuperPointNetImpl();
+
+  // image: [B, 1, H, W] gray in [0, 1]. Returns
+  //   scores:      [B, 8*(H/8), 8*(W/8)] keypoint probabilities (softmax over 65 channels,
+  //                dustbin dropped, cells unfolded to pixels);
+  //   descriptors: [B, 256, H/8, W/8], L2-normalised over channels.
+  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& image);
+
+  torch::nn::Conv2d conv1a{nullptr}, conv1b{nullptr}, conv2a{nullptr}, conv2b{nullptr}, conv3a{nullptr},
+      conv3b{nullptr}, conv4a{nullptr}, conv4b{nullptr}, convPa{nullptr}, convPb{nullptr}, convDa{nullptr},
+      convDb{nullptr};
+};
+TORCH_MODULE(SuperPointNet);
+
+// SuperPoint's NMS: a pixel is kept when it is the maximum of its (2r+1)^2 window, then two passes
+// recover maxima hidden by suppressed neighbours. scores: [B, H, W]; returns the kept scores, 0 elsewhere.
+torch::Tensor SimpleNms(const torch::Tensor& scores, int radius);
+
+// SES, Eq. 1: G_norm = ((G - Gmin) / (Gmax - Gmin + eps))^alpha with G the Sobel gradient magnitude.
+// gray: [H, W] float. Returns [H, W] in [0, 1].
+torch::Tensor SaliencyMap(const torch::Tensor& gray, double alpha, double eps = 1e-8);
+
+// SES, Eq. 2: R = r_min + (1 - G_norm)(r_max - r_min). Returns [H, W] float.
+torch::Tensor RadiusMap(const torch::Tensor& saliency, double r_min, double r_max);
+
+// Adaptive NMS: a pixel survives when its score is the maximum of the (2r+1)^2 window with
+// r = round(radius(y, x)) (ties kept, as in max-pool NMS). scores, radius: [H, W]; returns the kept
+// scores, 0 elsewhere.
+torch::Tensor AdaptiveNms(const torch::Tensor& scores, const torch::Tensor& radius);
+
+// Candidates above `threshold` (raster order), away from the border by `border` px, then the top
+// `max_keypoints` by score (all of them when fewer). scores: [H, W]. Returns keypoints [N, 2] as
+// float (x, y) pixel coordinates and their scores [N], sorted by decreasing score.
+std::pair<torch::Tensor, torch::Tensor> SelectKeypoints(const torch::Tensor& scores, double threshold, int border,
+                                                        int max_keypoints);
+
+// Bilinear descriptor sampling at keypoints, SuperPoint's convention: grid coordinate
+// (kp - s/2 + 0.5) / (W*s - s/2 - 0.5) with align_corners, then L2 normalisation.
+// keypoints: [N, 2] pixels; dense: [1, D, h, w]; returns [N, D].
+torch::Tensor SampleDescriptors(const torch::Tensor& keypoints, const torch::Tensor& dense, int stride = 8);
+
+}  // namespace mapglue
