@@ -36,6 +36,7 @@ class Progress {
   bool interactive_;
   bool finished_ = false;
   double plain_interval_s_;
+  size_t last_length_ = 0;  // length of the last interactive line, to blank its tail
   std::chrono::steady_clock::time_point start_, last_print_;
 };
 

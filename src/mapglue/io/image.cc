@@ -1,0 +1,394 @@
+#include "mapglue/io/image.h"
+
+#include <cpl_error.h>
+#include <gdal.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <mutex>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <vector>
+
+#include "mapglue/core/error.h"
+#include "mapglue/core/files.h"
+#include "mapglue/geometry/homography.h"
+
+namespace fs = std::filesystem;
+
+namespace mapglue {
+namespace {
+
+void RegisterGdal() {
+  static std::once_flag once;
+  std::call_once(once, [] { GDALAllRegister(); });
+}
+
+// Silences GDAL's printing for a scope; the last message is still available via CPLGetLastErrorMsg.
+class QuietGdal {
+ public:
+  QuietGdal() {
+    CPLPushErrorHandler(CPLQuietErrorHandler);
+    CPLErrorReset();
+  }
+  ~QuietGdal() { CPLPopErrorHandler(); }
+  QuietGdal(const QuietGdal&) = delete;
+  QuietGdal& operator=(const QuietGdal&) = delete;
+};
+
+std::string GdalMessage() {
+  const char* msg = CPLGetLastErrorMsg();
+  return (msg && *msg) ? std::string(" (") + msg + ")" : std::string();
+}
+
+class GdalDataset {
+ public:
+  explicit GdalDataset(GDALDatasetH handle) : handle_(handle) {}
+  ~GdalDataset() {
+    if (handle_) GDALClose(handle_);
+  }
+  GdalDataset(const GdalDataset&) = delete;
+  GdalDataset& operator=(const GdalDataset&) = delete;
+  GDALDatasetH get() const { return handle_; }
+
+ private:
+  GDALDatasetH handle_;
+};
+
+std::string Lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+std::string RectString(const cv::Rect& r) {
+  return detail::Concat("[x ", r.x, ", y ", r.y, ", ", r.width, " x ", r.height, "]");
+}
+
+// The size after scaling down so the longer side is at most max_side (0: no limit).
+cv::Size ScaledSize(const cv::Size& size, int max_side) {
+  const int longer = std::max(size.width, size.height);
+  if (max_side <= 0 || longer <= max_side) return size;
+  const double s = static_cast<double>(max_side) / longer;
+  return {std::max(1, static_cast<int>(std::lround(size.width * s))),
+          std::max(1, static_cast<int>(std::lround(size.height * s)))};
+}
+
+// The value at quantile q of a sorted histogram with `offset` subtracted from bin indices.
+double HistogramQuantile(const std::vector<uint64_t>& hist, uint64_t total, double q, double offset) {
+  const uint64_t rank = static_cast<uint64_t>(std::llround(q * static_cast<double>(total - 1)));
+  uint64_t cumulative = 0;
+  for (size_t v = 0; v < hist.size(); ++v) {
+    cumulative += hist[v];
+    if (cumulative > rank) return static_cast<double>(v) - offset;
+  }
+  return static_cast<double>(hist.size() - 1) - offset;
+}
+
+// The 0.5 % and 99.5 % percentiles of all channels together (NaNs ignored).
+void StretchRange(const cv::Mat& m, double* lo, double* hi) {
+  const size_t count = m.total() * m.channels();
+  if (m.depth() == CV_16U || m.depth() == CV_16S) {
+    const double offset = m.depth() == CV_16S ? 32768.0 : 0.0;
+    std::vector<uint64_t> hist(65536, 0);
+    for (int y = 0; y < m.rows; ++y) {
+      if (m.depth() == CV_16U) {
+        const uint16_t* row = m.ptr<uint16_t>(y);
+        for (int i = 0; i < m.cols * m.channels(); ++i) ++hist[row[i]];
+      } else {
+        const int16_t* row = m.ptr<int16_t>(y);
+        for (int i = 0; i < m.cols * m.channels(); ++i) ++hist[row[i] + 32768];
+      }
+    }
+    *lo = HistogramQuantile(hist, count, 0.005, offset);
+    *hi = HistogramQuantile(hist, count, 0.995, offset);
+    return;
+  }
+  cv::Mat f;
+  m.convertTo(f, CV_MAKETYPE(CV_64F, m.channels()));
+  // At most ~4M samples, taken with a regular stride: plenty for two percentiles.
+  const size_t stride = std::max<size_t>(1, count / (size_t{1} << 22));
+  std::vector<double> values;
+  values.reserve(count / stride + 1);
+  size_t index = 0;
+  for (int y = 0; y < f.rows; ++y) {
+    const double* row = f.ptr<double>(y);
+    for (int i = 0; i < f.cols * f.channels(); ++i, ++index) {
+      if (index % stride == 0 && std::isfinite(row[i])) values.push_back(row[i]);
+    }
+  }
+  if (values.empty()) {
+    *lo = *hi = 0;
+    return;
+  }
+  auto at = [&](double q) {
+    const size_t k = static_cast<size_t>(std::llround(q * static_cast<double>(values.size() - 1)));
+    std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(k), values.end());
+    return values[k];
+  };
+  *lo = at(0.005);
+  *hi = at(0.995);
+}
+
+// 16-bit / float to 8 bit between the 0.5 % and 99.5 % percentiles. A constant image becomes 0.
+cv::Mat StretchTo8Bit(const cv::Mat& m) {
+  if (m.depth() == CV_8U) return m;
+  double lo = 0, hi = 0;
+  StretchRange(m, &lo, &hi);
+  const double scale = hi > lo ? 255.0 / (hi - lo) : 0.0;
+  cv::Mat out;
+  m.convertTo(out, CV_MAKETYPE(CV_8U, m.channels()), scale, -lo * scale);
+  return out;
+}
+
+// Any 1-4 channel matrix to 3-channel RGB of the same depth (alpha dropped, gray replicated).
+cv::Mat ToRgb(const cv::Mat& m, bool bgr_order, const std::string& path) {
+  cv::Mat rgb;
+  switch (m.channels()) {
+    case 1: cv::cvtColor(m, rgb, cv::COLOR_GRAY2RGB); break;
+    case 2: {
+      cv::Mat gray;
+      cv::extractChannel(m, gray, 0);
+      cv::cvtColor(gray, rgb, cv::COLOR_GRAY2RGB);
+      break;
+    }
+    case 3:
+      if (bgr_order) {
+        cv::cvtColor(m, rgb, cv::COLOR_BGR2RGB);
+      } else {
+        rgb = m;
+      }
+      break;
+    case 4: cv::cvtColor(m, rgb, bgr_order ? cv::COLOR_BGRA2RGB : cv::COLOR_RGBA2RGB); break;
+    default: Fail(path, ": unsupported channel count ", m.channels(), " (supported: 1, 2, 3, 4)");
+  }
+  return rgb;
+}
+
+struct Probe {
+  bool opened = false;  // false when GDAL cannot read the file
+  cv::Size size;
+  int bands = 0;
+  GDALDataType type = GDT_Unknown;
+  std::string driver;
+  std::string message;  // GDAL's message when it could not open the file
+};
+
+bool SupportedType(GDALDataType t) {
+  switch (t) {
+    case GDT_Byte:
+    case GDT_UInt16:
+    case GDT_Int16:
+    case GDT_UInt32:
+    case GDT_Int32:
+    case GDT_Float32:
+    case GDT_Float64: return true;
+    default: return false;
+  }
+}
+
+// Reads the raster with GDAL: only `region`, resampled directly to `out_size` (GDAL then uses
+// overviews where present, so the full-resolution raster is never held in memory).
+cv::Mat ReadWithGdal(GDALDatasetH ds, const Probe& probe, const cv::Rect& region, const cv::Size& out_size,
+                     const std::string& path) {
+  GDALRasterBandH first = GDALGetRasterBand(ds, 1);
+  GDALColorTableH palette = probe.bands == 1 ? GDALGetRasterColorTable(first) : nullptr;
+  int cv_depth = CV_32F;
+  GDALDataType buffer_type = GDT_Float32;
+  if (probe.type == GDT_Byte) {
+    cv_depth = CV_8U;
+    buffer_type = GDT_Byte;
+  } else if (probe.type == GDT_UInt16) {
+    cv_depth = CV_16U;
+    buffer_type = GDT_UInt16;
+  } else if (probe.type == GDT_Int16) {
+    cv_depth = CV_16S;
+    buffer_type = GDT_Int16;
+  }
+  // Gray (+ alpha) reads band 1; RGB and RGBA read bands 1-3.
+  int band_list[3] = {1, 2, 3};
+  const int channels = probe.bands >= 3 ? 3 : 1;
+  cv::Mat buffer(out_size, CV_MAKETYPE(cv_depth, channels));
+  const int element = static_cast<int>(buffer.elemSize1());
+  GDALRasterIOExtraArg extra;
+  INIT_RASTERIO_EXTRA_ARG(extra);
+  // Averaging when reducing is what cv::INTER_AREA does; a palette must not be averaged.
+  extra.eResampleAlg = palette ? GRIORA_NearestNeighbour : GRIORA_Average;
+  const CPLErr err = GDALDatasetRasterIOEx(
+      ds, GF_Read, region.x, region.y, region.width, region.height, buffer.data, out_size.width,
+      out_size.height, buffer_type, channels, band_list, static_cast<GSpacing>(element) * channels,
+      static_cast<GSpacing>(buffer.step[0]), element, &extra);
+  if (err != CE_None) Fail(path, ": cannot read the pixels", GdalMessage());
+  if (palette && probe.type == GDT_Byte) {
+    cv::Mat lut(1, 256, CV_8UC3, cv::Scalar(0, 0, 0));
+    const int entries = std::min(256, GDALGetColorEntryCount(palette));
+    for (int i = 0; i < entries; ++i) {
+      const GDALColorEntry* e = GDALGetColorEntry(palette, i);
+      lut.at<cv::Vec3b>(0, i) = cv::Vec3b(cv::saturate_cast<uchar>(e->c1), cv::saturate_cast<uchar>(e->c2),
+                                          cv::saturate_cast<uchar>(e->c3));
+    }
+    cv::Mat gray3;
+    cv::cvtColor(buffer, gray3, cv::COLOR_GRAY2RGB);
+    cv::Mat rgb;
+    cv::LUT(gray3, lut, rgb);
+    return rgb;
+  }
+  return StretchTo8Bit(ToRgb(buffer, false, path));
+}
+
+}  // namespace
+
+cv::Mat Image::Gray() const {
+  if (rgb.empty()) return cv::Mat();
+  cv::Mat gray;
+  cv::cvtColor(rgb, gray, cv::COLOR_RGB2GRAY);
+  return gray;
+}
+
+void LoadOptions::Check() const {
+  Require(std::isfinite(max_pixels) && max_pixels > 0, "max_pixels must be > 0 (got ", max_pixels, ")");
+  Require(max_side >= 0, "max_side must be >= 0 (0: no limit; got ", max_side, ")");
+  if (window != cv::Rect()) {
+    Require(window.x >= 0 && window.y >= 0 && window.width > 0 && window.height > 0,
+            "window ", RectString(window), " must have x, y >= 0 and a positive width and height");
+  }
+}
+
+Image LoadImage(const std::string& path, const LoadOptions& options) {
+  options.Check();
+  std::error_code ec;
+  const fs::file_status status = fs::status(path, ec);
+  if (!fs::exists(status)) Fail(path, ": no such file");
+  if (fs::is_directory(status)) Fail(path, ": is a folder, not an image file");
+  const auto bytes = fs::file_size(path, ec);
+  if (ec) Fail(path, ": cannot read (", ec.message(), ")");
+  if (bytes == 0) Fail(path, ": file is empty (0 bytes)");
+
+  RegisterGdal();
+  Probe probe;
+  GdalDataset ds([&] {
+    QuietGdal quiet;
+    GDALDatasetH h = GDALOpenEx(path.c_str(), GDAL_OF_RASTER | GDAL_OF_READONLY, nullptr, nullptr, nullptr);
+    if (!h) probe.message = GdalMessage();
+    return h;
+  }());
+  const std::string ext = Lower(fs::path(path).extension().string());
+  const bool opencv_can = cv::haveImageReader(path);
+  if (ds.get()) {
+    probe.opened = true;
+    probe.size = {GDALGetRasterXSize(ds.get()), GDALGetRasterYSize(ds.get())};
+    probe.bands = GDALGetRasterCount(ds.get());
+    if (probe.bands > 0) probe.type = GDALGetRasterDataType(GDALGetRasterBand(ds.get(), 1));
+    GDALDriverH driver = GDALGetDatasetDriver(ds.get());
+    if (driver) probe.driver = GDALGetDriverShortName(driver);
+  } else if (!opencv_can) {
+    Fail(path, ": cannot be decoded (not an image format GDAL or OpenCV can read)", probe.message);
+  }
+
+  const cv::Rect window = options.window;
+  const bool has_window = window != cv::Rect();
+  auto check_layout = [&](const cv::Size& size, int bands) {
+    Require(size.width > 0 && size.height > 0, path, ": image has zero width or height (", size.width, " x ",
+            size.height, ")");
+    Require(bands >= 1 && bands <= 4, path, ": unsupported band count ", bands,
+            " (supported: 1 gray, 2 gray + alpha, 3 RGB, 4 RGBA)");
+    if (has_window) {
+      Require((window & cv::Rect(cv::Point(), size)) == window, path, ": window ", RectString(window),
+              " is outside the image (", size.width, " x ", size.height, ")");
+    }
+  };
+  // The limit applies to the pixels decoded at full resolution: the window for GDAL reads, the
+  // whole raster for formats OpenCV decodes whole.
+  auto check_pixels = [&](double pixels, const cv::Size& size) {
+    Require(pixels <= options.max_pixels, path, ": image is too large (", size.width, " x ", size.height,
+            " = ", pixels, " pixels to decode, more than max_pixels = ", options.max_pixels, ")");
+  };
+
+  const bool tiff = ext == ".tif" || ext == ".tiff" || probe.driver == "GTiff";
+  const bool use_gdal = probe.opened && (tiff || !opencv_can);
+  Image image;
+  image.source = path;
+  if (use_gdal) {
+    check_layout(probe.size, probe.bands);
+    Require(SupportedType(probe.type), path, ": unsupported pixel type ", GDALGetDataTypeName(probe.type),
+            " (supported: 8/16/32-bit integers, float32/64)");
+    const cv::Rect region = has_window ? window : cv::Rect(cv::Point(), probe.size);
+    check_pixels(static_cast<double>(region.area()), region.size());
+    const cv::Size out_size = ScaledSize(region.size(), options.max_side);
+    {
+      QuietGdal quiet;
+      image.rgb = ReadWithGdal(ds.get(), probe, region, out_size, path);
+    }
+    image.original_size = probe.size;
+    image.from_original = ResizeTransform(region.size(), out_size) * Translation(-region.x, -region.y);
+    return image;
+  }
+
+  if (probe.opened) {
+    check_layout(probe.size, probe.bands);
+    check_pixels(static_cast<double>(probe.size.area()), probe.size);
+  }
+  cv::Mat decoded;
+  try {
+    decoded = cv::imread(path, cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception& e) {
+    Fail(path, ": cannot be decoded (", e.what(), ")");
+  }
+  if (decoded.empty()) Fail(path, ": cannot be decoded (corrupt or unsupported image)");
+  // Without a GDAL probe the size is only known now.
+  check_layout(decoded.size(), decoded.channels());
+  check_pixels(static_cast<double>(decoded.size().area()), decoded.size());
+  image.original_size = decoded.size();
+  if (has_window) {
+    decoded = decoded(window);
+    image.from_original = Translation(-window.x, -window.y);
+  }
+  image.rgb = StretchTo8Bit(ToRgb(decoded, true, path));
+  if (options.max_side > 0) image = ResizeToMaxSide(image, options.max_side);
+  return image;
+}
+
+Image ImageFromRgb(const cv::Mat& rgb, const std::string& source) {
+  Require(!rgb.empty() && rgb.type() == CV_8UC3, source.empty() ? "ImageFromRgb" : source,
+          ": expected a non-empty 8-bit 3-channel (CV_8UC3) image");
+  Image image;
+  image.rgb = rgb;
+  image.source = source;
+  image.original_size = rgb.size();
+  return image;
+}
+
+Image ResizeToMaxSide(const Image& image, int max_side, cv::Matx33d* scale) {
+  Require(max_side >= 0, "ResizeToMaxSide: max_side must be >= 0 (0: no limit; got ", max_side, ")");
+  const cv::Size to = ScaledSize(image.size(), max_side);
+  if (to == image.size()) {
+    if (scale) *scale = cv::Matx33d::eye();
+    return image;
+  }
+  Image out = image;
+  cv::resize(image.rgb, out.rgb, to, 0, 0, cv::INTER_AREA);
+  const cv::Matx33d s = ResizeTransform(image.size(), to);
+  out.from_original = s * image.from_original;
+  if (scale) *scale = s;
+  return out;
+}
+
+void SaveImage(const std::string& path, const cv::Mat& rgb_or_gray) {
+  Require(!rgb_or_gray.empty(), path, ": cannot save an empty image");
+  Require(rgb_or_gray.depth() == CV_8U && (rgb_or_gray.channels() == 1 || rgb_or_gray.channels() == 3),
+          path, ": SaveImage expects an 8-bit gray or RGB image");
+  cv::Mat bgr = rgb_or_gray;
+  if (rgb_or_gray.channels() == 3) cv::cvtColor(rgb_or_gray, bgr, cv::COLOR_RGB2BGR);
+  WriteAtomically(path, [&](const std::string& tmp) {
+    bool ok = false;
+    try {
+      ok = cv::imwrite(tmp, bgr);
+    } catch (const cv::Exception& e) {
+      Fail(path, ": cannot write image (", e.what(), ")");
+    }
+    Require(ok, path, ": cannot write image (unsupported extension or write failed)");
+  });
+}
+
+}  // namespace mapglue
