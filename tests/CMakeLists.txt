@@ -4,7 +4,7 @@ include(GoogleTest)
 
 file(GLOB_RECURSE MAPGLUE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
 add_executable(mapglue_tests ${MAPGLUE_TEST_SOURCES} test_util.cc)
-target_link_libraries(mapglue_tests PRIVATE mapglue ${TORCH_LIBRARIES} GTest::gtest GTest::gtest_main Threads::Threads)
+target_link_libraries(mapglue_tests PRIVATE mapglue ${TORCH_LIBRARIES} GDAL::GDAL GTest::gtest GTest::gtest_main Threads::Threads)
 target_include_directories(mapglue_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(mapglue_tests PRIVATE
   MAPGLUE_SHARED_DIR="${MAPGLUE_SHARED_DIR}"

@@ -22,8 +22,8 @@ struct DTypeInfo {
 };
 
 constexpr DTypeInfo kDTypes[] = {
-    {DType::F64, "F64", 8}, {DType::F32, "F32", 4}, {DType::F16, "F16", 2}, {DType::BF16, "BF16", 2},
-    {DType::I64, "I64", 8}, {DType::I32, "I32", 4}, {DType::I16, "I16", 2}, {DType::I8, "I8", 1},
+    {DType::F64, "F64", 8}, {DType::F32, "F32", 4},   {DType::F16, "F16", 2}, {DType::BF16, "BF16", 2},
+    {DType::I64, "I64", 8}, {DType::I32, "I32", 4},   {DType::I16, "I16", 2}, {DType::I8, "I8", 1},
     {DType::U8, "U8", 1},   {DType::BOOL, "BOOL", 1},
 };
 
@@ -224,7 +224,8 @@ SafeTensors ParseSafetensors(const std::vector<char>& buffer, const std::string&
       tensor.shape.push_back(d.get<int64_t>());
     }
     int64_t numel = 0;
-    Require(CheckedNumel(tensor.shape, &numel), where, ": shape ", ShapeString(tensor.shape), " is too large");
+    Require(CheckedNumel(tensor.shape, &numel), where, ": shape ", ShapeString(tensor.shape),
+            " is too large");
     Require(entry.contains("data_offsets") && entry["data_offsets"].is_array() &&
                 entry["data_offsets"].size() == 2,
             where, ": data_offsets must be a list [begin, end]");

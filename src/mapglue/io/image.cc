@@ -215,10 +215,10 @@ cv::Mat ReadWithGdal(GDALDatasetH ds, const Probe& probe, const cv::Rect& region
   INIT_RASTERIO_EXTRA_ARG(extra);
   // Averaging when reducing is what cv::INTER_AREA does; a palette must not be averaged.
   extra.eResampleAlg = palette ? GRIORA_NearestNeighbour : GRIORA_Average;
-  const CPLErr err = GDALDatasetRasterIOEx(
-      ds, GF_Read, region.x, region.y, region.width, region.height, buffer.data, out_size.width,
-      out_size.height, buffer_type, channels, band_list, static_cast<GSpacing>(element) * channels,
-      static_cast<GSpacing>(buffer.step[0]), element, &extra);
+  const CPLErr err = GDALDatasetRasterIOEx(ds, GF_Read, region.x, region.y, region.width, region.height,
+                                           buffer.data, out_size.width, out_size.height, buffer_type,
+                                           channels, band_list, static_cast<GSpacing>(element) * channels,
+                                           static_cast<GSpacing>(buffer.step[0]), element, &extra);
   if (err != CE_None) Fail(path, ": cannot read the pixels", GdalMessage());
   if (palette && probe.type == GDT_Byte) {
     cv::Mat lut(1, 256, CV_8UC3, cv::Scalar(0, 0, 0));
@@ -250,8 +250,8 @@ void LoadOptions::Check() const {
   Require(std::isfinite(max_pixels) && max_pixels > 0, "max_pixels must be > 0 (got ", max_pixels, ")");
   Require(max_side >= 0, "max_side must be >= 0 (0: no limit; got ", max_side, ")");
   if (window != cv::Rect()) {
-    Require(window.x >= 0 && window.y >= 0 && window.width > 0 && window.height > 0,
-            "window ", RectString(window), " must have x, y >= 0 and a positive width and height");
+    Require(window.x >= 0 && window.y >= 0 && window.width > 0 && window.height > 0, "window ",
+            RectString(window), " must have x, y >= 0 and a positive width and height");
   }
 }
 
@@ -376,8 +376,8 @@ Image ResizeToMaxSide(const Image& image, int max_side, cv::Matx33d* scale) {
 
 void SaveImage(const std::string& path, const cv::Mat& rgb_or_gray) {
   Require(!rgb_or_gray.empty(), path, ": cannot save an empty image");
-  Require(rgb_or_gray.depth() == CV_8U && (rgb_or_gray.channels() == 1 || rgb_or_gray.channels() == 3),
-          path, ": SaveImage expects an 8-bit gray or RGB image");
+  Require(rgb_or_gray.depth() == CV_8U && (rgb_or_gray.channels() == 1 || rgb_or_gray.channels() == 3), path,
+          ": SaveImage expects an 8-bit gray or RGB image");
   cv::Mat bgr = rgb_or_gray;
   if (rgb_or_gray.channels() == 3) cv::cvtColor(rgb_or_gray, bgr, cv::COLOR_RGB2BGR);
   WriteAtomically(path, [&](const std::string& tmp) {
