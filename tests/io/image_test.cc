@@ -5,6 +5,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -157,6 +158,18 @@ TEST(ImageLoad, GeoTiff16BitOneBand) {
     EXPECT_EQ(p[0], p[1]);
     EXPECT_EQ(p[0], p[2]);
   }
+}
+
+TEST(ImageLoad, GeoTiffFloat32WithNaN) {
+  const std::string dir = test::TempDir("image-geotiff-f32");
+  cv::Mat m(100, 100, CV_32FC1);
+  for (int i = 0; i < 10000; ++i) m.at<float>(i / 100, i % 100) = -5.0f + 0.01f * static_cast<float>(i);
+  m.at<float>(0, 1) = std::numeric_limits<float>::quiet_NaN();
+  WriteGeoTiff(dir + "/f.tif", {m}, GDT_Float32);
+  const Image img = LoadImage(dir + "/f.tif");
+  EXPECT_EQ(img.rgb.at<cv::Vec3b>(0, 0)[0], 0);
+  EXPECT_EQ(img.rgb.at<cv::Vec3b>(99, 99)[0], 255);
+  EXPECT_NEAR(img.rgb.at<cv::Vec3b>(50, 0)[0], 128, 2);
 }
 
 TEST(ImageLoad, GeoTiffFourAndTwoBands) {

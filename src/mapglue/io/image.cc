@@ -105,17 +105,18 @@ void StretchRange(const cv::Mat& m, double* lo, double* hi) {
     *hi = HistogramQuantile(hist, count, 0.995, offset);
     return;
   }
-  cv::Mat f;
-  m.convertTo(f, CV_MAKETYPE(CV_64F, m.channels()));
+  cv::Mat f = m;
+  if (m.depth() != CV_32F && m.depth() != CV_64F) m.convertTo(f, CV_MAKETYPE(CV_32F, m.channels()));
   // At most ~4M samples, taken with a regular stride: plenty for two percentiles.
   const size_t stride = std::max<size_t>(1, count / (size_t{1} << 22));
   std::vector<double> values;
   values.reserve(count / stride + 1);
   size_t index = 0;
   for (int y = 0; y < f.rows; ++y) {
-    const double* row = f.ptr<double>(y);
     for (int i = 0; i < f.cols * f.channels(); ++i, ++index) {
-      if (index % stride == 0 && std::isfinite(row[i])) values.push_back(row[i]);
+      if (index % stride != 0) continue;
+      const double v = f.depth() == CV_32F ? f.ptr<float>(y)[i] : f.ptr<double>(y)[i];
+      if (std::isfinite(v)) values.push_back(v);
     }
   }
   if (values.empty()) {

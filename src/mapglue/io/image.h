@@ -24,6 +24,8 @@ struct Image {
 
 struct LoadOptions {
   // Images with more pixels than this are refused (a clear error rather than an out-of-memory).
+  // Counted before decoding: the window (or whole raster) for GDAL-read files (TIFF/GeoTIFF), the
+  // whole raster for PNG/JPEG, which are always decoded whole.
   double max_pixels = 1.0e9;
   // When > 0, the image is scaled down (never up) so its longer side is at most this; GeoTIFFs are
   // read directly at the reduced size (overviews when present), without the full raster in memory.
