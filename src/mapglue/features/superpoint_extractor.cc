@@ -1,0 +1,103 @@
+#include <torch/torch.h>
+
+#include "mapglue/features/superpoint_extractor.h"
+
+#include <opencv2/imgproc.hpp>
+
+#include "mapglue/core/error.h"
+#include "mapglue/core/timer.h"
+#include "mapglue/core/torch_util.h"
+#include "mapglue/features/superpoint.h"
+
+namespace mapglue {
+
+void SuperPointOptions::Check() const {
+  Require(!weights.empty(), "SuperPoint/SES needs a weights file (--weights FILE.safetensors)");
+  Require(nms_radius >= 0, "NMS radius must be >= 0, got ", nms_radius);
+  Require(alpha > 0, "SES alpha must be > 0, got ", alpha);
+  Require(r_min >= 0 && r_min <= r_max, "SES radii must satisfy 0 <= r_min <= r_max, got ", r_min, ", ", r_max);
+  Require(max_keypoints > 0, "max keypoints must be > 0, got ", max_keypoints);
+  Require(remove_borders >= 0, "border must be >= 0, got ", remove_borders);
+  Require(max_side >= 0, "max side must be >= 0, got ", max_side);
+}
+
+struct SuperPointExtractor::Impl {
+  SuperPointOptions options;
+  SuperPointNet net;
+  torch::Device device{torch::kCPU};
+};
+
+SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options) : impl_(std::make_unique<Impl>()) {
+  options.Check();
+  impl_->options = options;
+  impl_->device = ParseDevice(options.device);
+  LoadStateDict(*impl_->net, ReadSafetensors(options.weights), options.prefix);
+  impl_->net->eval();
+  impl_->net->to(impl_->device);
+}
+
+SuperPointExtractor::~SuperPointExtractor() = default;
+
+std::string SuperPointExtractor::Name() const { return impl_->options.ses ? "ses" : "superpoint"; }
+
+Features SuperPointExtractor::Extract(const Image& image) { return Extract(image, nullptr); }
+
+Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
+  Require(!image.rgb.empty(), Name(), ": empty image ", image.source);
+  const SuperPointOptions& o = impl_->options;
+  torch::NoGradGuard no_grad;
+  times_ = {};
+  Stopwatch watch;
+
+  cv::Mat rgb = image.rgb;
+  double sx = 1, sy = 1;
+  if (o.max_side > 0 && std::max(rgb.cols, rgb.rows) > o.max_side) {
+    const double s = static_cast<double>(o.max_side) / std::max(rgb.cols, rgb.rows);
+    cv::resize(image.rgb, rgb, cv::Size(), s, s, cv::INTER_AREA);
+    sx = static_cast<double>(rgb.cols) / image.width();
+    sy = static_cast<double>(rgb.rows) / image.height();
+  }
+  Require(rgb.cols >= 8 && rgb.rows >= 8, Name(), ": image ", image.source, " is smaller than 8x8 px");
+  const torch::Tensor gray = RgbToGray(RgbToTensor(rgb)).to(impl_->device);
+  auto [scores_b, descriptors_b] = impl_->net->forward(gray);
+  const torch::Tensor scores = scores_b[0].to(torch::kCPU);
+  const torch::Tensor descriptors = descriptors_b.to(torch::kCPU);
+  times_.cnn = watch.seconds();
+
+  watch.reset();
+  torch::Tensor kept, saliency;
+  if (o.ses) {
+    const torch::Tensor g = gray[0][0].slice(0, 0, scores.size(0)).slice(1, 0, scores.size(1)).to(torch::kCPU);
+    saliency = SaliencyMap(g, o.alpha);
+    const torch::Tensor radius = RadiusMap(saliency, o.r_min, o.r_max);
+    times_.saliency = watch.seconds();
+    watch.reset();
+    kept = AdaptiveNms(scores, radius);
+  } else {
+    kept = SimpleNms(scores.unsqueeze(0), o.nms_radius)[0];
+  }
+  auto [keypoints, values] = SelectKeypoints(kept, o.detection_threshold, o.remove_borders, o.max_keypoints);
+  const torch::Tensor sampled = SampleDescriptors(keypoints, descriptors);
+  times_.select = watch.seconds();
+
+  Features f;
+  f.image_size = image.size();
+  f.descriptors = TensorToMat(sampled);
+  const auto kp = keypoints.accessor<float, 2>();
+  const auto sc = values.accessor<float, 1>();
+  for (int64_t i = 0; i < keypoints.size(0); ++i) {
+    // Network pixels back to image pixels (pixel-centre convention of the resize).
+    f.keypoints.emplace_back(static_cast<float>((kp[i][0] + 0.5) / sx - 0.5),
+                             static_cast<float>((kp[i][1] + 0.5) / sy - 0.5));
+    f.scores.push_back(sc[i]);
+  }
+  if (dense) {
+    dense->scores = FromTorch(scores);
+    dense->descriptors = FromTorch(descriptors[0]);
+    dense->saliency = saliency.defined() ? FromTorch(saliency) : TensorData{};
+    dense->scale_x = sx, dense->scale_y = sy;
+  }
+  return f;
+}
+
+}  // namespace mapglue

@@ -1,0 +1,60 @@
+// SuperPoint and SES (Saliency-Enhanced SuperPoint, paper section IV.A) as an Extractor.
+// Torch-free header: the network lives behind a pointer.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "mapglue/core/safetensors.h"
+#include "mapglue/features/features.h"
+
+namespace mapglue {
+
+struct SuperPointOptions {
+  std::string weights;            // safetensors with conv1a.weight ... convDb.bias (required)
+  std::string prefix;             // prefix of the tensor names in that file ("" for a converted checkpoint)
+  bool ses = true;                // SES adaptive NMS; false = SuperPoint's fixed-radius NMS
+  int nms_radius = 4;             // SuperPoint NMS radius (ses = false)
+  double alpha = 4.0;             // SES non-linear gain of Eq. 1
+  double r_min = 1.0, r_max = 7.0;  // SES radius limits of Eq. 2
+  int max_keypoints = 2048;       // top K by score (fewer when there are fewer candidates)
+  double detection_threshold = 0.0005;
+  int remove_borders = 4;         // px
+  int max_side = 0;               // network input longer side (0 = the image as given)
+  std::string device = "cpu";
+  void Check() const;
+};
+
+// The dense outputs of one image, at the network's input resolution.
+struct DenseMaps {
+  TensorData scores;       // [H8, W8] float32, H8 = 8 * floor(H / 8)
+  TensorData descriptors;  // [256, H / 8, W / 8] float32, L2-normalised
+  TensorData saliency;     // [H8, W8] float32, G_norm of Eq. 1 (SES only)
+  double scale_x = 1, scale_y = 1;  // network pixels per image pixel
+};
+
+class SuperPointExtractor : public Extractor {
+ public:
+  // Loads the weights strictly; throws Error naming the file and tensor on any mismatch.
+  explicit SuperPointExtractor(const SuperPointOptions& options);
+  ~SuperPointExtractor() override;
+
+  std::string Name() const override;
+  // Keypoints in the pixels of `image`, descriptors [N, 256] CV_32F.
+  Features Extract(const Image& image) override;
+  // The same, and the dense maps when `dense` is non-null.
+  Features Extract(const Image& image, DenseMaps* dense);
+
+  // Seconds spent in the last call: CNN, saliency map, NMS + selection + sampling.
+  struct Times {
+    double cnn = 0, saliency = 0, select = 0;
+  };
+  const Times& last_times() const { return times_; }
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  Times times_;
+};
+
+}  // namespace mapglue

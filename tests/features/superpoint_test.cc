@@ -1,0 +1,265 @@
+// Parity of the SuperPoint port with the reference fixture, and properties of SES.
+#include <torch/torch.h>
+
+#include "mapglue/features/superpoint.h"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "mapglue/core/error.h"
+#include "mapglue/core/torch_util.h"
+#include "mapglue/features/superpoint_extractor.h"
+#include "test_util.h"
+
+namespace mapglue {
+namespace {
+
+// The fixture, and a weights-only copy of it (what a user's converted checkpoint looks like).
+struct Fixture {
+  SafeTensors file;
+  std::string weights_path;
+};
+
+const Fixture* LoadFixture() {
+  static const Fixture* fixture = [] () -> const Fixture* {
+    const std::string shared = test::SharedDir();
+    if (shared.empty()) return nullptr;
+    auto* f = new Fixture;
+    f->file = ReadSafetensors(shared + "/fixtures/superpoint.safetensors");
+    SafeTensors weights;
+    for (const auto& [name, tensor] : f->file.tensors)
+      if (name.rfind("conv", 0) == 0) weights.tensors[name] = tensor;
+    f->weights_path = test::TempDir("superpoint-weights") + "/superpoint.safetensors";
+    WriteSafetensors(f->weights_path, weights);
+    return f;
+  }();
+  return fixture;
+}
+
+#define REQUIRE_FIXTURE(f)                                 \
+  const Fixture* f = LoadFixture();                        \
+  if (!f) GTEST_SKIP() << "../shared/fixtures is absent; skipped"
+
+torch::Tensor Stored(const Fixture* f, const std::string& name) { return ToTorch(f->file.at(name)); }
+
+double MaxAbsDiff(const torch::Tensor& a, const torch::Tensor& b) {
+  EXPECT_EQ(a.sizes(), b.sizes());
+  return (a.to(torch::kFloat64) - b.to(torch::kFloat64)).abs().max().item<double>();
+}
+
+cv::Mat StoredRgb(const Fixture* f) {
+  const TensorData& t = f->file.at("input_rgb_u8");
+  cv::Mat rgb(static_cast<int>(t.shape[0]), static_cast<int>(t.shape[1]), CV_8UC3);
+  std::memcpy(rgb.data, t.bytes.data(), t.bytes.size());
+  return rgb;
+}
+
+TEST(SuperPointParity, GrayInputIsBitExact) {
+  REQUIRE_FIXTURE(f);
+  const torch::Tensor gray = RgbToGray(RgbToTensor(StoredRgb(f)));
+  EXPECT_EQ(MaxAbsDiff(gray, Stored(f, "input_gray")), 0.0);
+}
+
+TEST(SuperPointParity, DenseHeads) {
+  REQUIRE_FIXTURE(f);
+  SuperPointNet net;
+  LoadStateDict(*net, ReadSafetensors(f->weights_path));
+  net->eval();
+  torch::NoGradGuard no_grad;
+  auto [scores, descriptors] = net->forward(Stored(f, "input_gray"));
+  EXPECT_LT(MaxAbsDiff(scores, Stored(f, "dense_scores")), 5e-5);
+  EXPECT_LT(MaxAbsDiff(descriptors, Stored(f, "dense_descriptors")), 1e-5);
+}
+
+TEST(SuperPointParity, NmsOfStoredScoresIsBitExact) {
+  REQUIRE_FIXTURE(f);
+  EXPECT_EQ(MaxAbsDiff(SimpleNms(Stored(f, "dense_scores"), 4), Stored(f, "nms_scores")), 0.0);
+}
+
+TEST(SuperPointParity, SamplingOfStoredDescriptors) {
+  REQUIRE_FIXTURE(f);
+  const torch::Tensor sampled = SampleDescriptors(Stored(f, "keypoints")[0], Stored(f, "dense_descriptors"));
+  EXPECT_LT(MaxAbsDiff(sampled, Stored(f, "descriptors")[0]), 1e-5);
+}
+
+TEST(SuperPointParity, KeypointsScoresAndDescriptorsEndToEnd) {
+  REQUIRE_FIXTURE(f);
+  SuperPointOptions o;
+  o.weights = f->weights_path;
+  o.ses = false;
+  o.max_keypoints = 512;
+  SuperPointExtractor extractor(o);
+  const Features features = extractor.Extract(ImageFromRgb(StoredRgb(f)));
+  ASSERT_EQ(features.size(), 512u);
+
+  // Compare as sets: sort both by (y, x) (the reference's order within near-ties is not robust).
+  const torch::Tensor ref_kp = Stored(f, "keypoints")[0], ref_sc = Stored(f, "keypoint_scores")[0],
+                      ref_desc = Stored(f, "descriptors")[0];
+  const torch::Tensor perm = Stored(f, "perm_raster")[0];
+  std::vector<int64_t> order(features.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](int64_t a, int64_t b) {
+    const auto& p = features.keypoints[a];
+    const auto& q = features.keypoints[b];
+    return p.y != q.y ? p.y < q.y : p.x < q.x;
+  });
+  double score_diff = 0, desc_diff = 0;
+  for (size_t i = 0; i < order.size(); ++i) {
+    const int64_t r = perm[i].item<int64_t>(), k = order[i];
+    ASSERT_EQ(features.keypoints[k].x, ref_kp[r][0].item<float>()) << "keypoint " << i;
+    ASSERT_EQ(features.keypoints[k].y, ref_kp[r][1].item<float>()) << "keypoint " << i;
+    score_diff = std::max(score_diff, std::abs(features.scores[k] - ref_sc[r].item<double>()));
+    for (int d = 0; d < 256; ++d)
+      desc_diff = std::max(desc_diff, std::abs(features.descriptors.at<float>(static_cast<int>(k), d) -
+                                               ref_desc[r][d].item<double>()));
+  }
+  EXPECT_LT(score_diff, 5e-5);
+  EXPECT_LT(desc_diff, 1e-5);
+}
+
+TEST(SuperPointLoading, StrictAndNamesTheTensor) {
+  REQUIRE_FIXTURE(f);
+  const std::string dir = test::TempDir("superpoint-bad");
+  SafeTensors weights = ReadSafetensors(f->weights_path);
+  auto expect_error = [&](const SafeTensors& file, const std::string& needle) {
+    const std::string path = dir + "/w.safetensors";
+    WriteSafetensors(path, file);
+    SuperPointOptions o;
+    o.weights = path;
+    try {
+      SuperPointExtractor extractor(o);
+      ADD_FAILURE() << "no error for " << needle;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("w.safetensors"), std::string::npos) << e.what();
+    }
+  };
+  SafeTensors missing = weights;
+  missing.tensors.erase("convPb.bias");
+  expect_error(missing, "convPb.bias");
+  SafeTensors extra = weights;
+  extra.tensors["conv5a.weight"] = weights.tensors.at("convPb.bias");
+  expect_error(extra, "conv5a.weight");
+  SafeTensors shape = weights;
+  shape.tensors["conv1a.weight"] = TensorData::FromFloat(std::vector<float>(64 * 9 * 3), {64, 3, 3, 3});
+  expect_error(shape, "conv1a.weight");
+  SuperPointOptions o;
+  o.weights = dir + "/absent.safetensors";
+  EXPECT_THROW(SuperPointExtractor{o}, Error);
+}
+
+// ---------------------------------------------------------------------------------------------
+// SES properties
+
+TEST(Ses, RadiusMapSpansItsLimits) {
+  const torch::Tensor ramp = torch::linspace(0, 1, 64).view({1, 64}).expand({64, 64}).contiguous();
+  const torch::Tensor image = ramp * ramp * 0.5f;  // gradient grows along x
+  const torch::Tensor g = SaliencyMap(image, 4.0);
+  EXPECT_NEAR(g.min().item<double>(), 0.0, 1e-6);
+  EXPECT_NEAR(g.max().item<double>(), 1.0, 1e-6);
+  const torch::Tensor r = RadiusMap(g, 1, 7);
+  EXPECT_NEAR(r.min().item<double>(), 1.0, 1e-5);
+  EXPECT_NEAR(r.max().item<double>(), 7.0, 1e-5);
+  // Eq. 1 by hand at one pixel: ((G - Gmin) / (Gmax - Gmin + eps))^4 with the Sobel magnitude G.
+  const torch::Tensor g1 = SaliencyMap(image, 1.0);
+  EXPECT_NEAR(g.index({10, 30}).item<double>(), std::pow(g1.index({10, 30}).item<double>(), 4), 1e-6);
+}
+
+TEST(Ses, EveryKeptPointIsTheMaximumOfItsOwnWindow) {
+  torch::manual_seed(3);
+  const int h = 48, w = 56;
+  const torch::Tensor scores = torch::rand({h, w});
+  const torch::Tensor radius = torch::rand({h, w}) * 6 + 1;
+  const torch::Tensor kept = AdaptiveNms(scores, radius);
+  const auto s = scores.accessor<float, 2>();
+  const auto r = radius.accessor<float, 2>();
+  const auto k = kept.accessor<float, 2>();
+  int survivors = 0;
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      const int rr = static_cast<int>(std::lround(r[y][x]));
+      bool is_max = true;
+      for (int dy = -rr; dy <= rr && is_max; ++dy)
+        for (int dx = -rr; dx <= rr; ++dx) {
+          const int yy = y + dy, xx = x + dx;
+          if (yy >= 0 && yy < h && xx >= 0 && xx < w && s[yy][xx] > s[y][x]) {
+            is_max = false;
+            break;
+          }
+        }
+      EXPECT_EQ(k[y][x] > 0, is_max) << "(" << x << ", " << y << ")";
+      if (is_max) EXPECT_EQ(k[y][x], s[y][x]);
+      survivors += is_max;
+    }
+  }
+  EXPECT_GT(survivors, 10);
+}
+
+TEST(Ses, SelectionTakesTopKAndReturnsWhatThereIs) {
+  torch::Tensor scores = torch::zeros({32, 32});
+  scores.index_put_({10, 12}, 0.9);
+  scores.index_put_({20, 5}, 0.5);
+  scores.index_put_({2, 2}, 0.99);   // inside the 4 px border
+  scores.index_put_({15, 15}, 1e-4); // below the threshold
+  auto [kp, sc] = SelectKeypoints(scores, 0.0005, 4, 2048);
+  ASSERT_EQ(kp.size(0), 2);
+  EXPECT_EQ(kp[0][0].item<float>(), 12);
+  EXPECT_EQ(kp[0][1].item<float>(), 10);
+  EXPECT_FLOAT_EQ(sc[1].item<float>(), 0.5f);
+  auto [kp1, sc1] = SelectKeypoints(scores, 0.0005, 4, 1);
+  EXPECT_EQ(kp1.size(0), 1);
+}
+
+// Half weak texture, half strong texture: SES puts its keypoints on the strong half, clearly more
+// than SuperPoint's fixed NMS does with the same network.
+TEST(Ses, KeypointsConcentrateWhereTheImageIsTextured) {
+  REQUIRE_FIXTURE(f);
+  cv::Mat gray(256, 256, CV_8U);
+  cv::RNG rng(5);
+  rng.fill(gray, cv::RNG::NORMAL, 128, 2);                          // nearly flat
+  cv::Mat right = gray.colRange(128, 256);
+  rng.fill(right, cv::RNG::UNIFORM, 0, 256);                       // strong texture
+  cv::GaussianBlur(right, right, cv::Size(3, 3), 0.8);
+  cv::Mat rgb;
+  cv::cvtColor(gray, rgb, cv::COLOR_GRAY2RGB);
+  const Image image = ImageFromRgb(rgb);
+  auto textured_fraction = [&](bool ses) {
+    SuperPointOptions o;
+    o.weights = f->weights_path;
+    o.ses = ses;
+    o.max_keypoints = 1024;
+    SuperPointExtractor extractor(o);
+    const Features a = extractor.Extract(image), b = extractor.Extract(image);
+    EXPECT_EQ(a.keypoints, b.keypoints) << "not deterministic";
+    int right_half = 0;
+    for (const auto& p : a.keypoints) right_half += p.x >= 128;
+    return static_cast<double>(right_half) / std::max<size_t>(1, a.size());
+  };
+  const double ses = textured_fraction(true), plain = textured_fraction(false);
+  std::cout << "  keypoints on the textured half: SES " << ses << ", SuperPoint NMS " << plain << "\n";
+  EXPECT_GT(ses, 0.8);
+  EXPECT_GT(ses, plain + 0.1);
+}
+
+TEST(Ses, KeypointsAreInInputPixelsWhenTheNetworkRunsResized) {
+  REQUIRE_FIXTURE(f);
+  SuperPointOptions o;
+  o.weights = f->weights_path;
+  o.max_keypoints = 300;
+  cv::Mat big;
+  cv::resize(StoredRgb(f), big, cv::Size(800, 800), 0, 0, cv::INTER_LINEAR);
+  SuperPointExtractor full(o);
+  o.max_side = 400;
+  SuperPointExtractor resized(o);
+  const Features a = resized.Extract(ImageFromRgb(big));
+  EXPECT_EQ(a.image_size, cv::Size(800, 800));
+  float max_x = 0;
+  for (const auto& p : a.keypoints) max_x = std::max(max_x, p.x);
+  EXPECT_GT(max_x, 700.f);  // spread over the 800 px input, not the 400 px network input
+  // Every keypoint of the resized run is at 2x + 0.5 of a network pixel.
+  for (const auto& p : a.keypoints) EXPECT_NEAR(std::fmod(p.x - 0.5f, 2.0f), 0.0f, 1e-4f);
+}
+
+}  // namespace
+}  // namespace mapglue
