@@ -4,6 +4,7 @@
 #include <array>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <random>
 #include <vector>
 
@@ -21,6 +22,8 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 constexpr int kShift = 3;  // sub-pixel bits for OpenCV drawing
 using Polyline = std::vector<cv::Point2f>;
+
+float F(double v) { return static_cast<float>(v); }
 
 // Platform-independent draws from one mt19937_64.
 class Random {
@@ -77,8 +80,7 @@ struct GridLine {
 using Quad = std::array<cv::Point2f, 4>;  // p00, p10, p11, p01
 
 cv::Point2f Bilinear(const Quad& q, double u, double v) {
-  return static_cast<float>((1 - u) * (1 - v)) * q[0] + static_cast<float>(u * (1 - v)) * q[1] +
-         static_cast<float>(u * v) * q[2] + static_cast<float>((1 - u) * v) * q[3];
+  return F((1 - u) * (1 - v)) * q[0] + F(u * (1 - v)) * q[1] + F(u * v) * q[2] + F((1 - u) * v) * q[3];
 }
 
 std::vector<GridLine> MakeGridLines(Random& rnd, int extent, int across) {
@@ -91,7 +93,7 @@ std::vector<GridLine> MakeGridLines(Random& rnd, int extent, int across) {
     line.b = rnd.Uniform(-max_slope, max_slope);
     line.a = pos - line.b * across / 2;
     line.major = rnd.Chance(0.25);
-    line.width = static_cast<float>(line.major ? rnd.Uniform(11, 15) : rnd.Uniform(6, 9));
+    line.width = F(line.major ? rnd.Uniform(11, 15) : rnd.Uniform(6, 9));
     lines.push_back(line);
     if (pos > extent) break;
     pos += spacing * rnd.Uniform(0.7, 1.3);
@@ -101,7 +103,7 @@ std::vector<GridLine> MakeGridLines(Random& rnd, int extent, int across) {
 
 cv::Point2f Intersect(const GridLine& v, const GridLine& h) {
   const double x = (v.a + v.b * h.a) / (1 - v.b * h.b);
-  return {static_cast<float>(x), static_cast<float>(h.a + h.b * x)};
+  return {F(x), F(h.a + h.b * x)};
 }
 
 // A smooth closed blob: a circle with a few low harmonics on its radius.
@@ -113,16 +115,15 @@ Polyline Blob(Random& rnd, cv::Point2f centre, double radius) {
     const double t = 2 * kPi * i / 64;
     double r = 1;
     for (int k = 0; k < 3; ++k) r += amp[k] * std::sin((k + 2) * t + phase[k]);
-    out.emplace_back(centre.x + static_cast<float>(radius * r * std::cos(t)),
-                     centre.y + static_cast<float>(radius * r * std::sin(t)));
+    out.emplace_back(centre.x + F(radius * r * std::cos(t)), centre.y + F(radius * r * std::sin(t)));
   }
   return out;
 }
 
 // A point on the border of the image (slightly outside), on side 0..3 (top, right, bottom, left).
 cv::Point2f BorderPoint(Random& rnd, cv::Size size, int side) {
-  const float w = static_cast<float>(size.width), h = static_cast<float>(size.height);
-  const float t = static_cast<float>(rnd.Uniform(0.1, 0.9));
+  const float w = F(size.width), h = F(size.height);
+  const float t = F(rnd.Uniform(0.1, 0.9));
   switch (side) {
     case 0: return {t * w, -20.f};
     case 1: return {w + 20, t * h};
@@ -138,8 +139,9 @@ Polyline Meander(Random& rnd, cv::Size size, double amp1, double amp2) {
   const cv::Point2f a = BorderPoint(rnd, size, side), b = BorderPoint(rnd, size, (side + rnd.Int(1, 3)) % 4);
   const cv::Point2f d = b - a;
   const double len = std::max(1.0, static_cast<double>(std::hypot(d.x, d.y)));
-  const cv::Point2f n(-d.y / static_cast<float>(len), d.x / static_cast<float>(len));
-  const double a1 = amp1 * rnd.Uniform(0.3, 1) * len, f1 = rnd.Uniform(0.5, 1.5), p1 = rnd.Uniform(0, 2 * kPi);
+  const cv::Point2f n(-d.y / F(len), d.x / F(len));
+  const double a1 = amp1 * rnd.Uniform(0.3, 1) * len, f1 = rnd.Uniform(0.5, 1.5),
+               p1 = rnd.Uniform(0, 2 * kPi);
   const double a2 = amp2 * rnd.Uniform(0.3, 1) * len, f2 = rnd.Uniform(2, 4), p2 = rnd.Uniform(0, 2 * kPi);
   const int steps = std::max(16, static_cast<int>(len / 8));
   Polyline out;
@@ -147,7 +149,7 @@ Polyline Meander(Random& rnd, cv::Size size, double amp1, double amp2) {
     const double t = static_cast<double>(i) / steps;
     const double off = (a1 * std::sin(2 * kPi * f1 * t + p1) + a2 * std::sin(2 * kPi * f2 * t + p2)) *
                        std::sin(kPi * t);  // ends stay on the border
-    out.push_back(a + static_cast<float>(t) * d + static_cast<float>(off) * n);
+    out.push_back(a + F(t) * d + F(off) * n);
   }
   return out;
 }
@@ -215,13 +217,14 @@ void FillBlock(Random& rnd, const Quad& q, double w, double h, const cv::Mat& bl
       Building b;
       const double dx[4] = {-1, 1, 1, -1}, dy[4] = {-1, -1, 1, 1};
       for (int k = 0; k < 4; ++k) {
-        const double x = cx + (c * dx[k] * bw - s * dy[k] * bh) / 2, y = cy + (s * dx[k] * bw + c * dy[k] * bh) / 2;
+        const double x = cx + (c * dx[k] * bw - s * dy[k] * bh) / 2,
+                     y = cy + (s * dx[k] * bw + c * dy[k] * bh) / 2;
         b.corners[k] = Bilinear(q, x / w, y / h);
       }
       if (Blocked(blocked, b.corners)) continue;
       b.roof = rnd.Int(0, 1 << 20);
       b.gable = !industrial && rnd.Chance(0.6);
-      b.height = static_cast<float>(industrial ? rnd.Uniform(3, 7) : rnd.Uniform(2, 4.5));
+      b.height = F(industrial ? rnd.Uniform(3, 7) : rnd.Uniform(2, 4.5));
       out->push_back(b);
     }
   }
@@ -233,13 +236,95 @@ Polyline Jagged(Random& rnd, const Quad& q, double jitter) {
     const cv::Point2f a = q[k], b = q[(k + 1) % 4];
     const int n = std::max(1, static_cast<int>(cv::norm(b - a) / 10));
     for (int i = 0; i < n; ++i) {
-      const float t = static_cast<float>(i) / n;
+      const float t = F(i) / n;
       out.push_back(a + t * (b - a) +
-                    cv::Point2f(static_cast<float>(rnd.Uniform(-jitter, jitter)),
-                                static_cast<float>(rnd.Uniform(-jitter, jitter))));
+                    cv::Point2f{F(rnd.Uniform(-jitter, jitter)), F(rnd.Uniform(-jitter, jitter))});
     }
   }
   return out;
+}
+
+void AddRoads(Random& rnd, cv::Size size, const std::vector<GridLine>& vlines,
+              const std::vector<GridLine>& hlines, Layout* layout) {
+  const float w = F(size.width), h = F(size.height);
+  for (const auto& l : vlines) {
+    layout->roads.push_back(
+        {{{F(l.a - l.b * 20), -20.f}, {F(l.a + l.b * (h + 20)), h + 20}}, l.width, l.major});
+  }
+  for (const auto& l : hlines) {
+    layout->roads.push_back(
+        {{{-20.f, F(l.a - l.b * 20)}, {w + 20, F(l.a + l.b * (w + 20))}}, l.width, l.major});
+  }
+  const int extra = rnd.Int(1, 2 + static_cast<int>(std::min(w, h) / 600));
+  for (int i = 0; i < extra; ++i) {
+    const bool major = rnd.Chance(0.4);
+    layout->roads.push_back(
+        {Meander(rnd, size, 0.12, 0.0), F(major ? rnd.Uniform(10, 14) : rnd.Uniform(6, 9)), major});
+  }
+}
+
+// A river, lakes, or both.
+void AddWater(Random& rnd, cv::Size size, Layout* layout) {
+  const bool river = rnd.Chance(0.6);
+  if (river) layout->rivers.push_back({Meander(rnd, size, 0.12, 0.03), F(rnd.Uniform(14, 28)), false});
+  const int lakes = river ? rnd.Int(0, 1) : rnd.Int(1, 2);
+  const double w = size.width, h = size.height;
+  for (int i = 0; i < lakes; ++i) {
+    const cv::Point2f c{F(rnd.Uniform(0.15, 0.85) * w), F(rnd.Uniform(0.15, 0.85) * h)};
+    layout->lakes.push_back(Blob(rnd, c, std::clamp(rnd.Uniform(0.07, 0.16) * std::min(w, h), 15.0, 250.0)));
+  }
+}
+
+// The usable part of a block (w x h px) between its four streets.
+struct Block {
+  Quad q;
+  double w = 0, h = 0, fill = 0.85;
+};
+
+std::optional<Block> InsetCell(const GridLine& left, const GridLine& right, const GridLine& top,
+                               const GridLine& bottom) {
+  const Quad cell{Intersect(left, top), Intersect(right, top), Intersect(right, bottom),
+                  Intersect(left, bottom)};
+  const double cw = (cv::norm(cell[1] - cell[0]) + cv::norm(cell[2] - cell[3])) / 2;
+  const double ch = (cv::norm(cell[3] - cell[0]) + cv::norm(cell[2] - cell[1])) / 2;
+  const double u0 = (left.width / 2 + 5) / cw, u1 = 1 - (right.width / 2 + 5) / cw;
+  const double v0 = (top.width / 2 + 5) / ch, v1 = 1 - (bottom.width / 2 + 5) / ch;
+  if (u1 - u0 < 0.2 || v1 - v0 < 0.2) return std::nullopt;
+  const Quad q{Bilinear(cell, u0, v0), Bilinear(cell, u1, v0), Bilinear(cell, u1, v1),
+               Bilinear(cell, u0, v1)};
+  return Block{q, (u1 - u0) * cw, (v1 - v0) * ch};
+}
+
+// Decides what covers a block: buildings (queued in `built`), park, fields, forest or bare land.
+void AddCover(Random& rnd, const Block& block, double p_built, Layout* layout, std::vector<Block>* built) {
+  const Quad& q = block.q;
+  const double r = rnd.Uniform(), rest = (r - p_built) / (1 - p_built);
+  if (r < p_built) {
+    built->push_back(block);
+  } else if (rest < 0.2) {
+    layout->patches.push_back({Jagged(rnd, q, 0), Cover::kPark, 0, rnd.Int(0, 2)});
+  } else if (rest < 0.55) {
+    // One to three fields side by side, each with its own crop and furrow direction.
+    const int n = rnd.Int(1, 3);
+    const float base = std::atan2(q[1].y - q[0].y, q[1].x - q[0].x);
+    for (int k = 0; k < n; ++k) {
+      const double a = static_cast<double>(k) / n, b = static_cast<double>(k + 1) / n - 2.0 / block.w;
+      const Quad f{Bilinear(q, a, 0), Bilinear(q, b, 0), Bilinear(q, b, 1), Bilinear(q, a, 1)};
+      const float angle = base + (rnd.Chance(0.5) ? F(kPi / 2) : 0.f);
+      layout->patches.push_back({Jagged(rnd, f, 0), Cover::kField, angle, rnd.Int(0, 3)});
+    }
+  } else if (rest < 0.85) {
+    layout->patches.push_back({Jagged(rnd, q, 4), Cover::kForest, 0, 0});
+  } else {
+    // Bare land, sometimes with a copse, and a few farm buildings.
+    if (rnd.Chance(0.5)) {
+      const double u = rnd.Uniform(0.3, 0.7), v = rnd.Uniform(0.3, 0.7);
+      const cv::Point2f c = Bilinear(q, u, v);
+      const Cover cover = rnd.Chance(0.5) ? Cover::kForest : Cover::kPark;
+      layout->patches.push_back({Blob(rnd, c, 0.25 * std::min(block.w, block.h)), cover, 0, rnd.Int(0, 2)});
+    }
+    built->push_back({q, block.w, block.h, 0.15});
+  }
 }
 
 Layout MakeLayout(cv::Size size, uint64_t seed) {
@@ -248,77 +333,18 @@ Layout MakeLayout(cv::Size size, uint64_t seed) {
   layout.texture_seed = rnd.Next();
   const std::vector<GridLine> vlines = MakeGridLines(rnd, size.width, size.height);
   const std::vector<GridLine> hlines = MakeGridLines(rnd, size.height, size.width);
-  const float w = static_cast<float>(size.width), h = static_cast<float>(size.height);
-  for (const auto& l : vlines) {
-    layout.roads.push_back({{{static_cast<float>(l.a - l.b * 20), -20.f}, {static_cast<float>(l.a + l.b * (h + 20)), h + 20}},
-                            l.width, l.major});
-  }
-  for (const auto& l : hlines) {
-    layout.roads.push_back({{{-20.f, static_cast<float>(l.a - l.b * 20)}, {w + 20, static_cast<float>(l.a + l.b * (w + 20))}},
-                            l.width, l.major});
-  }
-  const int extra_roads = rnd.Int(1, 2 + static_cast<int>(std::min(w, h) / 600));
-  for (int i = 0; i < extra_roads; ++i) {
-    const bool major = rnd.Chance(0.4);
-    layout.roads.push_back({Meander(rnd, size, 0.12, 0.0), static_cast<float>(major ? rnd.Uniform(10, 14) : rnd.Uniform(6, 9)),
-                            major});
-  }
-  // Water: a river, lakes, or both.
-  const bool river = rnd.Chance(0.6);
-  if (river) layout.rivers.push_back({Meander(rnd, size, 0.12, 0.03), static_cast<float>(rnd.Uniform(14, 28)), false});
-  const int lakes = river ? rnd.Int(0, 1) : rnd.Int(1, 2);
-  for (int i = 0; i < lakes; ++i) {
-    const cv::Point2f c(static_cast<float>(rnd.Uniform(0.15, 0.85) * w), static_cast<float>(rnd.Uniform(0.15, 0.85) * h));
-    layout.lakes.push_back(Blob(rnd, c, std::clamp(rnd.Uniform(0.07, 0.16) * std::min(w, h), 15.0, 250.0)));
-  }
-  // Blocks: built up near a town centre, vegetation or bare land further away.
-  const cv::Point2f town(static_cast<float>(rnd.Uniform(0.2, 0.8) * w), static_cast<float>(rnd.Uniform(0.2, 0.8) * h));
-  const double sigma = rnd.Uniform(0.35, 0.6) * std::hypot(w, h);
-  struct Block {
-    Quad q;
-    double w, h, fill;
-  };
+  AddRoads(rnd, size, vlines, hlines, &layout);
+  AddWater(rnd, size, &layout);
+  // Built up near a town centre, vegetation or bare land further away.
+  const cv::Point2f town{F(rnd.Uniform(0.2, 0.8) * size.width), F(rnd.Uniform(0.2, 0.8) * size.height)};
+  const double sigma = rnd.Uniform(0.35, 0.6) * std::hypot(size.width, size.height);
   std::vector<Block> built;
   for (size_t i = 0; i + 1 < vlines.size(); ++i) {
     for (size_t j = 0; j + 1 < hlines.size(); ++j) {
-      const Quad cell{Intersect(vlines[i], hlines[j]), Intersect(vlines[i + 1], hlines[j]),
-                      Intersect(vlines[i + 1], hlines[j + 1]), Intersect(vlines[i], hlines[j + 1])};
-      const double cw = (cv::norm(cell[1] - cell[0]) + cv::norm(cell[2] - cell[3])) / 2;
-      const double ch = (cv::norm(cell[3] - cell[0]) + cv::norm(cell[2] - cell[1])) / 2;
-      const double u0 = (vlines[i].width / 2 + 5) / cw, u1 = 1 - (vlines[i + 1].width / 2 + 5) / cw;
-      const double v0 = (hlines[j].width / 2 + 5) / ch, v1 = 1 - (hlines[j + 1].width / 2 + 5) / ch;
-      if (u1 - u0 < 0.2 || v1 - v0 < 0.2) continue;
-      const Quad q{Bilinear(cell, u0, v0), Bilinear(cell, u1, v0), Bilinear(cell, u1, v1), Bilinear(cell, u0, v1)};
-      const Block block{q, (u1 - u0) * cw, (v1 - v0) * ch, 0.85};
-      const cv::Point2f centre = Bilinear(q, 0.5, 0.5);
-      const double d = cv::norm(centre - town);
-      const double p_built = 0.3 + 0.6 * std::exp(-d * d / (2 * sigma * sigma));
-      const double r = rnd.Uniform();
-      if (r < p_built) {
-        built.push_back(block);
-      } else if (r < p_built + (1 - p_built) * 0.2) {
-        layout.patches.push_back({Jagged(rnd, q, 0), Cover::kPark, 0, rnd.Int(0, 2)});
-      } else if (r < p_built + (1 - p_built) * 0.55) {
-        // One to three fields side by side, each with its own crop and furrow direction.
-        const int n = rnd.Int(1, 3);
-        const float base = static_cast<float>(std::atan2(q[1].y - q[0].y, q[1].x - q[0].x));
-        for (int k = 0; k < n; ++k) {
-          const double a = static_cast<double>(k) / n, b = static_cast<double>(k + 1) / n - 2.0 / block.w;
-          const Quad f{Bilinear(q, a, 0), Bilinear(q, b, 0), Bilinear(q, b, 1), Bilinear(q, a, 1)};
-          const float angle = base + (rnd.Chance(0.5) ? static_cast<float>(kPi / 2) : 0.f);
-          layout.patches.push_back({Jagged(rnd, f, 0), Cover::kField, angle, rnd.Int(0, 3)});
-        }
-      } else if (r < p_built + (1 - p_built) * 0.85) {
-        layout.patches.push_back({Jagged(rnd, q, 4), Cover::kForest, 0, 0});
-      } else {
-        // Bare land, sometimes with a copse and a few farm buildings.
-        if (rnd.Chance(0.5)) {
-          const double rad = 0.25 * std::min(block.w, block.h);
-          layout.patches.push_back({Blob(rnd, Bilinear(q, rnd.Uniform(0.3, 0.7), rnd.Uniform(0.3, 0.7)), rad),
-                                    rnd.Chance(0.5) ? Cover::kForest : Cover::kPark, 0, rnd.Int(0, 2)});
-        }
-        built.push_back({q, block.w, block.h, 0.15});
-      }
+      const std::optional<Block> block = InsetCell(vlines[i], vlines[i + 1], hlines[j], hlines[j + 1]);
+      if (!block) continue;
+      const double d = cv::norm(Bilinear(block->q, 0.5, 0.5) - town);
+      AddCover(rnd, *block, 0.3 + 0.6 * std::exp(-d * d / (2 * sigma * sigma)), &layout, &built);
     }
   }
   const cv::Mat blocked = BlockedMask(layout, size);
@@ -331,7 +357,7 @@ Layout MakeLayout(cv::Size size, uint64_t seed) {
 cv::Mat RenderMap(const Layout& layout, cv::Size size) {
   cv::Mat img(size, CV_8UC3, cv::Scalar(242, 239, 233));
   for (const auto& p : layout.patches) {
-    const cv::Scalar color = p.cover == Cover::kForest ? cv::Scalar(173, 209, 158)
+    const cv::Scalar color = p.cover == Cover::kForest  ? cv::Scalar(173, 209, 158)
                              : p.cover == Cover::kField ? cv::Scalar(212, 232, 188)
                                                         : cv::Scalar(200, 230, 190);
     Fill(img, p.outline, color);
@@ -345,14 +371,15 @@ cv::Mat RenderMap(const Layout& layout, cv::Size size) {
   }
   for (int major = 0; major < 2; ++major) {
     for (const auto& r : layout.roads) {
-      if (r.major == (major == 1)) Stroke(img, r.points, major ? cv::Scalar(252, 214, 164) : cv::Scalar(255, 255, 255), r.width);
+      if (r.major == (major == 1))
+        Stroke(img, r.points, major ? cv::Scalar(252, 214, 164) : cv::Scalar(255, 255, 255), r.width);
     }
   }
   for (const auto& b : layout.buildings) {
     const Polyline outline(b.corners.begin(), b.corners.end());
     Fill(img, outline, cv::Scalar(217, 208, 201));
-    cv::polylines(img, std::vector<std::vector<cv::Point>>{Fixed(outline)}, true, cv::Scalar(196, 184, 175), 1,
-                  cv::LINE_AA, kShift);
+    cv::polylines(img, std::vector<std::vector<cv::Point>>{Fixed(outline)}, true, cv::Scalar(196, 184, 175),
+                  1, cv::LINE_AA, kShift);
   }
   return img;
 }
@@ -405,14 +432,17 @@ void Blend(cv::Mat canvas, const cv::Mat& texture, const cv::Mat& alpha) {
 
 // A premultiplied 8-bit layer: shapes drawn over black with matching coverage in `alpha`.
 struct Layer {
-  explicit Layer(cv::Size size) : color(size, CV_8UC3, cv::Scalar::all(0)), alpha(size, CV_8U, cv::Scalar(0)) {}
+  explicit Layer(cv::Size size)
+      : color(size, CV_8UC3, cv::Scalar::all(0)), alpha(size, CV_8U, cv::Scalar(0)) {}
   void Circle(cv::Point2f c, float r, const cv::Scalar& col) {
     const cv::Point p(cvRound(c.x * (1 << kShift)), cvRound(c.y * (1 << kShift)));
     const int rr = cvRound(r * (1 << kShift));
     cv::circle(color, p, rr, col, cv::FILLED, cv::LINE_AA, kShift);
     cv::circle(alpha, p, rr, 255, cv::FILLED, cv::LINE_AA, kShift);
   }
-  void Polygon(const Polyline& outline, const cv::Scalar& col) { Fill(color, outline, col), Fill(alpha, outline, 255); }
+  void Polygon(const Polyline& outline, const cv::Scalar& col) {
+    Fill(color, outline, col), Fill(alpha, outline, 255);
+  }
   // canvas = canvas * (1 - a) + color.
   void Composite(cv::Mat& canvas) const {
     for (int y = 0; y < canvas.rows; ++y) {
@@ -436,7 +466,7 @@ cv::Scalar Jitter(cv::RNG& rng, cv::Vec3f base, float amount) {
 void Trees(Layer& layer, const cv::Mat& mask, const cv::Rect& box, double density, cv::RNG& rng) {
   const int n = static_cast<int>(box.area() * density);
   for (int i = 0; i < n; ++i) {
-    const cv::Point2f c(box.x + rng.uniform(0.f, static_cast<float>(box.width)), box.y + rng.uniform(0.f, static_cast<float>(box.height)));
+    const cv::Point2f c{box.x + rng.uniform(0.f, F(box.width)), box.y + rng.uniform(0.f, F(box.height))};
     if (!mask.at<uchar>(static_cast<int>(c.y), static_cast<int>(c.x))) continue;
     const float r = rng.uniform(2.5f, 5.5f);
     layer.Circle(c + cv::Point2f(1.5f, 1.5f), r, cv::Scalar(18, 30, 16));
@@ -459,11 +489,12 @@ void PaintVegetation(cv::Mat& canvas, const Layout& layout, cv::RNG& rng) {
     cv::Mat tex;
     if (p.cover == Cover::kField) {
       cv::Mat noise = Fractal(box.size(), rng, {{24, 5}, {3, 3}});
-      const float period = rng.uniform(3.f, 7.f), ca = std::cos(p.stripe_angle), sa = std::sin(p.stripe_angle);
+      const float period = rng.uniform(3.f, 7.f), ca = std::cos(p.stripe_angle),
+                  sa = std::sin(p.stripe_angle);
       for (int y = 0; y < box.height; ++y) {
         float* o = noise.ptr<float>(y);
         for (int x = 0; x < box.width; ++x) {
-          o[x] += 9 * std::sin(2 * static_cast<float>(kPi) * ((x + box.x) * ca + (y + box.y) * sa) / period);
+          o[x] += 9 * std::sin(2 * F(kPi) * ((x + box.x) * ca + (y + box.y) * sa) / period);
         }
       }
       tex = Tint(kField[p.tone % 4], noise);
@@ -479,24 +510,25 @@ void PaintVegetation(cv::Mat& canvas, const Layout& layout, cv::RNG& rng) {
   trees.Composite(canvas);
 }
 
-// Points every `step` px along a polyline, with the local direction.
+// Dashes of `dash` px every `dash + gap` px along a polyline.
 void DashedLine(cv::Mat& color, cv::Mat& alpha, const Polyline& line, float dash, float gap) {
-  float phase = 0;
+  float t = 0;
   for (size_t i = 0; i + 1 < line.size(); ++i) {
     const cv::Point2f d = line[i + 1] - line[i];
-    const float len = static_cast<float>(cv::norm(d));
-    for (float t = phase; t < len; t += dash + gap) {
+    const float len = F(cv::norm(d));
+    for (; t < len; t += dash + gap) {
       const Polyline seg{line[i] + d * (t / len), line[i] + d * (std::min(len, t + dash) / len)};
       Stroke(color, seg, cv::Scalar(205, 205, 195), 1);
       Stroke(alpha, seg, 255, 1);
-      phase = t + dash + gap - len;
     }
+    t -= len;
   }
 }
 
 void PaintRoofs(cv::Mat& canvas, const Layout& layout, cv::RNG& rng) {
-  static const cv::Vec3f kRoofs[] = {{150, 150, 150}, {122, 122, 128}, {182, 178, 170}, {164, 78, 62}, {140, 62, 52},
-                                     {122, 92, 72},   {146, 112, 88},  {204, 198, 188}, {96, 100, 106}};
+  static const cv::Vec3f kRoofs[] = {{150, 150, 150}, {122, 122, 128}, {182, 178, 170},
+                                     {164, 78, 62},   {140, 62, 52},   {122, 92, 72},
+                                     {146, 112, 88},  {204, 198, 188}, {96, 100, 106}};
   cv::Mat shadow(canvas.size(), CV_8U, cv::Scalar(0));
   for (const auto& b : layout.buildings) {
     std::vector<cv::Point2f> pts(b.corners.begin(), b.corners.end());
@@ -526,12 +558,13 @@ void PaintRoofs(cv::Mat& canvas, const Layout& layout, cv::RNG& rng) {
       Polyline inner;
       for (const auto& p : c) {
         const cv::Point2f d = centre - p;
-        inner.push_back(p + d * static_cast<float>(std::min(0.4, 2.0 / std::max(1e-3, cv::norm(d)))));
+        inner.push_back(p + d * F(std::min(0.4, 2.0 / std::max(1e-3, cv::norm(d)))));
       }
       roofs.Polygon(inner, cv::Scalar(base));
       if (cv::contourArea(inner) > 900) {  // a rooftop unit on big flat roofs
         const cv::Point2f u = centre + (inner[0] - centre) * rng.uniform(0.1f, 0.5f);
-        roofs.Polygon({u, u + cv::Point2f(5, 0), u + cv::Point2f(5, 4), u + cv::Point2f(0, 4)}, cv::Scalar(base * 1.15f));
+        roofs.Polygon({u, u + cv::Point2f(5, 0), u + cv::Point2f(5, 4), u + cv::Point2f(0, 4)},
+                      cv::Scalar(base * 1.15f));
       }
     }
   }
@@ -569,6 +602,21 @@ cv::Mat RenderAerial(const Layout& layout, cv::Size size) {
     if (r.major && rng.uniform(0.f, 1.f) < 0.7f) DashedLine(marks.color, marks.alpha, r.points, 6, 9);
   }
   marks.Composite(canvas);
+
+  // Garden and roadside trees where the layout leaves free ground (the map does not show them).
+  mask.setTo(0);
+  for (const auto& r : layout.roads) Stroke(mask, r.points, 255, r.width + 8);
+  for (const auto& b : layout.buildings) {
+    const Polyline outline{b.corners[0], b.corners[1], b.corners[2], b.corners[3], b.corners[0]};
+    Fill(mask, outline, 255), Stroke(mask, outline, 255, 9);
+  }
+  for (const auto& p : layout.patches) Fill(mask, p.outline, 255);
+  for (const auto& l : layout.lakes) Fill(mask, l, 255);
+  for (const auto& r : layout.rivers) Stroke(mask, r.points, 255, r.width + 4);
+  cv::bitwise_not(mask, mask);
+  Layer trees(size);
+  Trees(trees, mask, cv::Rect({0, 0}, size), 1.0 / 700, rng);
+  trees.Composite(canvas);
 
   PaintRoofs(canvas, layout, rng);
   cv::GaussianBlur(canvas, canvas, cv::Size(0, 0), 0.7);
