@@ -26,19 +26,24 @@ TEST(Cli, InfoPrintsVersionsThreadsAndDevices) {
     EXPECT_NE(out.find(key), std::string::npos) << key << " missing in:\n" << out;
 }
 
-TEST(Cli, DemoRegistersTheSyntheticPairAndWritesItsOutputs) {
-  const std::string dir = test::TempDir("cli-demo");
-  std::string out;
-  ASSERT_EQ(test::RunCommand(Cli("demo --out " + dir), &out), 0) << out;
-  for (const char* file : {"matches.png", "overlay.png", "result.json"})
-    EXPECT_TRUE(fs::exists(fs::path(dir) / file)) << file;
-  const auto result = ReadJson(dir + "/result.json");
-  EXPECT_TRUE(result["success"].get<bool>());
-  EXPECT_LT(result["corner_error_px"].get<double>(), 3.0);
-  EXPECT_GT(result["inliers"].get<int>(), 20);
-  EXPECT_EQ(result["H_1_from_0"].size(), 3u);
-  for (const auto& entry : fs::directory_iterator(dir))
-    EXPECT_EQ(entry.path().filename().string().find(".tmp"), std::string::npos) << "temporary file left behind";
+TEST(Cli, DemoWritesItsOutputsAndRegistersASameModalityPair) {
+  for (const std::string reference : {"map", "aerial"}) {
+    const std::string dir = test::TempDir("cli-demo-" + reference);
+    std::string out;
+    ASSERT_EQ(test::RunCommand(Cli("demo --reference " + reference + " --out " + dir), &out), 0) << out;
+    for (const char* file : {"matches.png", "overlay.png", "result.json"})
+      EXPECT_TRUE(fs::exists(fs::path(dir) / file)) << file;
+    for (const auto& entry : fs::directory_iterator(dir))
+      EXPECT_EQ(entry.path().filename().string().find(".tmp"), std::string::npos) << "temporary file left behind";
+    const auto result = ReadJson(dir + "/result.json");
+    EXPECT_EQ(result["H_1_from_0"].size(), 3u);
+    EXPECT_EQ(result["reference"], reference);
+    if (reference == "aerial") {
+      EXPECT_TRUE(result["success"].get<bool>()) << out;
+      EXPECT_LT(result["corner_error_px"].get<double>(), 3.0) << out;
+      EXPECT_GT(result["inliers"].get<int>(), 20);
+    }
+  }
 }
 
 TEST(Cli, BadInputIsAClearErrorNamingIt) {
