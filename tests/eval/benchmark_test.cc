@@ -95,6 +95,21 @@ TEST(Benchmark, WrongGroundTruthScoresZero) {
   }
 }
 
+// Real pairs with thresholds: NIR against visible aerial images is within SIFT's reach (measured on
+// pairs 1-8, easy: AUC@3/5/10 = 88/93/96 %, hard: 70/82/91 %), so the whole protocol (reader
+// convention, resize, warp, estimate, score) must reproduce that order of accuracy.
+TEST(Benchmark, SiftOnRealNirVisiblePairs) {
+  MAPGLUE_REQUIRE_SHARED(dir, "nir-vis-rs/Aerial");
+  const Dataset d = SelectPairs(OpenDataset("nirvis:" + dir), "1-4");
+  auto sift = MakeMethod("sift");
+  EvalOptions o = Quick();
+  o.repeats = 1;
+  const EvalReport r = RunBenchmark(d, "nirvis:Aerial", *sift, o);
+  EXPECT_GT(r.summary[0].auc[1], 70.0) << FormatTables({r});  // easy AUC@5
+  EXPECT_GT(r.summary[1].auc[2], 60.0) << FormatTables({r});  // hard AUC@10
+  EXPECT_GT(r.summary[0].correct[0], 30.0);
+}
+
 TEST(Benchmark, RejectsPairsWithoutGroundTruthAndBadOptions) {
   Dataset d;
   d.pairs.push_back({"x", "a.png", "b.png", Homography::eye(), false});
