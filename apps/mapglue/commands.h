@@ -19,5 +19,6 @@ class Command {
 std::unique_ptr<Command> MakeInfoCommand();
 std::unique_ptr<Command> MakeEvalCommand();
 std::unique_ptr<Command> MakeDemoCommand();
+std::unique_ptr<Command> MakeExtractCommand();
 
 }  // namespace mapglue::cli

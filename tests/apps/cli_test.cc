@@ -1,10 +1,14 @@
 // The mapglue program end to end: exit codes, messages, outputs.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "mapglue/core/safetensors.h"
+#include "mapglue/data/synthetic.h"
+#include "mapglue/io/image.h"
 #include "test_util.h"
 
 namespace mapglue {
@@ -82,6 +86,55 @@ TEST(Cli, EvalOnRealPairsWritesTheDocumentedJson) {
       EXPECT_TRUE(j["summary"][level].contains(key)) << level << " " << key;
   EXPECT_EQ(j["options"]["repeats"], 1);
   EXPECT_EQ(j["options"]["max_side"], 640);
+}
+
+TEST(Cli, ExtractWritesKeypointsDescriptorsAndDenseMaps) {
+  const std::string shared = test::SharedDir();
+  if (shared.empty()) GTEST_SKIP() << "../shared/fixtures is absent; skipped";
+  const std::string dir = test::TempDir("cli-extract");
+  // A weights-only file, as a converted checkpoint would be.
+  SafeTensors weights;
+  for (const auto& [name, t] : ReadSafetensors(shared + "/fixtures/superpoint.safetensors").tensors)
+    if (name.rfind("conv", 0) == 0) weights.tensors[name] = t;
+  WriteSafetensors(dir + "/sp.safetensors", weights);
+  SceneOptions scene;
+  scene.size = {300, 200};
+  SaveImage(dir + "/aerial.png", GenerateScene(scene).aerial);
+
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli("extract " + dir + "/aerial.png --method ses --weights " + dir +
+                                 "/sp.safetensors --max-keypoints 500 --dense --out " + dir + "/f.safetensors"),
+                             &out),
+            0)
+      << out;
+  const SafeTensors f = ReadSafetensors(dir + "/f.safetensors");
+  const int64_t n = f.at("keypoints").shape[0];
+  EXPECT_GT(n, 50);
+  EXPECT_LE(n, 500);
+  EXPECT_EQ(f.at("keypoints").shape, (std::vector<int64_t>{n, 2}));
+  EXPECT_EQ(f.at("scores").shape, (std::vector<int64_t>{n}));
+  EXPECT_EQ(f.at("descriptors").shape, (std::vector<int64_t>{n, 256}));
+  EXPECT_EQ(f.at("scores_dense").shape, (std::vector<int64_t>{200, 296}));  // 8 * floor(W / 8)
+  EXPECT_EQ(f.at("descriptors_dense").shape, (std::vector<int64_t>{256, 25, 37}));
+  EXPECT_EQ(f.at("saliency_dense").shape, (std::vector<int64_t>{200, 296}));
+  EXPECT_EQ(f.metadata.at("method"), "ses");
+
+  // Run on a smaller network input: keypoints still in the input's pixels.
+  ASSERT_EQ(test::RunCommand(Cli("extract " + dir + "/aerial.png --method superpoint --max-side 150 --weights " +
+                                 dir + "/sp.safetensors --out " + dir + "/g.safetensors"),
+                             &out),
+            0)
+      << out;
+  const std::vector<float> xy = ReadSafetensors(dir + "/g.safetensors").at("keypoints").ToFloat();
+  ASSERT_FALSE(xy.empty());
+  EXPECT_GT(*std::max_element(xy.begin(), xy.end()), 200.f);
+
+  EXPECT_EQ(test::RunCommand(Cli("extract " + dir + "/aerial.png --weights " + dir + "/missing.safetensors --out " +
+                                 dir + "/h.safetensors"),
+                             &out),
+            1);
+  EXPECT_NE(out.find("missing.safetensors"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(dir + "/h.safetensors"));
 }
 
 }  // namespace

@@ -15,7 +15,14 @@ namespace {
 TEST(Method, RegistryKnowsTheBaselinesAndNamesTheUnknown) {
   const auto names = MethodNames();
   ASSERT_GE(names.size(), 3u);
-  for (const auto& n : names) EXPECT_EQ(MakeMethod(n)->name(), n);
+  for (const auto& n : {"sift", "orb", "akaze"}) EXPECT_EQ(MakeMethod(n)->name(), n);
+  // Learned methods refuse to run without weights, and say so.
+  try {
+    MakeMethod("ses-mnn");
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("--weights"), std::string::npos) << e.what();
+  }
   try {
     MakeMethod("superglue");
     FAIL() << "no error";
@@ -35,7 +42,7 @@ TEST(Method, EveryBaselineRegistersARotatedPair) {
   const Homography h = Translation(240, 180) * Homography{0.87, -0.5, 0, 0.5, 0.87, 0, 0, 0, 1} * Translation(-240, -180);
   cv::Mat rotated;
   cv::warpPerspective(aerial, rotated, cv::Mat(h), aerial.size());
-  for (const auto& name : MethodNames()) {
+  for (const auto& name : {"sift", "orb", "akaze"}) {
     auto method = MakeMethod(name);
     const PairResult r = MatchPair(*method, ImageFromRgb(aerial), ImageFromRgb(rotated));
     ASSERT_TRUE(r.homography.success) << name << ": " << r.homography.failure;

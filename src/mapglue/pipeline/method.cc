@@ -5,6 +5,7 @@
 
 #include "mapglue/core/error.h"
 #include "mapglue/features/classical.h"
+#include "mapglue/features/superpoint_extractor.h"
 #include "mapglue/matcher/nearest_neighbour.h"
 
 namespace mapglue {
@@ -29,11 +30,26 @@ std::unique_ptr<Method> Classical(const std::string& name, ClassicalKind kind, N
   return std::make_unique<Method>(name, MakeClassicalExtractor(extractor), MakeNearestNeighbourMatcher(nn));
 }
 
+// SuperPoint or SES keypoints and descriptors, matched by mutual nearest neighbours.
+std::unique_ptr<Method> SuperPointMnn(const std::string& name, bool ses, const MethodOptions& options) {
+  Require(!options.weights.empty(), "method ", name, " needs SuperPoint weights (--weights FILE.safetensors); ",
+          "mapglue ships none yet (see the README on converting an official checkpoint)");
+  SuperPointOptions sp;
+  sp.weights = options.weights;
+  sp.ses = ses;
+  sp.max_keypoints = options.max_keypoints;
+  sp.device = options.device;
+  return std::make_unique<Method>(name, std::make_unique<SuperPointExtractor>(sp),
+                                  MakeNearestNeighbourMatcher({0.0, true}));
+}
+
 const std::vector<std::pair<std::string, Factory>>& Registry() {
   static const std::vector<std::pair<std::string, Factory>> registry = {
       {"sift", [](const MethodOptions& o) { return Classical("sift", ClassicalKind::kSift, {0.8, false}, o); }},
       {"orb", [](const MethodOptions& o) { return Classical("orb", ClassicalKind::kOrb, {0.8, true}, o); }},
       {"akaze", [](const MethodOptions& o) { return Classical("akaze", ClassicalKind::kAkaze, {0.8, true}, o); }},
+      {"superpoint-mnn", [](const MethodOptions& o) { return SuperPointMnn("superpoint-mnn", false, o); }},
+      {"ses-mnn", [](const MethodOptions& o) { return SuperPointMnn("ses-mnn", true, o); }},
   };
   return registry;
 }

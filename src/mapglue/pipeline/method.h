@@ -34,7 +34,9 @@ class Method {
 // The names MakeMethod knows, in the order they are listed to users.
 std::vector<std::string> MethodNames();
 
-// Builds a method: "sift" (ratio test 0.8), "orb" and "akaze" (Hamming, ratio test 0.8, mutual).
+// Builds a method: "sift" (ratio test 0.8), "orb" and "akaze" (Hamming, ratio test 0.8, mutual),
+// "superpoint-mnn" and "ses-mnn" (SuperPoint / SES keypoints, mutual nearest neighbours; need
+// options.weights).
 // Throws Error listing the known names for an unknown one.
 std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions& options = {});
 
