@@ -128,51 +128,40 @@ std::vector<float> TensorData::ToFloat() const {
   return out;
 }
 
-TensorData TensorData::FromFloat(const std::vector<float>& values, std::vector<int64_t> shape) {
-  const int64_t n = NumelOrFail(shape, "TensorData::FromFloat");
-  Require(static_cast<int64_t>(values.size()) == n, "TensorData::FromFloat: ", values.size(),
-          " values do not fill shape ", ShapeString(shape));
+namespace {
+// A tensor of `dtype` holding `values`, each written by store(value, destination).
+template <typename T, typename Store>
+TensorData Pack(const char* who, DType dtype, const std::vector<T>& values, std::vector<int64_t> shape, Store store) {
+  const int64_t n = NumelOrFail(shape, who);
+  Require(static_cast<int64_t>(values.size()) == n, who, ": ", values.size(), " values do not fill shape ",
+          ShapeString(shape));
   TensorData t;
-  t.dtype = DType::F32;
+  t.dtype = dtype;
   t.shape = std::move(shape);
-  t.bytes.resize(values.size() * 4);
-  for (size_t i = 0; i < values.size(); ++i) StoreLE(ToBits<uint32_t>(values[i]), &t.bytes[4 * i]);
+  const size_t size = DTypeSize(dtype);
+  t.bytes.resize(values.size() * size);
+  for (size_t i = 0; i < values.size(); ++i) store(values[i], &t.bytes[size * i]);
   return t;
+}
+}  // namespace
+
+TensorData TensorData::FromFloat(const std::vector<float>& values, std::vector<int64_t> shape) {
+  return Pack("TensorData::FromFloat", DType::F32, values, std::move(shape),
+              [](float v, uint8_t* p) { StoreLE(ToBits<uint32_t>(v), p); });
 }
 
 TensorData TensorData::FromFloatAsF16(const std::vector<float>& values, std::vector<int64_t> shape) {
-  const int64_t n = NumelOrFail(shape, "TensorData::FromFloatAsF16");
-  Require(static_cast<int64_t>(values.size()) == n, "TensorData::FromFloatAsF16: ", values.size(),
-          " values do not fill shape ", ShapeString(shape));
-  TensorData t;
-  t.dtype = DType::F16;
-  t.shape = std::move(shape);
-  t.bytes.resize(values.size() * 2);
-  for (size_t i = 0; i < values.size(); ++i) StoreLE(FloatToHalf(values[i]), &t.bytes[2 * i]);
-  return t;
+  return Pack("TensorData::FromFloatAsF16", DType::F16, values, std::move(shape),
+              [](float v, uint8_t* p) { StoreLE(FloatToHalf(v), p); });
 }
 
 TensorData TensorData::FromInt64(const std::vector<int64_t>& values, std::vector<int64_t> shape) {
-  const int64_t n = NumelOrFail(shape, "TensorData::FromInt64");
-  Require(static_cast<int64_t>(values.size()) == n, "TensorData::FromInt64: ", values.size(),
-          " values do not fill shape ", ShapeString(shape));
-  TensorData t;
-  t.dtype = DType::I64;
-  t.shape = std::move(shape);
-  t.bytes.resize(values.size() * 8);
-  for (size_t i = 0; i < values.size(); ++i) StoreLE(static_cast<uint64_t>(values[i]), &t.bytes[8 * i]);
-  return t;
+  return Pack("TensorData::FromInt64", DType::I64, values, std::move(shape),
+              [](int64_t v, uint8_t* p) { StoreLE(static_cast<uint64_t>(v), p); });
 }
 
 TensorData TensorData::FromU8(const std::vector<uint8_t>& values, std::vector<int64_t> shape) {
-  const int64_t n = NumelOrFail(shape, "TensorData::FromU8");
-  Require(static_cast<int64_t>(values.size()) == n, "TensorData::FromU8: ", values.size(),
-          " values do not fill shape ", ShapeString(shape));
-  TensorData t;
-  t.dtype = DType::U8;
-  t.shape = std::move(shape);
-  t.bytes = values;
-  return t;
+  return Pack("TensorData::FromU8", DType::U8, values, std::move(shape), [](uint8_t v, uint8_t* p) { *p = v; });
 }
 
 const TensorData& SafeTensors::at(const std::string& name) const {
