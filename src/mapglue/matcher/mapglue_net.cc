@@ -1,0 +1,168 @@
+#include <torch/torch.h>
+
+#include "mapglue/matcher/mapglue_net.h"
+
+#include <cmath>
+
+#include "mapglue/core/error.h"
+#include "mapglue/matcher/graphs.h"
+
+namespace mapglue {
+
+void MatcherConfig::Check() const {
+  Require(input_dim > 0 && descriptor_dim > 0, "descriptor dimensions must be > 0");
+  Require(num_heads > 0 && descriptor_dim % num_heads == 0 && (descriptor_dim / num_heads) % 2 == 0,
+          "descriptor_dim (", descriptor_dim, ") must split into num_heads (", num_heads, ") of even size");
+  Require(n_layers > 0, "n_layers must be > 0, got ", n_layers);
+  Require(eps_min > 0, "eps_min must be > 0 px, got ", eps_min);
+  Require(semantic_fraction > 0 && semantic_fraction <= 1, "semantic_fraction must be in (0, 1], got ",
+          semantic_fraction);
+  Require(filter_threshold >= 0 && filter_threshold < 1, "filter threshold must be in [0, 1), got ", filter_threshold);
+  Require(depth_confidence < 0 || depth_confidence <= 1, "depth_confidence must be <= 1 or -1 (off)");
+  Require(width_confidence < 0 || width_confidence <= 1, "width_confidence must be <= 1 or -1 (off)");
+}
+
+MapGlueNetImpl::MapGlueNetImpl(const MatcherConfig& config) : config_(config) {
+  config.Check();
+  const int d = config.descriptor_dim, heads = config.num_heads;
+  if (config.input_dim != d) input_proj = register_module("input_proj", torch::nn::Linear(config.input_dim, d));
+  posenc = register_module("posenc", LearnableFourierPositionalEncoding(2, d / heads));
+  transformers = register_module("transformers", torch::nn::ModuleList());
+  log_assignment = register_module("log_assignment", torch::nn::ModuleList());
+  token_confidence = register_module("token_confidence", torch::nn::ModuleList());
+  std::vector<float> thresholds;
+  for (int l = 0; l < config.n_layers; ++l) {
+    transformers->push_back(TransformerLayer(d, heads));
+    log_assignment->push_back(MatchAssignment(d));
+    if (l + 1 < config.n_layers) token_confidence->push_back(TokenConfidence(d));
+    // LightGlue's per-layer confidence threshold: 0.8 + 0.1 exp(-4 l / L), clipped to [0, 1].
+    thresholds.push_back(static_cast<float>(std::clamp(0.8 + 0.1 * std::exp(-4.0 * l / config.n_layers), 0.0, 1.0)));
+  }
+  confidence_thresholds = register_buffer("confidence_thresholds", torch::tensor(thresholds));
+}
+
+torch::Tensor MapGlueNetImpl::Head(int layer, const torch::Tensor& desc0, const torch::Tensor& desc1,
+                                   const torch::Tensor& valid0, const torch::Tensor& valid1) {
+  auto head = log_assignment[layer]->as<MatchAssignment>();
+  if (config_.lightglue_head) return head->LogAssignment(desc0, desc1);
+  return LogDualSoftmax(head->Similarity(desc0, desc1), valid0, valid1);
+}
+
+namespace {
+
+// [B, 1, P, Q] attention mask from an adjacency [B, P, Q] and the padding of both sides.
+torch::Tensor CombineMask(torch::Tensor graph, const torch::Tensor& valid_rows, const torch::Tensor& valid_cols) {
+  if (valid_rows.defined() && valid_cols.defined()) {
+    const torch::Tensor pad = valid_rows.unsqueeze(2) & valid_cols.unsqueeze(1);
+    graph = graph.defined() ? graph & pad : pad;
+  }
+  return graph.defined() ? graph.unsqueeze(1) : graph;
+}
+
+}  // namespace
+
+MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
+  const MatcherConfig& c = config_;
+  Require(in.keypoints0.dim() == 3 && in.keypoints1.dim() == 3, "matcher: keypoints must be [B, N, 2]");
+  Require(in.descriptors0.size(-1) == c.input_dim && in.descriptors1.size(-1) == c.input_dim,
+          "matcher: descriptors have ", in.descriptors0.size(-1), " channels, the model expects ", c.input_dim);
+  MatcherOutput out;
+  torch::Tensor kpts0 = in.keypoints0, kpts1 = in.keypoints1;
+  torch::Tensor desc0 = in.descriptors0.contiguous(), desc1 = in.descriptors1.contiguous();
+  if (input_proj) desc0 = input_proj(desc0), desc1 = input_proj(desc1);
+  torch::Tensor enc0 = posenc(NormalizeKeypoints(kpts0, in.image_size0));
+  torch::Tensor enc1 = posenc(NormalizeKeypoints(kpts1, in.image_size1));
+  out.encoding0 = enc0, out.encoding1 = enc1;
+  torch::Tensor valid0 = in.valid0, valid1 = in.valid1;
+  const bool padded = valid0.defined() || valid1.defined();
+  if (padded) {
+    if (!valid0.defined()) valid0 = torch::ones({kpts0.size(0), kpts0.size(1)}, kpts0.options().dtype(torch::kBool));
+    if (!valid1.defined()) valid1 = torch::ones({kpts1.size(0), kpts1.size(1)}, kpts1.options().dtype(torch::kBool));
+  }
+
+  // Cross-attention graph: fixed over the layers.
+  torch::Tensor cross01, cross10;
+  const bool semantic = c.semantic_graph && in.semantic0.defined() && in.semantic1.defined();
+  if (semantic) std::tie(cross01, cross10) = SemanticGraphs(in.semantic0, in.semantic1, c.semantic_fraction, valid0, valid1);
+  cross01 = CombineMask(cross01, valid0, valid1);
+  cross10 = CombineMask(cross10, valid1, valid0);
+
+  // Intra-image graph radii per layer and image (Eq. 4), from each image's largest distance.
+  torch::Tensor eps0_0, eps0_1;
+  if (c.intra_graph) {
+    eps0_0 = LargestKeypointDistance(kpts0, valid0);
+    eps0_1 = LargestKeypointDistance(kpts1, valid1);
+  }
+  auto self_mask = [&](const torch::Tensor& kpts, const torch::Tensor& eps0, const torch::Tensor& valid, int layer) {
+    torch::Tensor graph;
+    if (c.intra_graph) {
+      const int half = c.n_layers / 2;
+      const torch::Tensor eps = layer < half ? eps0 : eps0 * std::pow(0.5, layer - half);
+      graph = RadiusGraph(kpts, torch::clamp_min(eps, c.eps_min));
+    }
+    return CombineMask(graph, valid, valid);
+  };
+
+  // Pruning bookkeeping (B = 1, no padding): indices of the points still in play.
+  const bool adaptive = !padded && kpts0.size(0) == 1 && (c.depth_confidence > 0 || c.width_confidence > 0);
+  torch::Tensor ind0 = torch::arange(kpts0.size(1), kpts0.options().dtype(torch::kLong));
+  torch::Tensor ind1 = torch::arange(kpts1.size(1), kpts1.options().dtype(torch::kLong));
+  const int64_t total_points = kpts0.size(1) + kpts1.size(1);
+
+  int layer = 0;
+  for (; layer < c.n_layers; ++layer) {
+    auto block = transformers[layer]->as<TransformerLayer>();
+    desc0 = block->self_attn->forward(desc0, enc0, self_mask(kpts0, eps0_0, valid0, layer));
+    desc1 = block->self_attn->forward(desc1, enc1, self_mask(kpts1, eps0_1, valid1, layer));
+    std::tie(desc0, desc1) = block->cross_attn->forward(desc0, desc1, cross01, cross10);
+    if (record) out.layer_descriptors.emplace_back(desc0, desc1);
+    if (layer + 1 == c.n_layers || !adaptive) continue;
+
+    auto confidence = token_confidence[layer]->as<TokenConfidence>();
+    const torch::Tensor conf0 = confidence->forward(desc0), conf1 = confidence->forward(desc1);
+    const torch::Tensor threshold = confidence_thresholds[layer];
+    if (c.depth_confidence > 0) {
+      const torch::Tensor confident = torch::cat({conf0, conf1}, -1) >= threshold;
+      const double ratio = 1.0 - (~confident).sum().item<double>() / static_cast<double>(total_points);
+      if (ratio > c.depth_confidence) break;
+    }
+    if (c.width_confidence > 0) {
+      // Keep points that may still match, and those not yet confident.
+      auto head = log_assignment[layer]->as<MatchAssignment>();
+      auto keep = [&](const torch::Tensor& desc, const torch::Tensor& conf) {
+        return ((head->Matchability(desc) > 1.0 - c.width_confidence) | (conf <= threshold))[0].nonzero().squeeze(-1);
+      };
+      const torch::Tensor keep0 = keep(desc0, conf0), keep1 = keep(desc1, conf1);
+      ind0 = ind0.index_select(0, keep0), ind1 = ind1.index_select(0, keep1);
+      desc0 = desc0.index_select(1, keep0), desc1 = desc1.index_select(1, keep1);
+      kpts0 = kpts0.index_select(1, keep0), kpts1 = kpts1.index_select(1, keep1);
+      enc0 = enc0.index_select(3, keep0), enc1 = enc1.index_select(3, keep1);
+    }
+  }
+  out.layers_run = std::min(layer + 1, c.n_layers);
+  const int head_layer = out.layers_run - 1;
+  out.descriptors0 = desc0, out.descriptors1 = desc1;
+  out.log_scores = Head(head_layer, desc0, desc1, valid0, valid1);
+  torch::Tensor core = out.log_scores;
+  if (c.lightglue_head) core = core.slice(1, 0, core.size(1) - 1).slice(2, 0, core.size(2) - 1);
+  MutualMatches m = FilterMatches(core, c.filter_threshold);
+  if (adaptive && (ind0.size(0) < in.keypoints0.size(1) || ind1.size(0) < in.keypoints1.size(1))) {
+    // Back to the original indices.
+    const int64_t m_all = in.keypoints0.size(1), n_all = in.keypoints1.size(1);
+    MutualMatches full;
+    full.matches0 = torch::full({1, m_all}, -1, m.matches0.options());
+    full.matches1 = torch::full({1, n_all}, -1, m.matches1.options());
+    full.scores0 = torch::zeros({1, m_all}, m.scores0.options());
+    full.scores1 = torch::zeros({1, n_all}, m.scores1.options());
+    const torch::Tensor v0 = m.matches0[0] >= 0, v1 = m.matches1[0] >= 0;
+    full.matches0[0].index_put_({ind0.index({v0})}, ind1.index({m.matches0[0].index({v0})}));
+    full.matches1[0].index_put_({ind1.index({v1})}, ind0.index({m.matches1[0].index({v1})}));
+    full.scores0[0].index_put_({ind0}, m.scores0[0]);
+    full.scores1[0].index_put_({ind1}, m.scores1[0]);
+    m = full;
+  }
+  out.matches = m;
+  return out;
+}
+
+}  // namespace mapglue

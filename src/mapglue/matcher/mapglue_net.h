@@ -1,0 +1,72 @@
+// The MapGlue matcher network (paper sections IV.C-D): L transformer layers of graph-restricted
+// self- and cross-attention over keypoint descriptors, then the dual-softmax matching head
+// (or LightGlue's assignment head). Submodules are named as LightGlue's, so with the graphs off and
+// the LightGlue head selected a converted LightGlue checkpoint loads and reproduces it.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <vector>
+
+#include "mapglue/matcher/transformer.h"
+
+namespace mapglue {
+
+struct MatcherConfig {
+  int input_dim = 256;        // descriptor length fed in (an input projection when != descriptor_dim)
+  int descriptor_dim = 256;   // d
+  int n_layers = 9;           // L
+  int num_heads = 4;
+  bool intra_graph = true;    // Eq. 4-5: self-attention within eps_l
+  double eps_min = 64;        // px, floor of eps_l (paper: 50-100 best)
+  bool semantic_graph = true; // Eq. 9: cross-attention within the semantic top set (needs semantics)
+  double semantic_fraction = 0.5;
+  bool lightglue_head = false;  // false: MapGlue dual softmax (Eq. 11-12); true: LightGlue's dustbins
+  double filter_threshold = 0.1;  // tau
+  double depth_confidence = -1;   // LightGlue early stopping: stop when this fraction is confident (-1 off)
+  double width_confidence = -1;   // LightGlue point pruning (-1 off)
+  void Check() const;
+};
+
+// Inputs of one batch. Shapes with B images pairs, M and N keypoints (padded when B > 1).
+struct MatcherInput {
+  torch::Tensor keypoints0, keypoints1;      // [B, M, 2], [B, N, 2] pixels
+  torch::Tensor descriptors0, descriptors1;  // [B, M, input_dim], [B, N, input_dim]
+  torch::Tensor image_size0, image_size1;    // [B, 2] as (w, h)
+  torch::Tensor semantic0, semantic1;        // [B, M, Ds], [B, N, Ds] or undefined (FastMapGlue)
+  torch::Tensor valid0, valid1;              // [B, M], [B, N] bool, or undefined (no padding)
+};
+
+struct MatcherOutput {
+  // Head output of the last layer run: LightGlue head [B, M+1, N+1] log assignment; MapGlue head
+  // [B, M, N] log P of Eq. 12.
+  torch::Tensor log_scores;
+  MutualMatches matches;                      // over the original (unpruned) indices
+  torch::Tensor descriptors0, descriptors1;   // after the last layer run
+  int layers_run = 0;
+  // With record = true: per layer, the descriptors after it (for tests and training).
+  std::vector<std::pair<torch::Tensor, torch::Tensor>> layer_descriptors;
+  torch::Tensor encoding0, encoding1;         // rotary frequencies [2, B, 1, N, d/H]
+};
+
+class MapGlueNetImpl : public torch::nn::Module {
+ public:
+  explicit MapGlueNetImpl(const MatcherConfig& config);
+  MatcherOutput forward(const MatcherInput& input, bool record = false);
+  // The head's log scores for descriptors after some layer (deep supervision in training).
+  torch::Tensor Head(int layer, const torch::Tensor& desc0, const torch::Tensor& desc1, const torch::Tensor& valid0,
+                     const torch::Tensor& valid1);
+
+  const MatcherConfig& config() const { return config_; }
+
+  torch::nn::Linear input_proj{nullptr};  // only when input_dim != descriptor_dim
+  LearnableFourierPositionalEncoding posenc{nullptr};
+  torch::nn::ModuleList transformers{nullptr}, log_assignment{nullptr}, token_confidence{nullptr};
+  torch::Tensor confidence_thresholds;  // buffer [L]
+
+ private:
+  MatcherConfig config_;
+};
+TORCH_MODULE(MapGlueNet);
+
+}  // namespace mapglue

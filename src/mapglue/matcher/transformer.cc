@@ -1,0 +1,171 @@
+#include <torch/torch.h>
+
+#include "mapglue/matcher/transformer.h"
+
+#include <cmath>
+
+namespace mapglue {
+
+namespace F = torch::nn::functional;
+using torch::indexing::Slice;
+
+torch::Tensor NormalizeKeypoints(const torch::Tensor& keypoints, const torch::Tensor& size) {
+  const torch::Tensor s = size.to(keypoints.scalar_type()).unsqueeze(-2);  // [B, 1, 2]
+  const torch::Tensor shift = s / 2;
+  const torch::Tensor scale = std::get<0>(s.max(-1, /*keepdim=*/true)) / 2;
+  return (keypoints - shift) / scale;
+}
+
+LearnableFourierPositionalEncodingImpl::LearnableFourierPositionalEncodingImpl(int dims, int head_dim) {
+  Wr = register_module("Wr", torch::nn::Linear(torch::nn::LinearOptions(dims, head_dim / 2).bias(false)));
+}
+
+torch::Tensor LearnableFourierPositionalEncodingImpl::forward(const torch::Tensor& normalized_keypoints) {
+  const torch::Tensor projected = Wr(normalized_keypoints);  // [B, N, d/2]
+  const torch::Tensor emb = torch::stack({torch::cos(projected), torch::sin(projected)}, 0).unsqueeze(-3);
+  return emb.repeat_interleave(2, -1);  // [2, B, 1, N, d]
+}
+
+torch::Tensor ApplyRotary(const torch::Tensor& freqs, const torch::Tensor& t) {
+  const torch::Tensor pairs = t.unflatten(-1, {-1, 2});
+  const torch::Tensor rotated =
+      torch::stack({-pairs.select(-1, 1), pairs.select(-1, 0)}, -1).flatten(-2);
+  return t * freqs[0] + rotated * freqs[1];
+}
+
+torch::Tensor Attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                        const torch::Tensor& mask) {
+  const double scale = 1.0 / std::sqrt(static_cast<double>(q.size(-1)));
+  torch::Tensor sim = torch::matmul(q, k.transpose(-2, -1)) * scale;
+  if (!mask.defined()) return torch::matmul(torch::softmax(sim, -1), v);
+  sim = sim.masked_fill(~mask, -std::numeric_limits<float>::infinity());
+  // exp(-inf) = 0: masked pairs get exactly zero weight; a fully masked row is 0/0, set to 0.
+  const torch::Tensor attn = torch::softmax(sim, -1).nan_to_num(0.0);
+  return torch::matmul(attn, v);
+}
+
+torch::nn::Sequential MakeFfn(int dim) {
+  torch::nn::Sequential ffn;
+  ffn->push_back("0", torch::nn::Linear(2 * dim, 2 * dim));
+  ffn->push_back("1", torch::nn::LayerNorm(torch::nn::LayerNormOptions({2 * dim}).elementwise_affine(true)));
+  ffn->push_back("2", torch::nn::GELU());
+  ffn->push_back("3", torch::nn::Linear(2 * dim, dim));
+  return ffn;
+}
+
+SelfBlockImpl::SelfBlockImpl(int dim, int heads_) : heads(heads_) {
+  Wqkv = register_module("Wqkv", torch::nn::Linear(dim, 3 * dim));
+  out_proj = register_module("out_proj", torch::nn::Linear(dim, dim));
+  ffn = register_module("ffn", MakeFfn(dim));
+}
+
+torch::Tensor SelfBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& encoding,
+                                     const torch::Tensor& mask) {
+  // Output channel c = h * 3 * d + j * 3 + {0: q, 1: k, 2: v} (LightGlue's interleaved layout).
+  const torch::Tensor qkv = Wqkv(x).unflatten(-1, {heads, -1, 3}).transpose(1, 2);  // [B, H, N, d, 3]
+  const torch::Tensor q = ApplyRotary(encoding, qkv.select(-1, 0));
+  const torch::Tensor k = ApplyRotary(encoding, qkv.select(-1, 1));
+  const torch::Tensor v = qkv.select(-1, 2);
+  const torch::Tensor context = Attention(q, k, v, mask);
+  const torch::Tensor message = out_proj(context.transpose(1, 2).flatten(-2));
+  return x + ffn->forward(torch::cat({x, message}, -1));
+}
+
+CrossBlockImpl::CrossBlockImpl(int dim, int heads_) : heads(heads_) {
+  to_qk = register_module("to_qk", torch::nn::Linear(dim, dim));
+  to_v = register_module("to_v", torch::nn::Linear(dim, dim));
+  to_out = register_module("to_out", torch::nn::Linear(dim, dim));
+  ffn = register_module("ffn", MakeFfn(dim));
+}
+
+std::pair<torch::Tensor, torch::Tensor> CrossBlockImpl::forward(const torch::Tensor& x0, const torch::Tensor& x1,
+                                                                const torch::Tensor& mask01,
+                                                                const torch::Tensor& mask10) {
+  auto split = [this](const torch::Tensor& t) { return t.unflatten(-1, {heads, -1}).transpose(1, 2); };
+  const double scale = std::pow(static_cast<double>(x0.size(-1) / heads), -0.25);
+  const torch::Tensor qk0 = split(to_qk(x0)) * scale, qk1 = split(to_qk(x1)) * scale;
+  const torch::Tensor v0 = split(to_v(x0)), v1 = split(to_v(x1));
+  const torch::Tensor sim = torch::matmul(qk0, qk1.transpose(-2, -1));  // [B, H, M, N], shared
+  auto attend = [](torch::Tensor s, const torch::Tensor& mask, const torch::Tensor& v) {
+    if (!mask.defined()) return torch::matmul(torch::softmax(s, -1), v);
+    s = s.masked_fill(~mask, -std::numeric_limits<float>::infinity());
+    return torch::matmul(torch::softmax(s, -1).nan_to_num(0.0), v);
+  };
+  const torch::Tensor m0 = attend(sim, mask01, v1);
+  const torch::Tensor m1 = attend(sim.transpose(-2, -1), mask10, v0);
+  auto merge = [this](const torch::Tensor& m) { return to_out(m.transpose(1, 2).flatten(-2)); };
+  return {x0 + ffn->forward(torch::cat({x0, merge(m0)}, -1)), x1 + ffn->forward(torch::cat({x1, merge(m1)}, -1))};
+}
+
+TransformerLayerImpl::TransformerLayerImpl(int dim, int heads) {
+  self_attn = register_module("self_attn", SelfBlock(dim, heads));
+  cross_attn = register_module("cross_attn", CrossBlock(dim, heads));
+}
+
+MatchAssignmentImpl::MatchAssignmentImpl(int dim) {
+  final_proj = register_module("final_proj", torch::nn::Linear(dim, dim));
+  matchability = register_module("matchability", torch::nn::Linear(dim, 1));
+}
+
+torch::Tensor MatchAssignmentImpl::Similarity(const torch::Tensor& x0, const torch::Tensor& x1) {
+  const double scale = std::pow(static_cast<double>(x0.size(-1)), 0.25);
+  const torch::Tensor m0 = final_proj(x0) / scale, m1 = final_proj(x1) / scale;
+  return torch::matmul(m0, m1.transpose(-2, -1));
+}
+
+torch::Tensor MatchAssignmentImpl::LogAssignment(const torch::Tensor& x0, const torch::Tensor& x1) {
+  const torch::Tensor sim = Similarity(x0, x1);
+  const torch::Tensor z0 = matchability(x0), z1 = matchability(x1);  // [B, M, 1], [B, N, 1]
+  const int64_t b = sim.size(0), m = sim.size(1), n = sim.size(2);
+  const torch::Tensor certainties = F::logsigmoid(z0) + F::logsigmoid(z1).transpose(1, 2);
+  torch::Tensor scores = sim.new_zeros({b, m + 1, n + 1});
+  scores.index_put_({Slice(), Slice(0, m), Slice(0, n)},
+                    torch::log_softmax(sim, 2) + torch::log_softmax(sim, 1) + certainties);
+  scores.index_put_({Slice(), Slice(0, m), n}, F::logsigmoid(-z0.squeeze(-1)));
+  scores.index_put_({Slice(), m, Slice(0, n)}, F::logsigmoid(-z1.squeeze(-1)));
+  return scores;
+}
+
+torch::Tensor MatchAssignmentImpl::Matchability(const torch::Tensor& x) {
+  return torch::sigmoid(matchability(x)).squeeze(-1);
+}
+
+TokenConfidenceImpl::TokenConfidenceImpl(int dim) {
+  token = register_module("token", torch::nn::Sequential(torch::nn::Linear(dim, 1), torch::nn::Sigmoid()));
+}
+
+torch::Tensor TokenConfidenceImpl::forward(const torch::Tensor& x) { return token->forward(x.detach()).squeeze(-1); }
+
+torch::Tensor LogDualSoftmax(const torch::Tensor& sim, const torch::Tensor& valid0, const torch::Tensor& valid1) {
+  if (!valid0.defined() && !valid1.defined()) return torch::log_softmax(sim, 2) + torch::log_softmax(sim, 1);
+  torch::Tensor mask = torch::ones_like(sim, sim.options().dtype(torch::kBool));
+  if (valid0.defined()) mask = mask & valid0.unsqueeze(2);
+  if (valid1.defined()) mask = mask & valid1.unsqueeze(1);
+  const torch::Tensor s = sim.masked_fill(~mask, -std::numeric_limits<float>::infinity());
+  const torch::Tensor log_p = torch::log_softmax(s, 2) + torch::log_softmax(s, 1);
+  // Padding rows/columns are -inf (probability 0), never NaN.
+  return log_p.masked_fill(~mask, -std::numeric_limits<float>::infinity());
+}
+
+MutualMatches FilterMatches(const torch::Tensor& log_scores, double threshold) {
+  const auto max0 = log_scores.max(2), max1 = log_scores.max(1);
+  const torch::Tensor m0 = std::get<1>(max0), m1 = std::get<1>(max1);  // [B, M], [B, N]
+  const int64_t m = log_scores.size(1), n = log_scores.size(2);
+  const torch::Tensor indices0 = torch::arange(m, m0.options()).unsqueeze(0);
+  const torch::Tensor indices1 = torch::arange(n, m1.options()).unsqueeze(0);
+  const torch::Tensor mutual0 = indices0 == m1.gather(1, m0);
+  const torch::Tensor mutual1 = indices1 == m0.gather(1, m1);
+  const torch::Tensor zero = log_scores.new_zeros({});
+  const torch::Tensor scores0 = torch::where(mutual0, std::get<0>(max0).exp(), zero);
+  const torch::Tensor scores1 = torch::where(mutual1, scores0.gather(1, m1), zero);
+  const torch::Tensor valid0 = mutual0 & (scores0 > threshold);
+  const torch::Tensor valid1 = mutual1 & valid0.gather(1, m1);
+  MutualMatches out;
+  out.matches0 = torch::where(valid0, m0, torch::full_like(m0, -1));
+  out.matches1 = torch::where(valid1, m1, torch::full_like(m1, -1));
+  out.scores0 = scores0;
+  out.scores1 = scores1;
+  return out;
+}
+
+}  // namespace mapglue
