@@ -41,7 +41,7 @@ add_library(mapglue STATIC ${MAPGLUE_LIB_SOURCES})
 target_include_directories(mapglue PUBLIC ${CMAKE_SOURCE_DIR}/src)
 target_link_libraries(mapglue PUBLIC ${OpenCV_LIBS} nlohmann_json::nlohmann_json
                       PRIVATE ${TORCH_LIBRARIES} GDAL::GDAL Threads::Threads)
-target_compile_definitions(mapglue PRIVATE MAPGLUE_VERSION="${PROJECT_VERSION}")
+target_compile_definitions(mapglue PRIVATE MAPGLUE_VERSION="${PROJECT_VERSION}" MAPGLUE_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 mapglue_torch_pch(mapglue)
 
 add_executable(mapglue_cli ${MAPGLUE_APP_SOURCES})

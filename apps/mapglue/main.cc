@@ -14,6 +14,7 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", mapglue::Version());
 
   std::vector<std::unique_ptr<Command>> commands;
+  commands.push_back(MakeMatchCommand());
   commands.push_back(MakeInfoCommand());
   commands.push_back(MakeEvalCommand());
   commands.push_back(MakeDemoCommand());

@@ -12,7 +12,6 @@
 namespace mapglue {
 
 void SuperPointOptions::Check() const {
-  Require(!weights.empty(), "SuperPoint/SES needs a weights file (--weights FILE.safetensors)");
   Require(nms_radius >= 0, "NMS radius must be >= 0, got ", nms_radius);
   Require(alpha > 0, "SES alpha must be > 0, got ", alpha);
   Require(r_min >= 0 && r_min <= r_max, "SES radii must satisfy 0 <= r_min <= r_max, got ", r_min, ", ", r_max);
@@ -27,11 +26,22 @@ struct SuperPointExtractor::Impl {
   torch::Device device{torch::kCPU};
 };
 
-SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options) : impl_(std::make_unique<Impl>()) {
+namespace {
+const std::string& RequireWeights(const SuperPointOptions& options) {
+  Require(!options.weights.empty(), "SuperPoint/SES needs a weights file (--weights FILE.safetensors)");
+  return options.weights;
+}
+}  // namespace
+
+SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options)
+    : SuperPointExtractor(options, ReadSafetensors(RequireWeights(options))) {}
+
+SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options, const SafeTensors& file)
+    : impl_(std::make_unique<Impl>()) {
   options.Check();
   impl_->options = options;
   impl_->device = ParseDevice(options.device);
-  LoadStateDict(*impl_->net, ReadSafetensors(options.weights), options.prefix);
+  LoadStateDict(*impl_->net, file, options.prefix);
   impl_->net->eval();
   impl_->net->to(impl_->device);
 }

@@ -11,7 +11,7 @@
 namespace mapglue {
 
 struct SuperPointOptions {
-  std::string weights;            // safetensors with conv1a.weight ... convDb.bias (required)
+  std::string weights;            // safetensors with conv1a.weight ... convDb.bias
   std::string prefix;             // prefix of the tensor names in that file ("" for a converted checkpoint)
   bool ses = true;                // SES adaptive NMS; false = SuperPoint's fixed-radius NMS
   int nms_radius = 4;             // SuperPoint NMS radius (ses = false)
@@ -35,8 +35,10 @@ struct DenseMaps {
 
 class SuperPointExtractor : public Extractor {
  public:
-  // Loads the weights strictly; throws Error naming the file and tensor on any mismatch.
+  // Loads options.weights strictly; throws Error naming the file and tensor on any mismatch.
   explicit SuperPointExtractor(const SuperPointOptions& options);
+  // Takes the weights from `file` under options.prefix (options.weights is ignored).
+  SuperPointExtractor(const SuperPointOptions& options, const SafeTensors& file);
   ~SuperPointExtractor() override;
 
   std::string Name() const override;

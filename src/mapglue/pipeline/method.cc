@@ -7,6 +7,7 @@
 #include "mapglue/features/classical.h"
 #include "mapglue/features/superpoint_extractor.h"
 #include "mapglue/matcher/nearest_neighbour.h"
+#include "mapglue/pipeline/model.h"
 
 namespace mapglue {
 
@@ -57,7 +58,7 @@ const std::vector<std::pair<std::string, Factory>>& Registry() {
 }  // namespace
 
 std::vector<std::string> MethodNames() {
-  std::vector<std::string> names;
+  std::vector<std::string> names = ModelConfig::Names();
   for (const auto& entry : Registry()) names.push_back(entry.first);
   return names;
 }
@@ -66,6 +67,8 @@ std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions&
   options.Check();
   for (const auto& [known, factory] : Registry())
     if (known == name) return factory(options);
+  for (const auto& model : ModelConfig::Names())
+    if (model == name) return MakeLearnedMethod(name, options);
   std::string list;
   for (const auto& known : MethodNames()) list += (list.empty() ? "" : ", ") + known;
   Fail("unknown method '", name, "' (known: ", list, ")");

@@ -36,7 +36,8 @@ std::vector<std::string> MethodNames();
 
 // Builds a method: "sift" (ratio test 0.8), "orb" and "akaze" (Hamming, ratio test 0.8, mutual),
 // "superpoint-mnn" and "ses-mnn" (SuperPoint / SES keypoints, mutual nearest neighbours; need
-// options.weights).
+// options.weights), and the learned models of pipeline/model.h (fastmapglue, mapglue, ...; their
+// model file is options.weights, or the installed default).
 // Throws Error listing the known names for an unknown one.
 std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions& options = {});
 

@@ -1,0 +1,122 @@
+// `mapglue match`: register two images; writes matches, the homography, and check pictures.
+#include <cmath>
+#include <filesystem>
+#include <iomanip>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "commands.h"
+#include "mapglue/core/files.h"
+#include "mapglue/core/timer.h"
+#include "mapglue/io/image.h"
+#include "mapglue/pipeline/pipeline.h"
+#include "mapglue/viz/draw.h"
+
+namespace mapglue::cli {
+namespace {
+
+nlohmann::json Rows(const Homography& h) {
+  nlohmann::json rows = nlohmann::json::array();
+  for (int r = 0; r < 3; ++r) rows.push_back({h(r, 0), h(r, 1), h(r, 2)});
+  return rows;
+}
+
+class MatchCommand : public Command {
+ public:
+  CLI::App* Add(CLI::App& app) override {
+    CLI::App* sub = app.add_subcommand("match", "Match two images and estimate the homography between them");
+    sub->add_option("image0", path0_, "Source image")->required();
+    sub->add_option("image1", path1_, "Reference image")->required();
+    sub->add_option("--method", method_, "fastmapglue, mapglue (and the ablations), sift, orb, akaze")
+        ->capture_default_str();
+    sub->add_option("--model", options_.weights, "Model file (default: the installed weights of --method)");
+    sub->add_option("--max-keypoints", options_.max_keypoints)->capture_default_str();
+    sub->add_option("--max-side", max_side_, "Images are scaled down to this longer side for matching")
+        ->capture_default_str();
+    sub->add_option("--device", options_.device, "cpu or cuda")->capture_default_str();
+    sub->add_option("--ransac-threshold", ransac_.threshold, "Inlier threshold (px of the matched images)")
+        ->capture_default_str();
+    sub->add_option("--ransac-iterations", ransac_.max_iterations)->capture_default_str();
+    sub->add_option("--ransac-confidence", ransac_.confidence)->capture_default_str();
+    sub->add_option("--out", out_, "Output folder")->required();
+    return sub;
+  }
+
+  int Run() override {
+    Stopwatch total;
+    auto method = MakeMethod(method_, options_);
+    LoadOptions load;
+    load.max_side = max_side_;
+    Image image0, image1;
+    const double load_seconds = TimeSeconds([&] {
+      image0 = LoadImage(path0_, load);
+      image1 = LoadImage(path1_, load);
+    });
+    const PairResult r = MatchPair(*method, image0, image1, ransac_);
+
+    // Everything written is in the input images' pixels: undo the loading resize.
+    const Homography s0 = image0.from_original, s1 = image1.from_original;
+    const Homography h_full = Normalize(Invert(s1) * r.homography.H * s0);
+    std::ostringstream csv;
+    csv << "x0,y0,x1,y1,score,inlier\n" << std::setprecision(7);
+    for (size_t i = 0; i < r.points0.size(); ++i) {
+      const cv::Point2d p0 = Project(Invert(s0), cv::Point2d(r.points0[i]));
+      const cv::Point2d p1 = Project(Invert(s1), cv::Point2d(r.points1[i]));
+      csv << p0.x << "," << p0.y << "," << p1.x << "," << p1.y << "," << r.matches.scores[i] << ","
+          << (r.homography.inliers.empty() ? 0 : int(r.homography.inliers[i])) << "\n";
+    }
+    const std::filesystem::path dir(out_);
+    WriteTextAtomically((dir / "matches.csv").string(), csv.str());
+    SaveImage((dir / "matches.png").string(),
+              DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers));
+    if (r.homography.success)
+      SaveImage((dir / "overlay.png").string(), CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.H));
+
+    nlohmann::json result = {
+        {"image0", path0_},
+        {"image1", path1_},
+        {"method", method->name()},
+        {"success", r.homography.success},
+        {"H_1_from_0", Rows(h_full)},
+        {"keypoints", {r.features0.size(), r.features1.size()}},
+        {"matches", r.matches.size()},
+        {"inliers", r.homography.num_inliers},
+        {"seconds",
+         {{"load", load_seconds},
+          {"extract0", r.times.extract0},
+          {"extract1", r.times.extract1},
+          {"match", r.times.match},
+          {"estimate", r.times.estimate},
+          {"total", total.seconds()}}},
+        {"options",
+         {{"method", method_},
+          {"model", options_.weights},
+          {"max_keypoints", options_.max_keypoints},
+          {"max_side", max_side_},
+          {"device", options_.device},
+          {"matched_sizes", {{image0.width(), image0.height()}, {image1.width(), image1.height()}}},
+          {"ransac",
+           {{"threshold", ransac_.threshold},
+            {"max_iterations", ransac_.max_iterations},
+            {"confidence", ransac_.confidence}}}}}};
+    if (!r.homography.success) result["failure"] = r.homography.failure;
+    WriteTextAtomically((dir / "result.json").string(), result.dump(2) + "\n");
+    std::cout << "match: " << method->name() << ", " << r.matches.size() << " matches, " << r.homography.num_inliers
+              << " inliers, " << (r.homography.success ? "homography found" : "no homography (" + r.homography.failure + ")")
+              << ", " << total.seconds() << " s; wrote " << out_ << "\n";
+    return 0;
+  }
+
+ private:
+  std::string path0_, path1_, method_ = "fastmapglue", out_;
+  int max_side_ = 1024;
+  MethodOptions options_;
+  RansacOptions ransac_;
+};
+
+}  // namespace
+
+std::unique_ptr<Command> MakeMatchCommand() { return std::make_unique<MatchCommand>(); }
+
+}  // namespace mapglue::cli

@@ -1,0 +1,19 @@
+// The MapGlue matcher network behind the Matcher interface (torch-free header).
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "mapglue/core/safetensors.h"
+#include "mapglue/matcher/matcher_config.h"
+#include "mapglue/matcher/matches.h"
+
+namespace mapglue {
+
+// Loads the network's weights from `file` under `prefix` (strict). Features must carry 256-d (or
+// config.input_dim) float descriptors; semantic descriptors are used for the semantic graph when
+// both feature sets have them and the config enables it.
+std::unique_ptr<Matcher> MakeLearnedMatcher(const MatcherConfig& config, const SafeTensors& file,
+                                            const std::string& prefix, const std::string& device = "cpu");
+
+}  // namespace mapglue

@@ -1,0 +1,27 @@
+// Options of the MapGlue matcher network (torch-free, so configs travel in JSON and CLIs).
+#pragma once
+
+#include <nlohmann/json_fwd.hpp>
+
+namespace mapglue {
+
+struct MatcherConfig {
+  int input_dim = 256;        // descriptor length fed in (an input projection when != descriptor_dim)
+  int descriptor_dim = 256;   // d
+  int n_layers = 9;           // L
+  int num_heads = 4;
+  bool intra_graph = true;    // Eq. 4-5: self-attention within eps_l
+  double eps_min = 64;        // px, floor of eps_l (paper: 50-100 best)
+  bool semantic_graph = true; // Eq. 9: cross-attention within the semantic top set (needs semantics)
+  double semantic_fraction = 0.5;
+  bool lightglue_head = false;  // false: MapGlue dual softmax (Eq. 11-12); true: LightGlue's dustbins
+  double filter_threshold = 0.1;  // tau
+  double depth_confidence = -1;   // LightGlue early stopping: stop when this fraction is confident (-1 off)
+  double width_confidence = -1;   // LightGlue point pruning (-1 off)
+  void Check() const;
+  nlohmann::json ToJson() const;
+  // Reads the fields present in `j` over the defaults; an unknown key is an Error naming it.
+  static MatcherConfig FromJson(const nlohmann::json& j);
+};
+
+}  // namespace mapglue

@@ -1,0 +1,50 @@
+// Learned models (FastMapGlue, MapGlue and the ablations of the paper's Table V): their
+// configuration, the model file, and the methods built from it.
+//
+// A model file is one safetensors file: SuperPoint weights under `superpoint.`, the matcher under
+// `matcher.`, and the metadata key `mapglue_config` holding ModelConfig as JSON. MobileSAM's image
+// encoder is not in it (it is the user's download): semantic models take it from
+// MethodOptions::semantic_weights.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <nlohmann/json_fwd.hpp>
+#include <string>
+#include <vector>
+
+#include "mapglue/core/safetensors.h"
+#include "mapglue/features/superpoint_extractor.h"
+#include "mapglue/matcher/matcher_config.h"
+#include "mapglue/pipeline/method.h"
+
+namespace mapglue {
+
+struct ModelConfig {
+  std::string name = "fastmapglue";
+  SuperPointOptions keypoints;  // ses on/off and its parameters (weights come from the model file)
+  bool semantic = false;        // MobileSAM descriptors: fusion (Eq. 3) and the semantic graph (Eq. 9)
+  MatcherConfig matcher;
+  void Check() const;
+  nlohmann::json ToJson() const;
+  static ModelConfig FromJson(const nlohmann::json& j);
+  // fastmapglue, mapglue, and Table V's rows: fastmapglue-superpoint, mapglue-superpoint,
+  // mapglue-nograph, mapglue-nograph-superpoint. Throws Error listing them for another name.
+  static ModelConfig Named(const std::string& name);
+  static std::vector<std::string> Names();
+};
+
+// The configuration stored in a model file; Error naming the file when it has none.
+ModelConfig ReadModelConfig(const SafeTensors& file);
+
+// Where the shipped weights of `name` are: $MAPGLUE_WEIGHTS/<name>.safetensors, then weights/ beside
+// the program or in the source tree. "" when there are none.
+std::string DefaultModelPath(const std::string& name);
+
+// A model file with freshly initialised weights (seeded): the start of training, and tests.
+void WriteInitialModel(const std::string& path, const ModelConfig& config, uint64_t seed);
+
+// The method of a model: options.weights is the model file ("" = DefaultModelPath(name)).
+std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodOptions& options);
+
+}  // namespace mapglue
