@@ -50,6 +50,7 @@ void BM_SemanticEncoder(benchmark::State& state) {
   SemanticOptions o;
   o.weights = RandomWeights();
   SemanticEncoder encoder(o);
+  encoder.Embed(image);  // warm-up: the first forward pays libtorch's one-off kernel and allocator setup
   double seconds = 0;
   for (auto _ : state) {
     benchmark::DoNotOptimize(encoder.Embed(image));
@@ -75,7 +76,7 @@ void BM_SampleSemantic(benchmark::State& state) {
   state.counters["peak_MiB"] = PeakMemoryMiB();
 }
 
-BENCHMARK(BM_SemanticEncoder)->Arg(512)->Arg(1024)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_SemanticEncoder)->Arg(512)->Arg(1024)->Unit(benchmark::kMillisecond)->MinTime(3.0);
 BENCHMARK(BM_SampleSemantic)->Arg(2048)->Unit(benchmark::kMillisecond);
 
 }  // namespace
