@@ -39,7 +39,8 @@ class EvalCommand : public Command {
     sub->add_option("--ransac-threshold", options_.ransac.threshold, "Inlier threshold (px)")->capture_default_str();
     sub->add_option("--ransac-iterations", options_.ransac.max_iterations)->capture_default_str();
     sub->add_option("--ransac-confidence", options_.ransac.confidence)->capture_default_str();
-    sub->add_option("--weights", method_options_.weights, "Weights of a learned method");
+    sub->add_option("--weights,--model", method_options_.weights, "Weights / model file of a learned method");
+    sub->add_option("--semantic", method_options_.semantic_weights, "MobileSAM image encoder (semantic models)");
     sub->add_option("--device", method_options_.device, "cpu or cuda (learned methods)")->capture_default_str();
     sub->add_option("--out", out_, "Write the options, summary and every per-pair number as JSON");
     sub->add_flag("--quiet", quiet_, "No progress bar");

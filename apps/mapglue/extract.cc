@@ -6,6 +6,7 @@
 #include "mapglue/core/safetensors.h"
 #include "mapglue/features/superpoint_extractor.h"
 #include "mapglue/io/image.h"
+#include "mapglue/semantic/semantic.h"
 
 namespace mapglue::cli {
 namespace {
@@ -29,6 +30,8 @@ class ExtractCommand : public Command {
     sub->add_option("--threshold", options_.detection_threshold, "Detection threshold")->capture_default_str();
     sub->add_option("--device", options_.device, "cpu or cuda")->capture_default_str();
     sub->add_option("--out", out_, "Output .safetensors")->required();
+    sub->add_option("--semantic", semantic_.weights,
+                    "MobileSAM image encoder (safetensors): adds `semantic` [N,256] (and `semantic_dense`)");
     sub->add_flag("--dense", dense_, "Also write the dense maps (scores_dense, descriptors_dense, saliency_dense)");
     return sub;
   }
@@ -38,7 +41,9 @@ class ExtractCommand : public Command {
     SuperPointExtractor extractor(options_);
     const Image image = LoadImage(image_);
     DenseMaps dense;
-    const Features f = extractor.Extract(image, dense_ ? &dense : nullptr);
+    Features f = extractor.Extract(image, dense_ ? &dense : nullptr);
+    SemanticEmbedding embedding;
+    if (!semantic_.weights.empty()) embedding = SemanticEncoder(semantic_).Describe(image, &f);
 
     SafeTensors file;
     const int64_t n = static_cast<int64_t>(f.size());
@@ -49,6 +54,13 @@ class ExtractCommand : public Command {
     const float* d = f.descriptors.empty() ? nullptr : f.descriptors.ptr<float>();
     file.tensors["descriptors"] =
         TensorData::FromFloat(std::vector<float>(d, d + f.descriptors.total()), {n, f.descriptors.cols});
+    if (!f.semantic.empty()) {
+      const float* s = f.semantic.ptr<float>();
+      file.tensors["semantic"] =
+          TensorData::FromFloat(std::vector<float>(s, s + f.semantic.total()), {n, f.semantic.cols});
+      if (dense_) file.tensors["semantic_dense"] = embedding.dense;
+      file.metadata["semantic_weights"] = semantic_.weights;
+    }
     if (dense_) {
       file.tensors["scores_dense"] = dense.scores;
       file.tensors["descriptors_dense"] = dense.descriptors;
@@ -80,6 +92,7 @@ class ExtractCommand : public Command {
   std::string image_, method_ = "ses", out_;
   bool dense_ = false;
   SuperPointOptions options_;
+  SemanticOptions semantic_;
 };
 
 }  // namespace

@@ -31,6 +31,8 @@ class MatchCommand : public Command {
     sub->add_option("--method", method_, "fastmapglue, mapglue (and the ablations), sift, orb, akaze")
         ->capture_default_str();
     sub->add_option("--model", options_.weights, "Model file (default: the installed weights of --method)");
+    sub->add_option("--semantic", options_.semantic_weights,
+                    "MobileSAM image encoder (safetensors), for the semantic models (mapglue, ...)");
     sub->add_option("--max-keypoints", options_.max_keypoints)->capture_default_str();
     sub->add_option("--max-side", max_side_, "Images are scaled down to this longer side for matching")
         ->capture_default_str();
@@ -92,6 +94,7 @@ class MatchCommand : public Command {
         {"options",
          {{"method", method_},
           {"model", options_.weights},
+          {"semantic_weights", options_.semantic_weights},
           {"max_keypoints", options_.max_keypoints},
           {"max_side", max_side_},
           {"device", options_.device},
@@ -102,6 +105,8 @@ class MatchCommand : public Command {
             {"confidence", ransac_.confidence}}}}}};
     if (!r.homography.success) result["failure"] = r.homography.failure;
     WriteTextAtomically((dir / "result.json").string(), result.dump(2) + "\n");
+    if (!options_.semantic_weights.empty())
+      std::cout << "match: semantic descriptors from " << options_.semantic_weights << "\n";
     std::cout << "match: " << method->name() << ", " << r.matches.size() << " matches, " << r.homography.num_inliers
               << " inliers, " << (r.homography.success ? "homography found" : "no homography (" + r.homography.failure + ")")
               << ", " << total.seconds() << " s; wrote " << out_ << "\n";

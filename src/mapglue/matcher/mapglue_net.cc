@@ -12,6 +12,8 @@ namespace mapglue {
 MapGlueNetImpl::MapGlueNetImpl(const MatcherConfig& config) : config_(config) {
   config.Check();
   const int d = config.descriptor_dim, heads = config.num_heads;
+  if (config.semantic_dim > 0)
+    fusion = register_module("fusion", SemanticFusion(config.input_dim, config.semantic_dim, config.input_dim));
   if (config.input_dim != d) input_proj = register_module("input_proj", torch::nn::Linear(config.input_dim, d));
   posenc = register_module("posenc", LearnableFourierPositionalEncoding(2, d / heads));
   transformers = register_module("transformers", torch::nn::ModuleList());
@@ -56,6 +58,11 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
   MatcherOutput out;
   torch::Tensor kpts0 = in.keypoints0, kpts1 = in.keypoints1;
   torch::Tensor desc0 = in.descriptors0.contiguous(), desc1 = in.descriptors1.contiguous();
+  if (fusion) {
+    Require(in.semantic0.defined() && in.semantic1.defined(), "this matcher fuses semantic descriptors (Eq. 3): ",
+            "semantic0/semantic1 are required");
+    desc0 = fusion(desc0, in.semantic0), desc1 = fusion(desc1, in.semantic1);
+  }
   if (input_proj) desc0 = input_proj(desc0), desc1 = input_proj(desc1);
   torch::Tensor enc0 = posenc(NormalizeKeypoints(kpts0, in.image_size0));
   torch::Tensor enc1 = posenc(NormalizeKeypoints(kpts1, in.image_size1));

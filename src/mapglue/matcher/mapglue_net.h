@@ -10,6 +10,7 @@
 
 #include "mapglue/matcher/matcher_config.h"
 #include "mapglue/matcher/transformer.h"
+#include "mapglue/semantic/fusion.h"
 
 namespace mapglue {
 
@@ -44,6 +45,7 @@ class MapGlueNetImpl : public torch::nn::Module {
 
   const MatcherConfig& config() const { return config_; }
 
+  SemanticFusion fusion{nullptr};         // only when semantic_dim > 0: d_sal = MLP([d_str, d_sem])
   torch::nn::Linear input_proj{nullptr};  // only when input_dim != descriptor_dim
   LearnableFourierPositionalEncoding posenc{nullptr};
   torch::nn::ModuleList transformers{nullptr}, log_assignment{nullptr}, token_confidence{nullptr};

@@ -14,6 +14,7 @@ void MatcherConfig::Check() const {
   Require(eps_min > 0, "eps_min must be > 0 px, got ", eps_min);
   Require(semantic_fraction > 0 && semantic_fraction <= 1, "semantic_fraction must be in (0, 1], got ",
           semantic_fraction);
+  Require(semantic_dim >= 0, "semantic_dim must be >= 0 (0 = no fusion), got ", semantic_dim);
   Require(filter_threshold >= 0 && filter_threshold < 1, "filter threshold must be in [0, 1), got ", filter_threshold);
   Require(depth_confidence < 0 || depth_confidence <= 1, "depth_confidence must be <= 1 or -1 (off)");
   Require(width_confidence < 0 || width_confidence <= 1, "width_confidence must be <= 1 or -1 (off)");
@@ -21,7 +22,7 @@ void MatcherConfig::Check() const {
 
 #define MAPGLUE_MATCHER_FIELDS(X)                                                                       \
   X(input_dim) X(descriptor_dim) X(n_layers) X(num_heads) X(intra_graph) X(eps_min) X(semantic_graph) \
-      X(semantic_fraction) X(lightglue_head) X(filter_threshold) X(depth_confidence) X(width_confidence)
+      X(semantic_fraction) X(semantic_dim) X(lightglue_head) X(filter_threshold) X(depth_confidence) X(width_confidence)
 
 nlohmann::json MatcherConfig::ToJson() const {
   nlohmann::json j;

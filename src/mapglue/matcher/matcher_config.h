@@ -14,6 +14,7 @@ struct MatcherConfig {
   double eps_min = 64;        // px, floor of eps_l (paper: 50-100 best)
   bool semantic_graph = true; // Eq. 9: cross-attention within the semantic top set (needs semantics)
   double semantic_fraction = 0.5;
+  int semantic_dim = 0;       // > 0: fuse semantic descriptors of this length into the input (Eq. 3)
   bool lightglue_head = false;  // false: MapGlue dual softmax (Eq. 11-12); true: LightGlue's dustbins
   double filter_threshold = 0.1;  // tau
   double depth_confidence = -1;   // LightGlue early stopping: stop when this fraction is confident (-1 off)

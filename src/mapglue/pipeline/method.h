@@ -15,6 +15,7 @@ struct MethodOptions {
   int max_keypoints = 2048;   // per image (paper: 2048 for all sparse methods)
   std::string device = "cpu"; // for learned methods: cpu or cuda
   std::string weights;        // for learned methods: a safetensors file ("" = the default model)
+  std::string semantic_weights;  // for semantic models: MobileSAM's image encoder (safetensors)
   void Check() const;
 };
 

@@ -14,10 +14,33 @@
 #include "mapglue/matcher/learned_matcher.h"
 #include "mapglue/matcher/mapglue_net.h"
 #include "mapglue/matcher/nearest_neighbour.h"
+#include "mapglue/semantic/semantic.h"
 
 namespace fs = std::filesystem;
 
 namespace mapglue {
+
+namespace {
+
+// Keypoints and structural descriptors from one extractor, semantic descriptors (d_sem) from
+// MobileSAM's encoder sampled at the same keypoints.
+class SemanticExtractor : public Extractor {
+ public:
+  SemanticExtractor(std::unique_ptr<Extractor> keypoints, const SemanticOptions& options)
+      : keypoints_(std::move(keypoints)), encoder_(options) {}
+  std::string Name() const override { return keypoints_->Name() + "+mobilesam"; }
+  Features Extract(const Image& image) override {
+    Features f = keypoints_->Extract(image);
+    encoder_.Describe(image, &f);
+    return f;
+  }
+
+ private:
+  std::unique_ptr<Extractor> keypoints_;
+  SemanticEncoder encoder_;
+};
+
+}  // namespace
 
 void ModelConfig::Check() const {
   keypoints.Check();
@@ -92,6 +115,7 @@ ModelConfig ModelConfig::Named(const std::string& name) {
   const bool graphs = name.find("nograph") == std::string::npos;
   c.matcher.intra_graph = graphs;
   c.matcher.semantic_graph = graphs && c.semantic;
+  c.matcher.semantic_dim = c.semantic ? 256 : 0;
   return c;
 }
 
@@ -143,12 +167,19 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
           "(or choose a classical method: sift, orb, akaze)");
   const SafeTensors file = ReadSafetensors(path);
   ModelConfig config = ReadModelConfig(file);
-  Require(!config.semantic, path, ": model '", config.name, "' needs MobileSAM semantic descriptors, ",
-          "which this build cannot compute yet");
   config.keypoints.max_keypoints = options.max_keypoints;
   config.keypoints.device = options.device;
   config.keypoints.prefix = "superpoint.";
-  auto extractor = std::make_unique<SuperPointExtractor>(config.keypoints, file);
+  std::unique_ptr<Extractor> extractor = std::make_unique<SuperPointExtractor>(config.keypoints, file);
+  if (config.semantic) {
+    Require(!options.semantic_weights.empty(), "model '", config.name, "' (", path, ") needs MobileSAM's image ",
+            "encoder for its semantic descriptors: pass --semantic FILE.safetensors (see the README, "
+            "'Semantic descriptors (MobileSAM)'); mapglue does not run it on random weights");
+    SemanticOptions semantic;
+    semantic.weights = options.semantic_weights;
+    semantic.device = options.device;
+    extractor = std::make_unique<SemanticExtractor>(std::move(extractor), semantic);
+  }
   auto matcher = MakeLearnedMatcher(config.matcher, file, "matcher.", options.device);
   return std::make_unique<Method>(config.name, std::move(extractor), std::move(matcher));
 }
