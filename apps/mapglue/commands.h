@@ -20,5 +20,6 @@ std::unique_ptr<Command> MakeInfoCommand();
 std::unique_ptr<Command> MakeEvalCommand();
 std::unique_ptr<Command> MakeDemoCommand();
 std::unique_ptr<Command> MakeExtractCommand();
+std::unique_ptr<Command> MakeAnnotateCommand();
 
 }  // namespace mapglue::cli

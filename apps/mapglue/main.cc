@@ -18,6 +18,7 @@ int main(int argc, char** argv) {
   commands.push_back(MakeEvalCommand());
   commands.push_back(MakeDemoCommand());
   commands.push_back(MakeExtractCommand());
+  commands.push_back(MakeAnnotateCommand());
   std::vector<std::pair<CLI::App*, Command*>> subcommands;
   for (auto& command : commands) subcommands.emplace_back(command->Add(app), command.get());
 

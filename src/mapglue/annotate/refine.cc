@@ -1,0 +1,229 @@
+#include "mapglue/annotate/refine.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "mapglue/core/error.h"
+#include "mapglue/geometry/estimator.h"
+
+namespace mapglue {
+
+void RefineOptions::Check() const {
+  Require(patch_size >= 16, "refine: patch size must be >= 16 px, got ", patch_size);
+  Require(patch_step >= 1, "refine: patch step must be >= 1 px, got ", patch_step);
+  Require(search_radius >= 1, "refine: search radius must be >= 1 px, got ", search_radius);
+  Require(max_iterations >= 1, "refine: iterations must be >= 1, got ", max_iterations);
+  Require(converge_px > 0, "refine: convergence threshold must be > 0 px, got ", converge_px);
+  Require(min_score > -1 && min_score < 1, "refine: min score must be in (-1, 1), got ", min_score);
+  Require(min_structure >= 0, "refine: min structure must be >= 0, got ", min_structure);
+  Require(feature_sigma > 0, "refine: feature sigma must be > 0, got ", feature_sigma);
+  Require(feature_blur >= 0, "refine: feature blur must be >= 0, got ", feature_blur);
+  Require(ransac_threshold > 0, "refine: RANSAC threshold must be > 0 px, got ", ransac_threshold);
+  Require(min_matches >= 4, "refine: min matches must be >= 4, got ", min_matches);
+}
+
+cv::Mat StructureFeatures(const cv::Mat& image, double sigma, double blur) {
+  Require(!image.empty(), "StructureFeatures: empty image");
+  cv::Mat gray;
+  if (image.channels() == 3) {
+    cv::cvtColor(image, gray, cv::COLOR_RGB2GRAY);
+  } else {
+    gray = image;
+  }
+  gray.convertTo(gray, CV_32F, 1.0 / 255.0);
+  cv::GaussianBlur(gray, gray, cv::Size(), sigma);
+  cv::Mat gx, gy;
+  cv::Sobel(gray, gx, CV_32F, 1, 0, 3, 0.125);
+  cv::Sobel(gray, gy, CV_32F, 0, 1, 3, 0.125);
+  cv::Mat m2 = gx.mul(gx) + gy.mul(gy);
+  cv::Mat m;
+  cv::sqrt(m2, m);
+  // Saturation scale: twice the mean gradient of the image, so that each modality's own strong
+  // edges reach ~1 whatever its contrast.
+  const float c = static_cast<float>(2.0 * cv::mean(m)[0] + 1e-4);
+  cv::Mat a(gray.size(), CV_32F), b(gray.size(), CV_32F);
+  for (int y = 0; y < gray.rows; ++y) {
+    const float *px = gx.ptr<float>(y), *py = gy.ptr<float>(y), *pm = m.ptr<float>(y);
+    float *pa = a.ptr<float>(y), *pb = b.ptr<float>(y);
+    for (int x = 0; x < gray.cols; ++x) {
+      const float mag = pm[x];
+      // (cos 2t, sin 2t) * mag / (mag + c) with cos 2t = (gx^2 - gy^2) / mag^2, sin 2t = 2 gx gy / mag^2.
+      const float w = mag > 1e-12f ? 1.0f / (mag * (mag + c)) : 0.0f;
+      pa[x] = (px[x] * px[x] - py[x] * py[x]) * w;
+      pb[x] = 2.0f * px[x] * py[x] * w;
+    }
+  }
+  cv::Mat features;
+  cv::merge(std::vector<cv::Mat>{a, b}, features);
+  if (blur > 0) cv::GaussianBlur(features, features, cv::Size(), blur);
+  return features;
+}
+
+double CornerShift(const Homography& a, const Homography& b, const cv::Size& size) {
+  double sum = 0;
+  for (const auto& p : Corners(size)) sum += cv::norm(Project(a, p) - Project(b, p));
+  return sum / 4.0;
+}
+
+namespace {
+
+// Offset of the vertex of the parabola through (-1, l), (0, c), (1, r), within [-0.5, 0.5].
+double ParabolaPeak(double l, double c, double r) {
+  const double denom = l - 2 * c + r;
+  if (std::abs(denom) < 1e-12) return 0.0;
+  return std::clamp(0.5 * (l - r) / denom, -0.5, 0.5);
+}
+
+}  // namespace
+
+std::vector<PatchMatch> MatchPatches(const cv::Mat& L, const cv::Mat& R, const Homography& H_R_from_L,
+                                     const RefineOptions& options) {
+  options.Check();
+  Require(!L.empty() && !R.empty(), "MatchPatches: empty tile");
+  const int P = options.patch_size, r = options.search_radius;
+  cv::Mat warped, valid;
+  const cv::Mat h(H_R_from_L);
+  cv::warpPerspective(R, warped, h, L.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT);
+  cv::warpPerspective(cv::Mat(R.size(), CV_8U, cv::Scalar(255)), valid, h, L.size(),
+                      cv::INTER_NEAREST | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT);
+  // The border of the warp is an artificial edge: keep the search clear of it.
+  const int guard = static_cast<int>(std::ceil(3 * (options.feature_sigma + options.feature_blur))) + 2;
+  cv::erode(valid, valid, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * guard + 1, 2 * guard + 1)));
+  const cv::Mat fl = StructureFeatures(L, options.feature_sigma, options.feature_blur);
+  const cv::Mat fr = StructureFeatures(warped, options.feature_sigma, options.feature_blur);
+
+  auto grid = [&](int extent) {
+    std::vector<int> starts;  // template top-left coordinates
+    const int lo = r, hi = extent - r - P;
+    if (hi < lo) return starts;
+    const int n = (hi - lo) / options.patch_step + 1;
+    const int offset = lo + (hi - lo - (n - 1) * options.patch_step) / 2;
+    for (int i = 0; i < n; ++i) starts.push_back(offset + i * options.patch_step);
+    return starts;
+  };
+  std::vector<PatchMatch> out;
+  const auto xs = grid(L.cols), ys = grid(L.rows);
+  cv::Mat result;
+  for (int ty : ys) {
+    for (int tx : xs) {
+      const cv::Rect search(tx - r, ty - r, P + 2 * r, P + 2 * r);
+      if (cv::countNonZero(valid(search)) != search.area()) continue;
+      const cv::Mat templ = fl(cv::Rect(tx, ty, P, P));
+      cv::Scalar mean, stddev;
+      cv::meanStdDev(templ, mean, stddev);
+      if (std::sqrt(stddev[0] * stddev[0] + stddev[1] * stddev[1]) < options.min_structure) continue;
+      PatchMatch pm;
+      pm.src = {tx + (P - 1) / 2.0, ty + (P - 1) / 2.0};
+      pm.residual = std::numeric_limits<double>::infinity();
+      cv::matchTemplate(fr(search), templ, result, cv::TM_CCOEFF_NORMED);
+      double best = 0;
+      cv::Point at;
+      cv::minMaxLoc(result, nullptr, &best, nullptr, &at);
+      pm.score = std::isfinite(best) ? best : -1.0;
+      const bool interior = at.x > 0 && at.y > 0 && at.x < 2 * r && at.y < 2 * r;
+      double dx = at.x - r, dy = at.y - r;
+      if (interior) {
+        dx += ParabolaPeak(result.at<float>(at.y, at.x - 1), best, result.at<float>(at.y, at.x + 1));
+        dy += ParabolaPeak(result.at<float>(at.y - 1, at.x), best, result.at<float>(at.y + 1, at.x));
+      }
+      pm.shift = {dx, dy};
+      pm.ref = Project(H_R_from_L, pm.src + pm.shift);
+      pm.found = interior && pm.score >= options.min_score;
+      out.push_back(pm);
+    }
+  }
+  return out;
+}
+
+RefineResult RefineTile(const cv::Mat& L, const cv::Mat& R, const Homography& H_R_from_L,
+                        const RefineOptions& options) {
+  options.Check();
+  RefineResult res;
+  res.H = H_R_from_L;
+  Homography H = H_R_from_L;
+  std::vector<PatchMatch> matches;
+  for (int it = 0; it < options.max_iterations; ++it) {
+    matches = MatchPatches(L, R, H, options);
+    res.num_patches = static_cast<int>(matches.size());
+    std::vector<cv::Point2f> predicted, found, src;
+    std::vector<int> which;
+    for (int i = 0; i < static_cast<int>(matches.size()); ++i) {
+      if (!matches[i].found) continue;
+      const cv::Point2d p = Project(H, matches[i].src);
+      predicted.emplace_back(static_cast<float>(p.x), static_cast<float>(p.y));
+      found.emplace_back(static_cast<float>(matches[i].ref.x), static_cast<float>(matches[i].ref.y));
+      src.emplace_back(static_cast<float>(matches[i].src.x), static_cast<float>(matches[i].src.y));
+      which.push_back(i);
+    }
+    res.iterations = it + 1;
+    res.num_matches = static_cast<int>(which.size());
+    if (res.num_matches < options.min_matches) {
+      res.failure = detail::Concat("only ", res.num_matches, " of ", matches.size(),
+                                   " patches matched (need ", options.min_matches, ")");
+      res.matches = matches;
+      return res;
+    }
+    Homography next;
+    std::vector<uchar> mask;
+    if (options.affine_correction) {
+      cv::Mat a = cv::estimateAffine2D(predicted, found, mask, cv::RANSAC, options.ransac_threshold, 2000, 0.999, 10);
+      if (a.empty()) {
+        res.failure = "no affine correction fits the patch matches";
+        res.matches = matches;
+        return res;
+      }
+      Homography c = Homography::eye();
+      for (int i = 0; i < 2; ++i)
+        for (int j = 0; j < 3; ++j) c(i, j) = a.at<double>(i, j);
+      next = Normalize(c * H);
+    } else {
+      RansacOptions ransac;
+      ransac.threshold = options.ransac_threshold;
+      const HomographyResult hr = EstimateHomography(src, found, ransac);
+      if (!hr.success) {
+        res.failure = "no homography fits the patch matches (" + hr.failure + ")";
+        res.matches = matches;
+        return res;
+      }
+      next = hr.H;
+      mask.assign(hr.inliers.begin(), hr.inliers.end());
+      std::vector<cv::Point2f> s, d;
+      for (size_t i = 0; i < mask.size(); ++i)
+        if (mask[i]) {
+          s.push_back(src[i]);
+          d.push_back(found[i]);
+        }
+      cv::Mat refit = cv::findHomography(s, d, 0);
+      if (!refit.empty() && IsFinite(Homography(refit.ptr<double>()))) next = Normalize(Homography(refit.ptr<double>()));
+    }
+    if (!IsFinite(next)) {
+      res.failure = "the re-estimated homography is degenerate";
+      res.matches = matches;
+      return res;
+    }
+    res.last_update_px = CornerShift(H, next, L.size());
+    H = next;
+    for (auto& m : matches) m.inlier = false;
+    for (size_t i = 0; i < which.size(); ++i) matches[which[i]].inlier = mask[i] != 0;
+    if (res.last_update_px < options.converge_px) break;
+  }
+  double sum2 = 0;
+  res.num_inliers = 0;
+  for (auto& m : matches) {
+    m.residual = m.found ? cv::norm(Project(H, m.src) - m.ref) : std::numeric_limits<double>::infinity();
+    if (!m.inlier) continue;
+    ++res.num_inliers;
+    sum2 += m.residual * m.residual;
+  }
+  res.residual_rms_px = res.num_inliers ? std::sqrt(sum2 / res.num_inliers) : 0.0;
+  res.H = H;
+  res.total_update_px = CornerShift(H_R_from_L, H, L.size());
+  res.matches = matches;
+  res.success = true;
+  return res;
+}
+
+}  // namespace mapglue

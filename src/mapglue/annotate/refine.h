@@ -1,0 +1,74 @@
+// Fine annotation (paper III.B.2): iterative template matching of modality-robust structure
+// features on a grid of patches inside a tile pair, re-estimating the tile homography each time.
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "mapglue/geometry/homography.h"
+
+namespace mapglue {
+
+struct RefineOptions {
+  int patch_size = 64;        // template side (L pixels)
+  int patch_step = 32;        // spacing of the patch grid
+  int search_radius = 12;     // largest displacement searched (px, in the L frame)
+  int max_iterations = 8;
+  double converge_px = 0.2;   // stop when the update moves the tile corners less than this (mean)
+  double min_score = 0.6;     // NCC peak below this: the patch gives no correspondence
+  double min_structure = 0.02;  // template feature energy below this (relative): flat, not tested
+  double feature_sigma = 0.7;   // Gaussian smoothing before the gradients
+  double feature_blur = 1.0;    // Gaussian smoothing of the features (px)
+  double ransac_threshold = 1.0;  // px, robust fit of the correction
+  int min_matches = 8;
+  // false: each iteration fits a full homography to the patch matches (RANSAC, then least squares
+  // on the inliers). true: an affine correction C in R pixels (H <- C H) that keeps the perspective
+  // part of the input H (stabler with few patches, but cannot fix a perspective error).
+  bool affine_correction = false;
+  void Check() const;
+};
+
+// Per pixel structure features that survive the map/photo modality gap: the gradient orientation
+// in doubled-angle form (so an edge that is bright-to-dark in the map and dark-to-bright in the
+// photo gives the same feature), weighted by a saturating gradient magnitude (strong edges count,
+// faint texture much less), then smoothed. CV_32FC2.
+cv::Mat StructureFeatures(const cv::Mat& image, double sigma, double blur);
+
+// One patch of the grid.
+struct PatchMatch {
+  cv::Point2d src;          // patch centre in L
+  cv::Point2d ref;          // where it was found, in R pixels
+  cv::Point2d shift;        // displacement found in the L frame (relative to the current H)
+  double score = 0;         // NCC peak
+  bool found = false;       // a usable correspondence (score, peak not on the search border)
+  bool inlier = false;      // of the last robust fit
+  double residual = 0;      // |H src - ref| in R pixels after the fit (infinity when not found)
+};
+
+// Matches every textured patch of L against R warped into the L frame by H_R_from_L, searching
+// +-search_radius. Patches whose search area leaves R are not tested.
+std::vector<PatchMatch> MatchPatches(const cv::Mat& L, const cv::Mat& R, const Homography& H_R_from_L,
+                                     const RefineOptions& options);
+
+struct RefineResult {
+  bool success = false;
+  std::string failure;
+  Homography H = Homography::eye();  // refined H_R_from_L (the input H when it failed)
+  int iterations = 0;
+  double last_update_px = 0;  // mean corner move of the last iteration
+  double total_update_px = 0; // mean corner move from the input H to the result
+  int num_patches = 0;        // patches tested
+  int num_matches = 0;        // usable correspondences of the last iteration
+  int num_inliers = 0;
+  double residual_rms_px = 0; // over the inliers of the last iteration
+  std::vector<PatchMatch> matches;
+};
+
+RefineResult RefineTile(const cv::Mat& L, const cv::Mat& R, const Homography& H_R_from_L,
+                        const RefineOptions& options = {});
+
+// Mean distance the four corners of a tile of `size` move between two homographies.
+double CornerShift(const Homography& a, const Homography& b, const cv::Size& size);
+
+}  // namespace mapglue

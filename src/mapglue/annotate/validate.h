@@ -1,0 +1,57 @@
+// Check (paper III.B.2): an a-contrario test in the spirit of Moisan and Stival (2004) of the
+// patch correspondences of a tile pair under its homography.
+//
+// Background model H0: the tile pair is not aligned by H, so where template matching finds a patch
+// is independent of where H predicts it: uniformly distributed over the search window of
+// (2 r + 1)^2 px around the prediction. The probability that a patch lands within e px of its
+// prediction is then alpha(e) = min(1, pi e^2 / (2 r + 1)^2). With n tested patches and e_k the k-th
+// smallest residual, ORSA's count (H has 4 correspondences' worth of freedom, fitted to the data):
+//   NFA(k) = (n - 4) C(n, k) C(k, 4) alpha(e_k)^(k - 4),   k = 5..n,
+// and NFA = min_k NFA(k). The pair is meaningful (accepted) when NFA < 10^max_log10_nfa (1).
+// Patches that found no peak (low score, peak on the border) count in n with an infinite residual.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "mapglue/annotate/refine.h"
+#include "mapglue/geometry/homography.h"
+
+namespace mapglue {
+
+struct ValidateOptions {
+  double max_log10_nfa = 0.0;  // accept when log10 NFA < this (NFA < 1)
+  int min_patches = 8;         // fewer tested patches: not enough structure to decide
+  // Reject when the homography moved the tile corners by more than this from the coarse one
+  // (a refinement that ran away to another place); <= 0 disables.
+  double max_drift_px = 16.0;
+  double min_residual_px = 0.1;  // residuals are floored at this (sub-pixel peaks are not exact)
+  void Check() const;
+};
+
+struct NfaResult {
+  double log10_nfa = 0;  // +inf when nothing can be tested
+  int n = 0;             // patches tested
+  int k = 0;             // size of the most meaningful group
+  double epsilon_px = 0; // its largest residual
+};
+
+// log10 NFA of residuals (in px, in the frame of the search window of radius `search_radius`).
+NfaResult Log10Nfa(std::vector<double> residuals, int search_radius, double min_residual_px = 0.1);
+
+struct ValidationResult {
+  bool accepted = false;
+  std::string reason;  // why it was rejected, or a short summary when accepted
+  NfaResult nfa;
+  double drift_px = 0;  // mean corner move from the coarse homography
+};
+
+// Matches the patches of L against R at H (no re-estimation) and tests them. `H_coarse`, when
+// given, enables the drift check.
+ValidationResult ValidateTile(const cv::Mat& L, const cv::Mat& R, const Homography& H_R_from_L,
+                              const RefineOptions& matching, const ValidateOptions& options = {},
+                              const Homography* H_coarse = nullptr);
+
+}  // namespace mapglue
