@@ -1,10 +1,11 @@
 // `mapglue annotate`: build a MapData-style dataset from a large source/reference pair (paper
 // III.B): coarse H from control points, tiling, refinement, a-contrario validation.
+#include "mapglue/annotate/annotate.h"
+
 #include <filesystem>
 #include <iostream>
 
 #include "commands.h"
-#include "mapglue/annotate/annotate.h"
 #include "mapglue/core/error.h"
 
 namespace mapglue::cli {
@@ -13,12 +14,14 @@ namespace {
 class AnnotateCommand : public Command {
  public:
   CLI::App* Add(CLI::App& app) override {
-    CLI::App* sub = app.add_subcommand("annotate", "Build a MapData dataset (L/R tiles + H_R_from_L.txt) from a large "
-                                                   "image pair: coarse, tile, refine, validate, or all with run");
+    CLI::App* sub = app.add_subcommand("annotate",
+                                       "Build a MapData dataset (L/R tiles + H_R_from_L.txt) from a large "
+                                       "image pair: coarse, tile, refine, validate, or all with run");
     sub->require_subcommand(1);
 
-    coarse_ = sub->add_subcommand("coarse", "Homography from control points (CSV x_src,y_src,x_ref,y_ref or QGIS "
-                                            ".points), refused unless the inliers' RMS error is within --max-rms");
+    coarse_ = sub->add_subcommand("coarse",
+                                  "Homography from control points (CSV x_src,y_src,x_ref,y_ref or QGIS "
+                                  ".points), refused unless the inliers' RMS error is within --max-rms");
     AddPointOptions(coarse_, true);
     coarse_->add_option("--out", out_, "Output JSON: H_ref_from_src, per-point residuals")->required();
 
@@ -32,8 +35,9 @@ class AnnotateCommand : public Command {
     AddRefineOptions(refine_);
     refine_->add_flag("--quiet", quiet_, "No progress bar");
 
-    validate_ = sub->add_subcommand("validate", "A-contrario check of every tile in DIR; rejected tiles move to "
-                                                "DIR/rejected and are listed in DIR/report.json");
+    validate_ = sub->add_subcommand("validate",
+                                    "A-contrario check of every tile in DIR; rejected tiles move to "
+                                    "DIR/rejected and are listed in DIR/report.json");
     validate_->add_option("--dir", out_, "Dataset folder")->required();
     validate_->add_option("--scene", only_scene_, "Only this scene (default: all)");
     AddRefineOptions(validate_);
@@ -81,8 +85,9 @@ class AnnotateCommand : public Command {
 
  private:
   void AddPointOptions(CLI::App* sub, bool required) {
-    auto* points = sub->add_option("--points", points_, "Control points: CSV x_src,y_src,x_ref,y_ref (0-based pixels) "
-                                                        "or a QGIS Georeferencer .points file");
+    auto* points = sub->add_option("--points", points_,
+                                   "Control points: CSV x_src,y_src,x_ref,y_ref (0-based pixels) "
+                                   "or a QGIS Georeferencer .points file");
     if (required) points->required();
     sub->add_option("--max-rms", coarse_options_.max_rms_px, "Largest accepted RMS error of the inliers (px)")
         ->capture_default_str();
@@ -145,16 +150,15 @@ class AnnotateCommand : public Command {
     r.warnings.insert(r.warnings.end(), outside.begin(), outside.end());
     for (const auto& w : r.warnings) std::cerr << "mapglue: warning: " << w << "\n";
     WriteCoarseJson(out, r, points, points_);
-    std::cout << "coarse: " << r.num_inliers << "/" << r.num_points << " inliers, RMS "
-              << cv::format("%.2f", r.rms_px) << " px, max " << cv::format("%.2f", r.max_px) << " px -> " << out
-              << "\n";
+    std::cout << "coarse: " << r.num_inliers << "/" << r.num_points << " inliers, RMS " << cv::format("%.2f", r.rms_px)
+              << " px, max " << cv::format("%.2f", r.max_px) << " px -> " << out << "\n";
     return r.H_ref_from_src;
   }
 
   static void Print(const AnnotateSummary& s) {
     std::cout << "tiles " << s.tiles << ": kept " << s.kept << ", rejected " << s.rejected << ", skipped "
-              << s.skipped_outside << " outside and " << s.skipped_empty << " empty; " << s.processed
-              << " processed, " << s.resumed << " already done\n";
+              << s.skipped_outside << " outside and " << s.skipped_empty << " empty; " << s.processed << " processed, "
+              << s.resumed << " already done\n";
   }
 
   CLI::App *coarse_ = nullptr, *tile_ = nullptr, *refine_ = nullptr, *validate_ = nullptr, *run_ = nullptr;
@@ -167,6 +171,8 @@ class AnnotateCommand : public Command {
 
 }  // namespace
 
-std::unique_ptr<Command> MakeAnnotateCommand() { return std::make_unique<AnnotateCommand>(); }
+std::unique_ptr<Command> MakeAnnotateCommand() {
+  return std::make_unique<AnnotateCommand>();
+}
 
 }  // namespace mapglue::cli

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <iostream>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -175,7 +176,8 @@ TEST(AnnotateTile, TileHomographiesMatchTheTruth) {
     EXPECT_EQ(p.ref_rect.size(), cv::Size(512, 512));
     if (!p.inside) continue;
     ++inside;
-    for (const cv::Point2d q : {cv::Point2d(0, 0), cv::Point2d(511, 0), cv::Point2d(255.5, 255.5), cv::Point2d(17, 400)}) {
+    for (const cv::Point2d q :
+         {cv::Point2d(0, 0), cv::Point2d(511, 0), cv::Point2d(255.5, 255.5), cv::Point2d(17, 400)}) {
       const cv::Point2d direct = Project(f.H, q + cv::Point2d(p.src_rect.tl())) - cv::Point2d(p.ref_rect.tl());
       EXPECT_LT(cv::norm(Project(p.H_tile, q) - direct), 1e-6);
     }
@@ -205,8 +207,9 @@ TEST(AnnotateRefine, BringsPerturbedTilesWithinOnePixel) {
     const RefineResult r = RefineTile(L, R, start);
     ASSERT_TRUE(r.success) << "tile " << p.index << ": " << r.failure;
     const double after = MeanCornerError(r.H, p.H_tile, L.size());
-    std::cout << cv::format("[refine] tile %2d: corner error %.2f -> %.3f px (%d iterations, %d/%d inliers, rms %.2f)\n",
-                            p.index, before, after, r.iterations, r.num_inliers, r.num_patches, r.residual_rms_px);
+    std::cout << cv::format(
+        "[refine] tile %2d: corner error %.2f -> %.3f px (%d iterations, %d/%d inliers, rms %.2f)\n", p.index, before,
+        after, r.iterations, r.num_inliers, r.num_patches, r.residual_rms_px);
     EXPECT_LT(after, 1.0) << "tile " << p.index;
     worst = std::max(worst, after);
     sum += after;
@@ -229,13 +232,13 @@ TEST(AnnotateValidate, AcceptsTruePairsAndRejectsMismatchedOnes) {
     const ValidationResult bad = ValidateTile(L, f.ref(other.ref_rect), p.H_tile, matching);
     // The wrong location after refinement too (what the pipeline would do).
     const RefineResult moved = RefineTile(L, f.ref(other.ref_rect), p.H_tile);
-    const ValidationResult bad_refined =
-        ValidateTile(L, f.ref(other.ref_rect), moved.H, matching, {}, &p.H_tile);
-    std::cout << cv::format("[validate] tile %2d: true log10 NFA %.1f (%s); mismatched %.1f (%s); "
-                            "mismatched+refined %.1f (%s)\n",
-                            p.index, good.nfa.log10_nfa, good.accepted ? "accepted" : "rejected", bad.nfa.log10_nfa,
-                            bad.accepted ? "accepted" : "rejected", bad_refined.nfa.log10_nfa,
-                            bad_refined.accepted ? "accepted" : "rejected");
+    const ValidationResult bad_refined = ValidateTile(L, f.ref(other.ref_rect), moved.H, matching, {}, &p.H_tile);
+    std::cout << cv::format(
+        "[validate] tile %2d: true log10 NFA %.1f (%s); mismatched %.1f (%s); "
+        "mismatched+refined %.1f (%s)\n",
+        p.index, good.nfa.log10_nfa, good.accepted ? "accepted" : "rejected", bad.nfa.log10_nfa,
+        bad.accepted ? "accepted" : "rejected", bad_refined.nfa.log10_nfa,
+        bad_refined.accepted ? "accepted" : "rejected");
     EXPECT_TRUE(good.accepted) << p.index << ": " << good.reason;
     EXPECT_FALSE(bad.accepted) << p.index << ": " << bad.reason;
     EXPECT_FALSE(bad_refined.accepted) << p.index << ": " << bad_refined.reason;
@@ -320,6 +323,46 @@ TEST(AnnotatePipeline, StagesRunSeparately) {
   EXPECT_EQ(validated.kept + validated.rejected, tiled.kept);
   EXPECT_EQ(ProcessTiles(out, -1, options, AnnotateStage::kValidated).processed, 0);
   EXPECT_EQ(static_cast<int>(OpenDataset("mapdata:" + out).pairs.size()), validated.kept);
+}
+
+}  // namespace
+}  // namespace mapglue
+
+namespace mapglue {
+namespace {
+
+TEST(AnnotateCli, CoarseThenRunAndRefusal) {
+  const Fixture& f = Pair();
+  const std::string dir = test::TempDir("annotate_cli");
+  auto write_points = [&](const std::string& path, double sigma) {
+    std::ofstream csv(path);
+    csv << "x_src,y_src,x_ref,y_ref\n" << std::setprecision(10);
+    for (const auto& p : NoisyPoints(f, 200, sigma, 3, 31))
+      csv << p.src.x << "," << p.src.y << "," << p.ref.x << "," << p.ref.y << "\n";
+  };
+  write_points(dir + "/good.csv", 1.0);
+  write_points(dir + "/bad.csv", 10.0);
+  const std::string cli = MAPGLUE_CLI;
+  std::string output;
+  ASSERT_EQ(test::RunCommand(cli + " annotate coarse --points " + dir + "/good.csv --src " + f.src_path + " --out " +
+                                 dir + "/H.json",
+                             &output),
+            0)
+      << output;
+  EXPECT_LT(MeanCornerError(ReadCoarseHomography(dir + "/H.json"), f.H, f.size), 1.0);
+  EXPECT_EQ(test::RunCommand(cli + " annotate coarse --points " + dir + "/bad.csv --out " + dir + "/bad.json", &output),
+            1);
+  EXPECT_NE(output.find("refused"), std::string::npos) << output;
+  ASSERT_EQ(test::RunCommand(cli + " annotate run --quiet --src " + f.src_path + " --ref " + f.ref_path + " --points " +
+                                 dir + "/good.csv --out " + dir + "/out --scene 1",
+                             &output),
+            0)
+      << output;
+  EXPECT_NE(output.find("kept"), std::string::npos) << output;
+  EXPECT_TRUE(fs::exists(dir + "/out/001/coarse.json"));
+  EXPECT_GT(OpenDataset("mapdata:" + dir + "/out").pairs.size(), 0u);
+  ASSERT_EQ(test::RunCommand(cli + " annotate validate --quiet --dir " + dir + "/out", &output), 0) << output;
+  EXPECT_NE(output.find("0 processed"), std::string::npos) << output;
 }
 
 }  // namespace

@@ -39,14 +39,18 @@ Homography MatrixFromJson(const json& j, const std::string& where) {
   return h;
 }
 
-json RectJson(const cv::Rect& r) { return {r.x, r.y, r.width, r.height}; }
+json RectJson(const cv::Rect& r) {
+  return {r.x, r.y, r.width, r.height};
+}
 cv::Rect RectFromJson(const json& j) {
   if (!j.is_array() || j.size() != 4) return {};
   return {j[0].get<int>(), j[1].get<int>(), j[2].get<int>(), j[3].get<int>()};
 }
 
 // JSON has no infinity: non-finite numbers are written as null.
-json Number(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+json Number(double v) {
+  return std::isfinite(v) ? json(v) : json(nullptr);
+}
 double NumberFrom(const json& j, const char* key, double fallback = 0) {
   if (!j.contains(key) || j[key].is_null()) return j.contains(key) ? std::numeric_limits<double>::infinity() : fallback;
   return j[key].get<double>();
@@ -74,12 +78,18 @@ json RecordJson(const TileRecord& t) {
             {"H_coarse", MatrixJson(t.H_coarse)},
             {"H_R_from_L", MatrixJson(t.H)}};
   if (t.refined)
-    j["refine"] = {{"iterations", t.refine_iterations}, {"matches", t.refine_matches},
-                   {"inliers", t.refine_inliers},       {"residual_rms_px", Number(t.refine_rms_px)},
-                   {"last_update_px", Number(t.refine_last_update_px)}, {"shift_from_coarse_px", Number(t.refine_shift_px)}};
+    j["refine"] = {{"iterations", t.refine_iterations},
+                   {"matches", t.refine_matches},
+                   {"inliers", t.refine_inliers},
+                   {"residual_rms_px", Number(t.refine_rms_px)},
+                   {"last_update_px", Number(t.refine_last_update_px)},
+                   {"shift_from_coarse_px", Number(t.refine_shift_px)}};
   if (t.validated)
-    j["validate"] = {{"log10_nfa", Number(t.log10_nfa)}, {"patches", t.nfa_n}, {"group", t.nfa_k},
-                     {"epsilon_px", Number(t.nfa_epsilon_px)}, {"drift_px", Number(t.drift_px)}};
+    j["validate"] = {{"log10_nfa", Number(t.log10_nfa)},
+                     {"patches", t.nfa_n},
+                     {"group", t.nfa_k},
+                     {"epsilon_px", Number(t.nfa_epsilon_px)},
+                     {"drift_px", Number(t.drift_px)}};
   return j;
 }
 
@@ -125,14 +135,20 @@ TileRecord RecordFromJson(const json& j, const std::string& where) {
   }
 }
 
-std::string SceneName(int scene) { return cv::format("%03d", scene); }
+std::string SceneName(int scene) {
+  return cv::format("%03d", scene);
+}
 
 fs::path StatePath(const fs::path& out, int scene, int index) {
   return out / SceneName(scene) / ".state" / (std::to_string(index) + ".json");
 }
 
-std::string KeptFolder(int scene, int index) { return SceneName(scene) + "/" + std::to_string(index); }
-std::string RejectedFolder(int scene, int index) { return "rejected/" + KeptFolder(scene, index); }
+std::string KeptFolder(int scene, int index) {
+  return SceneName(scene) + "/" + std::to_string(index);
+}
+std::string RejectedFolder(int scene, int index) {
+  return "rejected/" + KeptFolder(scene, index);
+}
 
 bool ReadRecord(const fs::path& out, int scene, int index, TileRecord* record) {
   const fs::path p = StatePath(out, scene, index);
@@ -243,8 +259,10 @@ void CheckSceneSettings(const fs::path& out, const AnnotateOptions& options, con
                         const std::string& ref, const cv::Size& src_size, const cv::Size& ref_size,
                         const Homography& H) {
   const fs::path p = out / SceneName(options.scene) / "annotate.json";
-  const json geometry = {{"tile_size", options.tile.tile_size}, {"stride", options.tile.stride},
-                         {"margin", options.tile.margin},       {"src_size", {src_size.width, src_size.height}},
+  const json geometry = {{"tile_size", options.tile.tile_size},
+                         {"stride", options.tile.stride},
+                         {"margin", options.tile.margin},
+                         {"src_size", {src_size.width, src_size.height}},
                          {"ref_size", {ref_size.width, ref_size.height}}};
   std::error_code ec;
   if (fs::exists(p, ec)) {
@@ -258,8 +276,8 @@ void CheckSceneSettings(const fs::path& out, const AnnotateOptions& options, con
     const Homography h_old = MatrixFromJson(old.at("H_ref_from_src"), p.string());
     const double shift = CornerShift(h_old, H, src_size);
     Require(old.value("geometry", json()) == geometry && shift < 1e-6, out.string(), ": scene ",
-            SceneName(options.scene), " was made with a different coarse homography or tile geometry (",
-            p.string(), "); use another --out or --scene, or delete that scene folder to start over");
+            SceneName(options.scene), " was made with a different coarse homography or tile geometry (", p.string(),
+            "); use another --out or --scene, or delete that scene folder to start over");
     return;
   }
   const json j = {{"src", src}, {"ref", ref}, {"H_ref_from_src", MatrixJson(H)}, {"geometry", geometry}};
@@ -442,9 +460,9 @@ void WriteCoarseJson(const std::string& path, const CoarseResult& result, const 
                    {"residual_px", Number(r.residual)},
                    {"inlier", r.inlier}});
   }
-  const json j = {{"points_file", points_file},   {"H_ref_from_src", MatrixJson(result.H_ref_from_src)},
+  const json j = {{"points_file", points_file},      {"H_ref_from_src", MatrixJson(result.H_ref_from_src)},
                   {"num_points", result.num_points}, {"num_inliers", result.num_inliers},
-                  {"rms_px", Number(result.rms_px)},  {"max_px", Number(result.max_px)},
+                  {"rms_px", Number(result.rms_px)}, {"max_px", Number(result.max_px)},
                   {"warnings", result.warnings},     {"points", pts}};
   WriteTextAtomically(path, j.dump(1) + "\n");
 }

@@ -56,10 +56,10 @@ struct TileRecord {
 };
 
 struct AnnotateSummary {
-  int tiles = 0;       // grid cells
+  int tiles = 0;  // grid cells
   int kept = 0, rejected = 0, skipped_outside = 0, skipped_empty = 0;
-  int resumed = 0;     // cells already done by an earlier run (not redone)
-  int processed = 0;   // cells worked on by this run
+  int resumed = 0;                  // cells already done by an earlier run (not redone)
+  int processed = 0;                // cells worked on by this run
   std::vector<TileRecord> records;  // this scene's cells (or all scenes' for ProcessTiles), by index
 };
 

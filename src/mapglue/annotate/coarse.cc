@@ -242,9 +242,9 @@ CoarseResult EstimateCoarse(const std::vector<ControlPoint>& points, const Coars
     std::string worst;
     for (int j = 0; j < std::min(n, 8); ++j) {
       const int i = order[j];
-      worst += detail::Concat(j ? ", " : "", "#", i + 1, points[i].line ? detail::Concat(" (line ", points[i].line, ")")
-                                                                        : std::string(),
-                              " ", cv::format("%.2f", e[i]), " px");
+      worst += detail::Concat(j ? ", " : "", "#", i + 1,
+                              points[i].line ? detail::Concat(" (line ", points[i].line, ")") : std::string(), " ",
+                              cv::format("%.2f", e[i]), " px");
     }
     Fail("coarse: homography refused: RMS reprojection error of the ", r.num_inliers, " inliers is ",
          cv::format("%.2f", r.rms_px), " px (limit ", options.max_rms_px, " px), inliers ", r.num_inliers, "/", n,

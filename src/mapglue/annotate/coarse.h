@@ -56,9 +56,9 @@ struct CoarseOptions {
 };
 
 struct ControlPointResidual {
-  int index = 0;          // position in the input
-  int line = 0;           // line in the file (0 when not read from a file)
-  double residual = 0;    // |H src - ref| in reference pixels
+  int index = 0;        // position in the input
+  int line = 0;         // line in the file (0 when not read from a file)
+  double residual = 0;  // |H src - ref| in reference pixels
   bool inlier = false;
 };
 

@@ -161,8 +161,8 @@ RefineResult RefineTile(const cv::Mat& L, const cv::Mat& R, const Homography& H_
     res.iterations = it + 1;
     res.num_matches = static_cast<int>(which.size());
     if (res.num_matches < options.min_matches) {
-      res.failure = detail::Concat("only ", res.num_matches, " of ", matches.size(),
-                                   " patches matched (need ", options.min_matches, ")");
+      res.failure = detail::Concat("only ", res.num_matches, " of ", matches.size(), " patches matched (need ",
+                                   options.min_matches, ")");
       res.matches = matches;
       return res;
     }
@@ -197,7 +197,8 @@ RefineResult RefineTile(const cv::Mat& L, const cv::Mat& R, const Homography& H_
           d.push_back(found[i]);
         }
       cv::Mat refit = cv::findHomography(s, d, 0);
-      if (!refit.empty() && IsFinite(Homography(refit.ptr<double>()))) next = Normalize(Homography(refit.ptr<double>()));
+      if (!refit.empty() && IsFinite(Homography(refit.ptr<double>())))
+        next = Normalize(Homography(refit.ptr<double>()));
     }
     if (!IsFinite(next)) {
       res.failure = "the re-estimated homography is degenerate";

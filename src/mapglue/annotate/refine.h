@@ -11,15 +11,15 @@
 namespace mapglue {
 
 struct RefineOptions {
-  int patch_size = 64;        // template side (L pixels)
-  int patch_step = 32;        // spacing of the patch grid
-  int search_radius = 12;     // largest displacement searched (px, in the L frame)
+  int patch_size = 64;     // template side (L pixels)
+  int patch_step = 32;     // spacing of the patch grid
+  int search_radius = 12;  // largest displacement searched (px, in the L frame)
   int max_iterations = 8;
-  double converge_px = 0.2;   // stop when the update moves the tile corners less than this (mean)
-  double min_score = 0.6;     // NCC peak below this: the patch gives no correspondence
-  double min_structure = 0.02;  // template feature energy below this (relative): flat, not tested
-  double feature_sigma = 0.7;   // Gaussian smoothing before the gradients
-  double feature_blur = 1.0;    // Gaussian smoothing of the features (px)
+  double converge_px = 0.2;       // stop when the update moves the tile corners less than this (mean)
+  double min_score = 0.6;         // NCC peak below this: the patch gives no correspondence
+  double min_structure = 0.02;    // template feature energy below this (relative): flat, not tested
+  double feature_sigma = 0.7;     // Gaussian smoothing before the gradients
+  double feature_blur = 1.0;      // Gaussian smoothing of the features (px)
   double ransac_threshold = 1.0;  // px, robust fit of the correction
   int min_matches = 8;
   // false: each iteration fits a full homography to the patch matches (RANSAC, then least squares
@@ -37,13 +37,13 @@ cv::Mat StructureFeatures(const cv::Mat& image, double sigma, double blur);
 
 // One patch of the grid.
 struct PatchMatch {
-  cv::Point2d src;          // patch centre in L
-  cv::Point2d ref;          // where it was found, in R pixels
-  cv::Point2d shift;        // displacement found in the L frame (relative to the current H)
-  double score = 0;         // NCC peak
-  bool found = false;       // a usable correspondence (score, peak not on the search border)
-  bool inlier = false;      // of the last robust fit
-  double residual = 0;      // |H src - ref| in R pixels after the fit (infinity when not found)
+  cv::Point2d src;      // patch centre in L
+  cv::Point2d ref;      // where it was found, in R pixels
+  cv::Point2d shift;    // displacement found in the L frame (relative to the current H)
+  double score = 0;     // NCC peak
+  bool found = false;   // a usable correspondence (score, peak not on the search border)
+  bool inlier = false;  // of the last robust fit
+  double residual = 0;  // |H src - ref| in R pixels after the fit (infinity when not found)
 };
 
 // Matches every textured patch of L against R warped into the L frame by H_R_from_L, searching
@@ -56,12 +56,12 @@ struct RefineResult {
   std::string failure;
   Homography H = Homography::eye();  // refined H_R_from_L (the input H when it failed)
   int iterations = 0;
-  double last_update_px = 0;  // mean corner move of the last iteration
-  double total_update_px = 0; // mean corner move from the input H to the result
-  int num_patches = 0;        // patches tested
-  int num_matches = 0;        // usable correspondences of the last iteration
+  double last_update_px = 0;   // mean corner move of the last iteration
+  double total_update_px = 0;  // mean corner move from the input H to the result
+  int num_patches = 0;         // patches tested
+  int num_matches = 0;         // usable correspondences of the last iteration
   int num_inliers = 0;
-  double residual_rms_px = 0; // over the inliers of the last iteration
+  double residual_rms_px = 0;  // over the inliers of the last iteration
   std::vector<PatchMatch> matches;
 };
 

@@ -19,7 +19,8 @@ void TileOptions::Check() const {
 }
 
 Homography TileHomography(const Homography& H_ref_from_src, const cv::Point& src_origin, const cv::Point& ref_origin) {
-  return Normalize(Translation(-ref_origin.x, -ref_origin.y) * H_ref_from_src * Translation(src_origin.x, src_origin.y));
+  return Normalize(Translation(-ref_origin.x, -ref_origin.y) * H_ref_from_src *
+                   Translation(src_origin.x, src_origin.y));
 }
 
 std::vector<TilePlan> PlanTiles(const cv::Size& src_size, const cv::Size& ref_size, const Homography& H_ref_from_src,

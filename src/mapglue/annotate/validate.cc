@@ -61,8 +61,8 @@ ValidationResult ValidateTile(const cv::Mat& L, const cv::Mat& R, const Homograp
     v.reason = cv::format("the homography moved the tile corners by %.1f px from the coarse one (limit %.1f px)",
                           v.drift_px, options.max_drift_px);
   } else if (v.nfa.n < options.min_patches) {
-    v.reason = detail::Concat("only ", v.nfa.n, " patches with structure could be tested (need ",
-                              options.min_patches, "): too little texture or overlap to decide");
+    v.reason = detail::Concat("only ", v.nfa.n, " patches with structure could be tested (need ", options.min_patches,
+                              "): too little texture or overlap to decide");
   } else if (!(v.nfa.log10_nfa < options.max_log10_nfa)) {
     v.reason = cv::format("not meaningful: log10 NFA = %.2f >= %.2f (%d patches tested, best group %d within %.2f px)",
                           v.nfa.log10_nfa, options.max_log10_nfa, v.nfa.n, v.nfa.k, v.nfa.epsilon_px);

@@ -11,10 +11,9 @@
 // Patches that found no peak (low score, peak on the border) count in n with an infinite residual.
 #pragma once
 
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
-
-#include <opencv2/core.hpp>
 
 #include "mapglue/annotate/refine.h"
 #include "mapglue/geometry/homography.h"
@@ -32,10 +31,10 @@ struct ValidateOptions {
 };
 
 struct NfaResult {
-  double log10_nfa = 0;  // +inf when nothing can be tested
-  int n = 0;             // patches tested
-  int k = 0;             // size of the most meaningful group
-  double epsilon_px = 0; // its largest residual
+  double log10_nfa = 0;   // +inf when nothing can be tested
+  int n = 0;              // patches tested
+  int k = 0;              // size of the most meaningful group
+  double epsilon_px = 0;  // its largest residual
 };
 
 // log10 NFA of residuals (in px, in the frame of the search window of radius `search_radius`).
