@@ -21,5 +21,6 @@ std::unique_ptr<Command> MakeEvalCommand();
 std::unique_ptr<Command> MakeDemoCommand();
 std::unique_ptr<Command> MakeExtractCommand();
 std::unique_ptr<Command> MakeMatchCommand();
+std::unique_ptr<Command> MakeAnnotateCommand();
 
 }  // namespace mapglue::cli
