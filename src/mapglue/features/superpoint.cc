@@ -48,9 +48,12 @@ std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::
 }
 
 namespace {
+// Max over the (2r+1)^2 window, as two 1-d passes (the max is separable: O(r) instead of O(r^2) per
+// pixel, and exactly the same values). Padding is -inf, so border pixels compete only with real ones.
 torch::Tensor MaxPool(const torch::Tensor& x, int radius) {
-  // Padding of max_pool2d is -inf, so border pixels compete only with real pixels.
-  return F::max_pool2d(x, F::MaxPool2dFuncOptions(2 * radius + 1).stride(1).padding(radius));
+  const int64_t k = 2 * radius + 1;
+  const torch::Tensor rows = F::max_pool2d(x, F::MaxPool2dFuncOptions({1, k}).stride(1).padding({0, radius}));
+  return F::max_pool2d(rows, F::MaxPool2dFuncOptions({k, 1}).stride(1).padding({radius, 0}));
 }
 }  // namespace
 
@@ -91,12 +94,15 @@ torch::Tensor AdaptiveNms(const torch::Tensor& scores, const torch::Tensor& radi
   const int r_lo = static_cast<int>(r.min().item<int64_t>()), r_hi = static_cast<int>(r.max().item<int64_t>());
   Require(r_lo >= 0, "AdaptiveNms: negative radius");
   const torch::Tensor s = scores.view({1, 1, scores.size(0), scores.size(1)});
-  // One max-pool per distinct radius; each pixel compares against the window of its own radius.
+  // Window maxima for every radius up to r_hi, grown one pixel per step (a 3-tap max of the previous
+  // radius' maxima); each pixel compares against the window of its own radius.
   torch::Tensor keep = torch::zeros(scores.sizes(), scores.options().dtype(torch::kBool));
-  for (int k = r_lo; k <= r_hi; ++k) {
-    const torch::Tensor is_max = (s == MaxPool(s, k)).view(scores.sizes());
-    keep = keep | (is_max & (r == k));
+  torch::Tensor window_max = s;
+  for (int k = 1; k <= r_hi; ++k) {
+    window_max = MaxPool(window_max, 1);
+    if (k >= r_lo) keep = torch::where(r == k, (s == window_max).view(scores.sizes()), keep);
   }
+  if (r_lo == 0) keep = torch::where(r == 0, torch::ones_like(keep), keep);
   return torch::where(keep, scores, torch::zeros_like(scores));
 }
 
