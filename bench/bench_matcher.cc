@@ -28,11 +28,12 @@ MatcherInput RandomInput(int n, bool semantic) {
   return in;
 }
 
-void Run(benchmark::State& state, MatcherConfig config, bool semantic) {
+void Run(benchmark::State& state, MatcherConfig config, bool semantic, bool bf16) {
   InitRuntime();
   torch::NoGradGuard no_grad;
   MapGlueNet net(config);
   net->eval();
+  net->SetBFloat16(bf16);
   const MatcherInput in = RandomInput(static_cast<int>(state.range(0)), semantic);
   int layers = 0;
   for (auto _ : state) layers = net->forward(in).layers_run;
@@ -45,11 +46,16 @@ MatcherConfig Dense() {
   c.semantic_graph = false;
   return c;
 }
-MatcherConfig Fast() { return MatcherConfig{}; }  // intra graph on; no semantics given
+MatcherConfig Fast() { return MatcherConfig{}; }  // intra graph on (semantic graph when semantics given)
 
-BENCHMARK_CAPTURE(Run, dense_lightglue_like, Dense(), false)->Arg(512)->Arg(1024)->Arg(2048)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(Run, fastmapglue, Fast(), false)->Arg(512)->Arg(1024)->Arg(2048)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(Run, mapglue, Fast(), true)->Arg(512)->Arg(1024)->Arg(2048)->Unit(benchmark::kMillisecond);
+#define MAPGLUE_MATCHER_BENCH(name, config, semantic, bf16) \
+  BENCHMARK_CAPTURE(Run, name, config, semantic, bf16)->Arg(512)->Arg(1024)->Arg(2048)->Unit(benchmark::kMillisecond)
+MAPGLUE_MATCHER_BENCH(dense_fp32, Dense(), false, false);
+MAPGLUE_MATCHER_BENCH(fastmapglue_fp32, Fast(), false, false);
+MAPGLUE_MATCHER_BENCH(mapglue_fp32, Fast(), true, false);
+MAPGLUE_MATCHER_BENCH(dense_bf16, Dense(), false, true);
+MAPGLUE_MATCHER_BENCH(fastmapglue_bf16, Fast(), false, true);
+MAPGLUE_MATCHER_BENCH(mapglue_bf16, Fast(), true, true);
 
 }  // namespace
 }  // namespace mapglue

@@ -42,6 +42,8 @@ class EvalCommand : public Command {
     sub->add_option("--weights,--model", method_options_.weights, "Weights / model file of a learned method");
     sub->add_option("--semantic", method_options_.semantic_weights, "MobileSAM image encoder (semantic models)");
     sub->add_option("--device", method_options_.device, "cpu or cuda (learned methods)")->capture_default_str();
+    sub->add_option("--precision", method_options_.precision, "Matcher arithmetic: auto, fp32 or bf16")
+        ->capture_default_str();
     sub->add_option("--out", out_, "Write the options, summary and every per-pair number as JSON");
     sub->add_flag("--quiet", quiet_, "No progress bar");
     return sub;
@@ -57,18 +59,30 @@ class EvalCommand : public Command {
     const auto methods = SplitCommas(methods_);
     if (methods.empty()) throw Error("--method: no method given");
     std::vector<EvalReport> reports;
+    std::vector<nlohmann::json> method_json;
     for (const auto& name : methods) {
       auto method = MakeMethod(name, method_options_);
       reports.push_back(RunBenchmark(dataset, dataset_, *method, options_));
+      method_json.push_back({{"extractor", method->extractor().Name()},
+                             {"matcher", method->matcher().Name()},
+                             {"max_keypoints", method_options_.max_keypoints},
+                             {"weights", method_options_.weights},
+                             {"semantic_weights", method_options_.semantic_weights},
+                             {"device", method_options_.device},
+                             {"precision", method_options_.precision}});
     }
     std::cout << FormatTables(reports);
     if (!out_.empty()) {
       nlohmann::json out;
-      if (reports.size() == 1) {
-        out = ReportToJson(reports.front());
+      std::vector<nlohmann::json> runs;
+      for (size_t i = 0; i < reports.size(); ++i) {
+        runs.push_back(ReportToJson(reports[i]));
+        runs.back()["options"]["method_options"] = method_json[i];
+      }
+      if (runs.size() == 1) {
+        out = runs.front();
       } else {
-        out["runs"] = nlohmann::json::array();
-        for (const auto& r : reports) out["runs"].push_back(ReportToJson(r));
+        out["runs"] = runs;
       }
       WriteTextAtomically(out_, out.dump(1) + "\n");
       std::cerr << "wrote " << out_ << "\n";

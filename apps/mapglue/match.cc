@@ -37,6 +37,7 @@ class MatchCommand : public Command {
     sub->add_option("--max-side", max_side_, "Images are scaled down to this longer side for matching")
         ->capture_default_str();
     sub->add_option("--device", options_.device, "cpu or cuda")->capture_default_str();
+    sub->add_option("--precision", options_.precision, "Matcher arithmetic: auto, fp32 or bf16")->capture_default_str();
     sub->add_option("--ransac-threshold", ransac_.threshold, "Inlier threshold (px of the matched images)")
         ->capture_default_str();
     sub->add_option("--ransac-iterations", ransac_.max_iterations)->capture_default_str();
@@ -98,6 +99,9 @@ class MatchCommand : public Command {
           {"max_keypoints", options_.max_keypoints},
           {"max_side", max_side_},
           {"device", options_.device},
+          {"precision", options_.precision},
+          {"extractor", method->extractor().Name()},
+          {"matcher", method->matcher().Name()},
           {"matched_sizes", {{image0.width(), image0.height()}, {image1.width(), image1.height()}}},
           {"ransac",
            {{"threshold", ransac_.threshold},

@@ -192,6 +192,18 @@ TEST(Masks, IntraGraphRestrictsSelfAttention) {
   EXPECT_GT((dense_a.slice(1, 0, 2) - dense_b.slice(1, 0, 2)).abs().max().item<float>(), 1e-4);
 }
 
+TEST(Masks, LocalAttentionEqualsTheMaskedDenseOne) {
+  torch::manual_seed(6);
+  const int n = 300;
+  const torch::Tensor kpts = torch::rand({1, n, 2}) * torch::tensor({640.f, 480.f});
+  const torch::Tensor q = torch::randn({1, 4, n, 64}), k = torch::randn({1, 4, n, 64}), v = torch::randn({1, 4, n, 64});
+  for (double eps : {30.0, 64.0, 150.0}) {
+    const torch::Tensor mask = RadiusGraph(kpts, torch::tensor({static_cast<float>(eps)})).unsqueeze(1);
+    const torch::Tensor dense = Attention(q, k, v, mask), local = LocalAttention(q, k, v, kpts, eps);
+    EXPECT_LT((dense - local).abs().max().item<float>(), 1e-5) << "eps " << eps;
+  }
+}
+
 TEST(Masks, SemanticGraphRestrictsCrossAttention) {
   torch::manual_seed(4);
   CrossBlock block(256, 4);

@@ -36,6 +36,12 @@ namespace {
 // Rows of `sim` [B, P, Q]: mark the top ceil(fraction * count) entries among the valid columns.
 torch::Tensor TopFraction(const torch::Tensor& sim, double fraction, const torch::Tensor& valid_cols) {
   const int64_t b = sim.size(0), q = sim.size(2);
+  if (!valid_cols.defined()) {
+    // One k for all rows: the k-th largest value is the threshold (a selection, cheaper than topk).
+    const int64_t k = std::max<int64_t>(1, static_cast<int64_t>(std::ceil(q * fraction)));
+    const torch::Tensor kth = std::get<0>(sim.kthvalue(q - k + 1, -1, /*keepdim=*/true));
+    return sim >= kth;
+  }
   torch::Tensor s = sim;
   torch::Tensor counts = torch::full({b}, q, sim.options().dtype(torch::kInt64));
   if (valid_cols.defined()) {

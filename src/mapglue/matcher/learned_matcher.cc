@@ -2,6 +2,9 @@
 
 #include "mapglue/matcher/learned_matcher.h"
 
+#include <fstream>
+#include <string>
+
 #include "mapglue/core/error.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/matcher/mapglue_net.h"
@@ -13,14 +16,17 @@ namespace {
 class LearnedMatcher : public Matcher {
  public:
   LearnedMatcher(const MatcherConfig& config, const SafeTensors& file, const std::string& prefix,
-                 const std::string& device)
+                 const std::string& device, const std::string& precision)
       : net_(config), device_(ParseDevice(device)) {
     LoadStateDict(*net_, file, prefix);
     net_->eval();
+    net_->SetBFloat16(precision == "bf16" || (precision == "auto" && device_.is_cpu() && CpuHasBFloat16()));
     net_->to(device_);
   }
 
-  std::string Name() const override { return net_->config().lightglue_head ? "lightglue-head" : "mapglue"; }
+  std::string Name() const override {
+    return std::string(net_->config().lightglue_head ? "lightglue-head" : "mapglue") + (net_->bfloat16() ? "-bf16" : "");
+  }
 
   Matches Match(const Features& f0, const Features& f1) override {
     Matches m;
@@ -76,8 +82,21 @@ class LearnedMatcher : public Matcher {
 }  // namespace
 
 std::unique_ptr<Matcher> MakeLearnedMatcher(const MatcherConfig& config, const SafeTensors& file,
-                                            const std::string& prefix, const std::string& device) {
-  return std::make_unique<LearnedMatcher>(config, file, prefix, device);
+                                            const std::string& prefix, const std::string& device,
+                                            const std::string& precision) {
+  return std::make_unique<LearnedMatcher>(config, file, prefix, device, precision);
+}
+
+bool CpuHasBFloat16() {
+  static const bool has = [] {
+    std::ifstream cpuinfo("/proc/cpuinfo");
+    std::string line;
+    while (std::getline(cpuinfo, line))
+      if (line.rfind("flags", 0) == 0)
+        return line.find(" amx_bf16") != std::string::npos || line.find(" avx512_bf16") != std::string::npos;
+    return false;
+  }();
+  return has;
 }
 
 }  // namespace mapglue

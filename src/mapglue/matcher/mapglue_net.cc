@@ -30,6 +30,11 @@ MapGlueNetImpl::MapGlueNetImpl(const MatcherConfig& config) : config_(config) {
   confidence_thresholds = register_buffer("confidence_thresholds", torch::tensor(thresholds));
 }
 
+void MapGlueNetImpl::SetBFloat16(bool on) {
+  bf16_ = on;
+  transformers->to(on ? torch::kBFloat16 : torch::kFloat32);
+}
+
 torch::Tensor MapGlueNetImpl::Head(int layer, const torch::Tensor& desc0, const torch::Tensor& desc1,
                                    const torch::Tensor& valid0, const torch::Tensor& valid1) {
   auto head = log_assignment[layer]->as<MatchAssignment>();
@@ -39,13 +44,15 @@ torch::Tensor MapGlueNetImpl::Head(int layer, const torch::Tensor& desc0, const 
 
 namespace {
 
-// [B, 1, P, Q] attention mask from an adjacency [B, P, Q] and the padding of both sides.
-torch::Tensor CombineMask(torch::Tensor graph, const torch::Tensor& valid_rows, const torch::Tensor& valid_cols) {
+// [B, 1, P, Q] additive attention bias from an adjacency [B, P, Q] and the padding of both sides
+// (undefined when everything is connected).
+torch::Tensor CombineMask(torch::Tensor graph, const torch::Tensor& valid_rows, const torch::Tensor& valid_cols,
+                          torch::ScalarType dtype) {
   if (valid_rows.defined() && valid_cols.defined()) {
     const torch::Tensor pad = valid_rows.unsqueeze(2) & valid_cols.unsqueeze(1);
     graph = graph.defined() ? graph & pad : pad;
   }
-  return graph.defined() ? graph.unsqueeze(1) : graph;
+  return graph.defined() ? MaskToBias(graph.unsqueeze(1), dtype) : graph;
 }
 
 }  // namespace
@@ -67,6 +74,10 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
   torch::Tensor enc0 = posenc(NormalizeKeypoints(kpts0, in.image_size0));
   torch::Tensor enc1 = posenc(NormalizeKeypoints(kpts1, in.image_size1));
   out.encoding0 = enc0, out.encoding1 = enc1;
+  if (bf16_) {
+    desc0 = desc0.to(torch::kBFloat16), desc1 = desc1.to(torch::kBFloat16);
+    enc0 = enc0.to(torch::kBFloat16), enc1 = enc1.to(torch::kBFloat16);
+  }
   torch::Tensor valid0 = in.valid0, valid1 = in.valid1;
   const bool padded = valid0.defined() || valid1.defined();
   if (padded) {
@@ -78,8 +89,9 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
   torch::Tensor cross01, cross10;
   const bool semantic = c.semantic_graph && in.semantic0.defined() && in.semantic1.defined();
   if (semantic) std::tie(cross01, cross10) = SemanticGraphs(in.semantic0, in.semantic1, c.semantic_fraction, valid0, valid1);
-  cross01 = CombineMask(cross01, valid0, valid1);
-  cross10 = CombineMask(cross10, valid1, valid0);
+  const torch::ScalarType dtype = desc0.scalar_type();
+  cross01 = CombineMask(cross01, valid0, valid1, dtype);
+  cross10 = CombineMask(cross10, valid1, valid0, dtype);
 
   // Intra-image graph radii per layer and image (Eq. 4), from each image's largest distance.
   torch::Tensor eps0_0, eps0_1;
@@ -87,14 +99,22 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
     eps0_0 = LargestKeypointDistance(kpts0, valid0);
     eps0_1 = LargestKeypointDistance(kpts1, valid1);
   }
-  auto self_mask = [&](const torch::Tensor& kpts, const torch::Tensor& eps0, const torch::Tensor& valid, int layer) {
-    torch::Tensor graph;
-    if (c.intra_graph) {
-      const int half = c.n_layers / 2;
-      const torch::Tensor eps = layer < half ? eps0 : eps0 * std::pow(0.5, layer - half);
-      graph = RadiusGraph(kpts, torch::clamp_min(eps, c.eps_min));
+  // Self-attention of one image at one layer: dense while eps_l covers the whole image (l <= L/2),
+  // then restricted to the radius graph, computed sparsely (LocalAttention) where that pays.
+  const int half = c.n_layers / 2;
+  auto self_attend = [&](SelfBlock& block, const torch::Tensor& desc, const torch::Tensor& enc,
+                         const torch::Tensor& kpts, const torch::Tensor& eps0, const torch::Tensor& valid,
+                         int layer) {
+    if (!c.intra_graph || layer <= half) return block->forward(desc, enc, CombineMask({}, valid, valid, dtype));
+    const torch::Tensor eps = torch::clamp_min(eps0 * std::pow(0.5, layer - half), c.eps_min);
+    if (!padded && kpts.size(0) == 1) {
+      // The 3 x 3 cells around a query hold about (3 eps)^2 / area of the points.
+      const double e = eps.item<double>();
+      const torch::Tensor extent = std::get<0>(kpts[0].max(0)) - std::get<0>(kpts[0].min(0));
+      const double area = std::max(1.0, (extent[0] * extent[1]).item<double>());
+      if (9 * e * e < 0.5 * area) return block->ForwardLocal(desc, enc, kpts, e);
     }
-    return CombineMask(graph, valid, valid);
+    return block->forward(desc, enc, CombineMask(RadiusGraph(kpts, eps), valid, valid, dtype));
   };
 
   // Pruning bookkeeping (B = 1, no padding): indices of the points still in play.
@@ -106,14 +126,15 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
   int layer = 0;
   for (; layer < c.n_layers; ++layer) {
     auto block = transformers[layer]->as<TransformerLayer>();
-    desc0 = block->self_attn->forward(desc0, enc0, self_mask(kpts0, eps0_0, valid0, layer));
-    desc1 = block->self_attn->forward(desc1, enc1, self_mask(kpts1, eps0_1, valid1, layer));
+    desc0 = self_attend(block->self_attn, desc0, enc0, kpts0, eps0_0, valid0, layer);
+    desc1 = self_attend(block->self_attn, desc1, enc1, kpts1, eps0_1, valid1, layer);
     std::tie(desc0, desc1) = block->cross_attn->forward(desc0, desc1, cross01, cross10);
     if (record) out.layer_descriptors.emplace_back(desc0, desc1);
     if (layer + 1 == c.n_layers || !adaptive) continue;
 
     auto confidence = token_confidence[layer]->as<TokenConfidence>();
-    const torch::Tensor conf0 = confidence->forward(desc0), conf1 = confidence->forward(desc1);
+    const torch::Tensor conf0 = confidence->forward(desc0.to(torch::kFloat32));
+    const torch::Tensor conf1 = confidence->forward(desc1.to(torch::kFloat32));
     const torch::Tensor threshold = confidence_thresholds[layer];
     if (c.depth_confidence > 0) {
       const torch::Tensor confident = torch::cat({conf0, conf1}, -1) >= threshold;
@@ -124,7 +145,9 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
       // Keep points that may still match, and those not yet confident.
       auto head = log_assignment[layer]->as<MatchAssignment>();
       auto keep = [&](const torch::Tensor& desc, const torch::Tensor& conf) {
-        return ((head->Matchability(desc) > 1.0 - c.width_confidence) | (conf <= threshold))[0].nonzero().squeeze(-1);
+        return ((head->Matchability(desc.to(torch::kFloat32)) > 1.0 - c.width_confidence) | (conf <= threshold))[0]
+            .nonzero()
+            .squeeze(-1);
       };
       const torch::Tensor keep0 = keep(desc0, conf0), keep1 = keep(desc1, conf1);
       ind0 = ind0.index_select(0, keep0), ind1 = ind1.index_select(0, keep1);
@@ -135,6 +158,7 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
   }
   out.layers_run = std::min(layer + 1, c.n_layers);
   const int head_layer = out.layers_run - 1;
+  desc0 = desc0.to(torch::kFloat32), desc1 = desc1.to(torch::kFloat32);
   out.descriptors0 = desc0, out.descriptors1 = desc1;
   out.log_scores = Head(head_layer, desc0, desc1, valid0, valid1);
   torch::Tensor core = out.log_scores;

@@ -45,6 +45,12 @@ class MapGlueNetImpl : public torch::nn::Module {
 
   const MatcherConfig& config() const { return config_; }
 
+  // Runs the transformer layers in bfloat16 (their weights converted; the encoding, fusion and
+  // head stay float32). On CPUs with AMX / AVX512-BF16 this is ~2-3x faster at a ~1 % relative
+  // change of the descriptors. Call before moving the model to another device.
+  void SetBFloat16(bool on);
+  bool bfloat16() const { return bf16_; }
+
   SemanticFusion fusion{nullptr};         // only when semantic_dim > 0: d_sal = MLP([d_str, d_sem])
   torch::nn::Linear input_proj{nullptr};  // only when input_dim != descriptor_dim
   LearnableFourierPositionalEncoding posenc{nullptr};
@@ -53,6 +59,7 @@ class MapGlueNetImpl : public torch::nn::Module {
 
  private:
   MatcherConfig config_;
+  bool bf16_ = false;
 };
 TORCH_MODULE(MapGlueNet);
 

@@ -2,7 +2,9 @@
 
 #include "mapglue/matcher/transformer.h"
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
 namespace mapglue {
 
@@ -38,10 +40,89 @@ torch::Tensor Attention(const torch::Tensor& q, const torch::Tensor& k, const to
   const double scale = 1.0 / std::sqrt(static_cast<double>(q.size(-1)));
   torch::Tensor sim = torch::matmul(q, k.transpose(-2, -1)) * scale;
   if (!mask.defined()) return torch::matmul(torch::softmax(sim, -1), v);
-  sim = sim.masked_fill(~mask, -std::numeric_limits<float>::infinity());
-  // exp(-inf) = 0: masked pairs get exactly zero weight; a fully masked row is 0/0, set to 0.
-  const torch::Tensor attn = torch::softmax(sim, -1).nan_to_num(0.0);
-  return torch::matmul(attn, v);
+  return torch::matmul(MaskedSoftmax(sim, mask), v);
+}
+
+torch::Tensor MaskToBias(const torch::Tensor& mask, torch::ScalarType dtype) {
+  if (!mask.defined()) return mask;
+  const torch::Tensor usable = mask | mask.any(-1, /*keepdim=*/true).logical_not();
+  return torch::zeros(mask.sizes(), mask.options().dtype(dtype))
+      .masked_fill_(usable.logical_not(), -std::numeric_limits<float>::infinity());
+}
+
+torch::Tensor MaskedSoftmax(torch::Tensor sim, const torch::Tensor& mask) {
+  if (mask.is_floating_point()) return torch::softmax(sim.add_(mask), -1);
+  // exp(-inf) = 0: masked pairs get exactly zero weight. A fully masked row would be 0/0: its
+  // weights are set to 0 (only padding can produce one; the check is cheap next to the softmax).
+  sim.masked_fill_(mask.logical_not(), -std::numeric_limits<float>::infinity());
+  torch::Tensor attn = torch::softmax(sim, -1);
+  if (!mask.any(-1).all().item<bool>()) attn = attn.nan_to_num(0.0);
+  return attn;
+}
+
+torch::Tensor LocalAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                             const torch::Tensor& keypoints, double eps) {
+  const int64_t n = keypoints.size(1);
+  const torch::Tensor pts = keypoints[0].to(torch::kCPU, torch::kFloat32).contiguous();
+  const auto p = pts.accessor<float, 2>();
+  // Cells of eps px; a pair within eps lies in the same or a neighbouring cell.
+  float x0 = p[0][0], y0 = p[0][1];
+  for (int64_t i = 1; i < n; ++i) x0 = std::min(x0, p[i][0]), y0 = std::min(y0, p[i][1]);
+  std::vector<int64_t> cx(n), cy(n);
+  int64_t ncx = 1, ncy = 1;
+  for (int64_t i = 0; i < n; ++i) {
+    cx[i] = static_cast<int64_t>((p[i][0] - x0) / eps), cy[i] = static_cast<int64_t>((p[i][1] - y0) / eps);
+    ncx = std::max(ncx, cx[i] + 1), ncy = std::max(ncy, cy[i] + 1);
+  }
+  std::vector<std::vector<int64_t>> members(ncx * ncy);
+  for (int64_t i = 0; i < n; ++i) members[cy[i] * ncx + cx[i]].push_back(i);
+  std::vector<int64_t> cells;
+  std::vector<std::vector<int64_t>> keys;
+  size_t nq = 0, nk = 0;
+  for (int64_t c = 0; c < ncx * ncy; ++c) {
+    if (members[c].empty()) continue;
+    std::vector<int64_t> near;
+    const int64_t gx = c % ncx, gy = c / ncx;
+    for (int64_t yy = std::max<int64_t>(0, gy - 1); yy <= std::min(ncy - 1, gy + 1); ++yy)
+      for (int64_t xx = std::max<int64_t>(0, gx - 1); xx <= std::min(ncx - 1, gx + 1); ++xx)
+        near.insert(near.end(), members[yy * ncx + xx].begin(), members[yy * ncx + xx].end());
+    cells.push_back(c);
+    nq = std::max(nq, members[c].size()), nk = std::max(nk, near.size());
+    keys.push_back(std::move(near));
+  }
+  // Padded [C, nq] query and [C, nk] key indices (padding points at index 0, masked out).
+  const int64_t nc = static_cast<int64_t>(cells.size());
+  torch::Tensor qi = torch::zeros({nc, static_cast<int64_t>(nq)}, torch::kLong);
+  torch::Tensor ki = torch::zeros({nc, static_cast<int64_t>(nk)}, torch::kLong);
+  torch::Tensor q_ok = torch::zeros({nc, static_cast<int64_t>(nq)}, torch::kBool);
+  torch::Tensor k_ok = torch::zeros({nc, static_cast<int64_t>(nk)}, torch::kBool);
+  auto qa = qi.accessor<int64_t, 2>(), ka = ki.accessor<int64_t, 2>();
+  auto qo = q_ok.accessor<bool, 2>(), ko = k_ok.accessor<bool, 2>();
+  for (int64_t c = 0; c < nc; ++c) {
+    const auto& m = members[cells[c]];
+    for (size_t j = 0; j < m.size(); ++j) qa[c][j] = m[j], qo[c][j] = true;
+    for (size_t j = 0; j < keys[c].size(); ++j) ka[c][j] = keys[c][j], ko[c][j] = true;
+  }
+  const torch::Device device = q.device();
+  qi = qi.to(device), ki = ki.to(device), q_ok = q_ok.to(device), k_ok = k_ok.to(device);
+  const int64_t h = q.size(1), d = q.size(3);
+  auto gather = [&](const torch::Tensor& t, const torch::Tensor& index) {
+    return t[0].index_select(1, index.flatten()).view({h, nc, index.size(1), d});
+  };
+  const torch::Tensor kp = keypoints[0];
+  const torch::Tensor dist = (kp.index_select(0, qi.flatten()).view({nc, -1, 1, 2}) -
+                              kp.index_select(0, ki.flatten()).view({nc, 1, -1, 2}))
+                                 .pow(2)
+                                 .sum(-1);  // [C, nq, nk]
+  const torch::Tensor mask = (dist <= eps * eps) & k_ok.unsqueeze(1) & q_ok.unsqueeze(2);
+  const double scale = 1.0 / std::sqrt(static_cast<double>(d));
+  const torch::Tensor sim = torch::matmul(gather(q, qi), gather(k, ki).transpose(-2, -1)) * scale;
+  const torch::Tensor out = torch::matmul(MaskedSoftmax(sim, mask.unsqueeze(0)), gather(v, ki));  // [H, C, nq, d]
+  // Each point is the query of exactly one cell: scatter the valid rows back.
+  const torch::Tensor rows = q_ok.flatten().nonzero().squeeze(1);
+  torch::Tensor result = torch::empty({h, n, d}, q.options());
+  result.index_copy_(1, qi.flatten().index_select(0, rows), out.view({h, -1, d}).index_select(1, rows));
+  return result.unsqueeze(0);
 }
 
 torch::nn::Sequential MakeFfn(int dim) {
@@ -59,16 +140,30 @@ SelfBlockImpl::SelfBlockImpl(int dim, int heads_) : heads(heads_) {
   ffn = register_module("ffn", MakeFfn(dim));
 }
 
-torch::Tensor SelfBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& encoding,
-                                     const torch::Tensor& mask) {
+template <typename Attend>
+torch::Tensor SelfBlockImpl::Run(const torch::Tensor& x, const torch::Tensor& encoding, Attend&& attend) {
   // Output channel c = h * 3 * d + j * 3 + {0: q, 1: k, 2: v} (LightGlue's interleaved layout).
   const torch::Tensor qkv = Wqkv(x).unflatten(-1, {heads, -1, 3}).transpose(1, 2);  // [B, H, N, d, 3]
   const torch::Tensor q = ApplyRotary(encoding, qkv.select(-1, 0));
   const torch::Tensor k = ApplyRotary(encoding, qkv.select(-1, 1));
   const torch::Tensor v = qkv.select(-1, 2);
-  const torch::Tensor context = Attention(q, k, v, mask);
+  const torch::Tensor context = attend(q, k, v);
   const torch::Tensor message = out_proj(context.transpose(1, 2).flatten(-2));
   return x + ffn->forward(torch::cat({x, message}, -1));
+}
+
+torch::Tensor SelfBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& encoding,
+                                     const torch::Tensor& mask) {
+  return Run(x, encoding, [&](const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v) {
+    return Attention(q, k, v, mask);
+  });
+}
+
+torch::Tensor SelfBlockImpl::ForwardLocal(const torch::Tensor& x, const torch::Tensor& encoding,
+                                          const torch::Tensor& keypoints, double eps) {
+  return Run(x, encoding, [&](const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v) {
+    return LocalAttention(q, k, v, keypoints, eps);
+  });
 }
 
 CrossBlockImpl::CrossBlockImpl(int dim, int heads_) : heads(heads_) {
@@ -88,8 +183,8 @@ std::pair<torch::Tensor, torch::Tensor> CrossBlockImpl::forward(const torch::Ten
   const torch::Tensor sim = torch::matmul(qk0, qk1.transpose(-2, -1));  // [B, H, M, N], shared
   auto attend = [](torch::Tensor s, const torch::Tensor& mask, const torch::Tensor& v) {
     if (!mask.defined()) return torch::matmul(torch::softmax(s, -1), v);
-    s = s.masked_fill(~mask, -std::numeric_limits<float>::infinity());
-    return torch::matmul(torch::softmax(s, -1).nan_to_num(0.0), v);
+    if (mask.is_floating_point()) return torch::matmul(torch::softmax(s + mask, -1), v);
+    return torch::matmul(MaskedSoftmax(s.clone(), mask), v);  // `sim` serves both directions
   };
   const torch::Tensor m0 = attend(sim, mask01, v1);
   const torch::Tensor m1 = attend(sim.transpose(-2, -1), mask10, v0);

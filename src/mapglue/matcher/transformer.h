@@ -32,6 +32,22 @@ torch::Tensor ApplyRotary(const torch::Tensor& freqs, const torch::Tensor& t);
 torch::Tensor Attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                         const torch::Tensor& mask);
 
+// The same result as Attention() with the mask RadiusGraph(keypoints, eps), computed only over
+// the pairs that can be within eps: points are bucketed in cells of eps px, and each cell's queries
+// attend to the keys of its 3 x 3 cells. For one image (batch 1) without padding.
+// q, k, v: [1, H, N, d]; keypoints: [1, N, 2] pixels.
+torch::Tensor LocalAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                             const torch::Tensor& keypoints, double eps);
+
+// softmax over the last dimension with masked entries at exactly zero weight. Overwrites `sim`.
+// mask: broadcastable to sim, either bool (true = attend; fully masked rows give all-zero weights)
+// or an additive bias from MaskToBias (one pass cheaper; used inside the network).
+torch::Tensor MaskedSoftmax(torch::Tensor sim, const torch::Tensor& mask);
+
+// 0 where `mask` is true and -inf elsewhere, in `dtype`; rows with no true entry get 0 everywhere
+// (uniform weights over padding, finite, never used). Undefined in, undefined out.
+torch::Tensor MaskToBias(const torch::Tensor& mask, torch::ScalarType dtype);
+
 // Linear(2d, 2d) -> LayerNorm -> GELU -> Linear(2d, d), named ffn.0 / ffn.1 / ffn.3.
 torch::nn::Sequential MakeFfn(int dim);
 
@@ -40,8 +56,17 @@ class SelfBlockImpl : public torch::nn::Module {
   SelfBlockImpl(int dim, int heads);
   // x: [B, N, D]; encoding: [2, B, 1, N, D / H]; mask: [B, 1, N, N] or undefined.
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& encoding, const torch::Tensor& mask);
+  // Self-attention restricted to keypoints within eps px (Eq. 5), by LocalAttention.
+  torch::Tensor ForwardLocal(const torch::Tensor& x, const torch::Tensor& encoding, const torch::Tensor& keypoints,
+                             double eps);
   int heads;
   torch::nn::Linear Wqkv{nullptr}, out_proj{nullptr};
+
+ private:
+  template <typename Attend>
+  torch::Tensor Run(const torch::Tensor& x, const torch::Tensor& encoding, Attend&& attend);
+
+ public:
   torch::nn::Sequential ffn{nullptr};
 };
 TORCH_MODULE(SelfBlock);

@@ -14,6 +14,8 @@ namespace mapglue {
 void MethodOptions::Check() const {
   Require(max_keypoints > 0, "max keypoints must be > 0, got ", max_keypoints);
   Require(device == "cpu" || device == "cuda", "device must be cpu or cuda, got '", device, "'");
+  Require(precision == "auto" || precision == "fp32" || precision == "bf16",
+          "precision must be auto, fp32 or bf16, got '", precision, "'");
 }
 
 Method::Method(std::string name, std::unique_ptr<Extractor> extractor, std::unique_ptr<Matcher> matcher)

@@ -16,6 +16,9 @@ struct MethodOptions {
   std::string device = "cpu"; // for learned methods: cpu or cuda
   std::string weights;        // for learned methods: a safetensors file ("" = the default model)
   std::string semantic_weights;  // for semantic models: MobileSAM's image encoder (safetensors)
+  // Matcher arithmetic: fp32, bf16 (transformer layers in bfloat16), or auto (bf16 on CPUs with
+  // AMX or AVX512-BF16, else fp32).
+  std::string precision = "auto";
   void Check() const;
 };
 

@@ -180,7 +180,7 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
     semantic.device = options.device;
     extractor = std::make_unique<SemanticExtractor>(std::move(extractor), semantic);
   }
-  auto matcher = MakeLearnedMatcher(config.matcher, file, "matcher.", options.device);
+  auto matcher = MakeLearnedMatcher(config.matcher, file, "matcher.", options.device, options.precision);
   return std::make_unique<Method>(config.name, std::move(extractor), std::move(matcher));
 }
 
