@@ -5,10 +5,13 @@
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
 
 #include "mapglue/core/safetensors.h"
 #include "mapglue/data/synthetic.h"
 #include "mapglue/io/image.h"
+#include "mapglue/pipeline/model.h"
 #include "test_util.h"
 
 namespace mapglue {
@@ -135,6 +138,124 @@ TEST(Cli, ExtractWritesKeypointsDescriptorsAndDenseMaps) {
             1);
   EXPECT_NE(out.find("missing.safetensors"), std::string::npos) << out;
   EXPECT_FALSE(fs::exists(dir + "/h.safetensors"));
+}
+
+// A model file with initial (untrained) weights: enough to exercise the whole learned path.
+std::string InitialModel(const std::string& dir, const std::string& name) {
+  const std::string path = dir + "/" + name + ".safetensors";
+  ModelConfig config = ModelConfig::Named(name);
+  config.matcher.n_layers = 2;
+  WriteInitialModel(path, config, 1);
+  return path;
+}
+
+TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
+  const std::string dir = test::TempDir("cli-match");
+  SceneOptions scene;
+  scene.size = {320, 240};
+  const SyntheticScene s = GenerateScene(scene);
+  SaveImage(dir + "/a.png", s.aerial);
+  cv::Mat shifted;
+  cv::warpAffine(s.aerial, shifted, cv::Mat(cv::Matx23d(1, 0, 12, 0, 1, -7)), s.aerial.size());
+  SaveImage(dir + "/b.png", shifted);
+
+  std::string out;
+  // A classical method: the translation must come back, in the input images' pixels.
+  ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method sift --max-side 160 --out " +
+                                 dir + "/sift"),
+                             &out),
+            0)
+      << out;
+  auto result = ReadJson(dir + "/sift/result.json");
+  ASSERT_TRUE(result["success"].get<bool>()) << out;
+  EXPECT_NEAR(result["H_1_from_0"][0][2].get<double>(), 12.0, 1.0);
+  EXPECT_NEAR(result["H_1_from_0"][1][2].get<double>(), -7.0, 1.0);
+  EXPECT_EQ(result["options"]["max_side"], 160);
+  for (const char* file : {"matches.csv", "matches.png", "overlay.png", "result.json"})
+    EXPECT_TRUE(fs::exists(dir + "/sift/" + file)) << file;
+  std::ifstream csv(dir + "/sift/matches.csv");
+  std::string header, row;
+  std::getline(csv, header);
+  EXPECT_EQ(header, "x0,y0,x1,y1,score,inlier");
+  ASSERT_TRUE(std::getline(csv, row));
+  // Coordinates are in the 320 px input, not the 160 px matching size.
+  double x0, y0, x1, y1;
+  char comma;
+  std::istringstream(row) >> x0 >> comma >> y0 >> comma >> x1 >> comma >> y1;
+  EXPECT_LT(std::abs((x1 - x0) - 12.0) + std::abs((y1 - y0) + 7.0), 60.0);
+
+  // The learned path with an untrained model runs end to end; success is not expected.
+  const std::string model = InitialModel(dir, "fastmapglue");
+  ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method fastmapglue --model " + model +
+                                 " --max-keypoints 256 --out " + dir + "/fast"),
+                             &out),
+            0)
+      << out;
+  result = ReadJson(dir + "/fast/result.json");
+  EXPECT_EQ(result["method"], "fastmapglue");
+  EXPECT_TRUE(result.contains("success"));
+  EXPECT_TRUE(fs::exists(dir + "/fast/matches.csv"));
+
+  // No model installed and none given, a missing image, a semantic model without MobileSAM.
+  EXPECT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/missing.png --method sift --out " + dir + "/x"),
+                             &out),
+            1);
+  EXPECT_NE(out.find("missing.png"), std::string::npos) << out;
+  const std::string semantic_model = InitialModel(dir, "mapglue");
+  EXPECT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method mapglue --model " +
+                                 semantic_model + " --out " + dir + "/y"),
+                             &out),
+            1);
+  EXPECT_NE(out.find("--semantic"), std::string::npos) << out;
+  EXPECT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method mapglue --model " +
+                                 semantic_model + " --semantic " + dir + "/no-sam.safetensors --out " + dir + "/y"),
+                             &out),
+            1);
+  EXPECT_NE(out.find("no-sam.safetensors"), std::string::npos) << out;
+}
+
+TEST(Cli, MapGlueWithSemanticWeightsRunsAndSaysWhichItUses) {
+  const std::string shared = test::SharedDir();
+  if (shared.empty()) GTEST_SKIP() << "../shared/fixtures is absent; skipped";
+  // The TinyViT fixture holds MobileSAM-named encoder weights (random ones): enough to run the path.
+  const std::string sam = shared + "/fixtures/tinyvit.safetensors";
+  const std::string dir = test::TempDir("cli-mapglue");
+  SceneOptions scene;
+  scene.size = {256, 192};
+  const SyntheticScene s = GenerateScene(scene);
+  SaveImage(dir + "/map.png", s.map);
+  SaveImage(dir + "/aerial.png", s.aerial);
+  const std::string model = InitialModel(dir, "mapglue");
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/aerial.png " + dir + "/map.png --method mapglue --model " + model +
+                                 " --semantic " + sam + " --max-keypoints 128 --out " + dir + "/m"),
+                             &out),
+            0)
+      << out;
+  EXPECT_NE(out.find(sam), std::string::npos) << out;
+  const auto result = ReadJson(dir + "/m/result.json");
+  EXPECT_EQ(result["options"]["semantic_weights"], sam);
+  EXPECT_NE(result["options"]["extractor"].get<std::string>().find("mobilesam"), std::string::npos);
+
+  // extract --semantic adds d_sem and the dense embedding.
+  SafeTensors sp;
+  for (const auto& [name, t] : ReadSafetensors(model).tensors)
+    if (name.rfind("superpoint.", 0) == 0) sp.tensors[name.substr(11)] = t;
+  WriteSafetensors(dir + "/sp.safetensors", sp);
+  ASSERT_EQ(test::RunCommand(Cli("extract " + dir + "/aerial.png --weights " + dir + "/sp.safetensors --semantic " +
+                                 sam + " --dense --max-keypoints 64 --out " + dir + "/f.safetensors"),
+                             &out),
+            0)
+      << out;
+  const SafeTensors f = ReadSafetensors(dir + "/f.safetensors");
+  const int64_t n = f.at("keypoints").shape[0];
+  EXPECT_EQ(f.at("semantic").shape, (std::vector<int64_t>{n, 256}));
+  EXPECT_EQ(f.at("semantic_dense").shape, (std::vector<int64_t>{256, 64, 64}));
+  // d_sem rows are unit vectors.
+  const std::vector<float> d = f.at("semantic").ToFloat();
+  double norm = 0;
+  for (int i = 0; i < 256; ++i) norm += d[i] * d[i];
+  EXPECT_NEAR(norm, 1.0, 1e-4);
 }
 
 }  // namespace
