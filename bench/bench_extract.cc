@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <torch/torch.h>
 
+#include "bench_util.h"
 #include "mapglue/core/runtime.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/data/synthetic.h"
@@ -19,36 +20,11 @@
 namespace mapglue {
 namespace {
 
-const std::string& RandomWeights() {
-  static const std::string path = [] {
-    torch::manual_seed(0);
-    SuperPointNet net;
-    SafeTensors file;
-    SaveStateDict(*net, &file);
-    const std::string p = (std::filesystem::temp_directory_path() / "mapglue-bench-superpoint.safetensors").string();
-    WriteSafetensors(p, file);
-    return p;
-  }();
-  return path;
-}
-
-Image Scene(int side) {
-  SceneOptions o;
-  o.size = {side, side};
-  return ImageFromRgb(GenerateScene(o).aerial);
-}
-
-double PeakMemoryMiB() {
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  return usage.ru_maxrss / 1024.0;
-}
-
 void BM_SuperPoint(benchmark::State& state, bool ses) {
   InitRuntime();
-  const Image image = Scene(static_cast<int>(state.range(0)));
+  const Image image = bench::AerialScene({static_cast<int>(state.range(0)), static_cast<int>(state.range(0))});
   SuperPointOptions o;
-  o.weights = RandomWeights();
+  o.weights = bench::RandomWeights<SuperPointNet>("superpoint");
   o.ses = ses;
   o.max_keypoints = 2048;
   SuperPointExtractor extractor(o);
@@ -66,17 +42,17 @@ void BM_SuperPoint(benchmark::State& state, bool ses) {
   state.counters["nms_select_ms"] = 1e3 * select / n;
   state.counters["post_over_cnn_%"] = 100.0 * (saliency + select) / cnn;
   state.counters["keypoints"] = static_cast<double>(keypoints);
-  state.counters["peak_MiB"] = PeakMemoryMiB();
+  state.counters["peak_MiB"] = bench::PeakMemoryMiB();
 }
 
 void BM_Sift(benchmark::State& state) {
   InitRuntime();
-  const Image image = Scene(static_cast<int>(state.range(0)));
+  const Image image = bench::AerialScene({static_cast<int>(state.range(0)), static_cast<int>(state.range(0))});
   auto sift = MakeClassicalExtractor({});
   size_t keypoints = 0;
   for (auto _ : state) keypoints = sift->Extract(image).size();
   state.counters["keypoints"] = static_cast<double>(keypoints);
-  state.counters["peak_MiB"] = PeakMemoryMiB();
+  state.counters["peak_MiB"] = bench::PeakMemoryMiB();
 }
 
 BENCHMARK(BM_Sift)->Arg(512)->Arg(640)->Unit(benchmark::kMillisecond);

@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 #include <torch/torch.h>
 
+#include "bench_util.h"
 #include "mapglue/core/runtime.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/data/synthetic.h"
@@ -18,30 +19,13 @@
 namespace mapglue {
 namespace {
 
-namespace fs = std::filesystem;
-
-std::string Temp(const std::string& name) { return (fs::temp_directory_path() / ("mapglue-bench-" + name)).string(); }
-
 const std::string& ModelFile(const std::string& name) {
   static std::map<std::string, std::string> files;
   auto& path = files[name];
   if (path.empty()) {
-    path = Temp(name + ".safetensors");
+    path = bench::TempPath(name + ".safetensors");
     WriteInitialModel(path, ModelConfig::Named(name), 0);
   }
-  return path;
-}
-
-const std::string& SemanticWeights() {
-  static const std::string path = [] {
-    torch::manual_seed(0);
-    TinyViT net;
-    SafeTensors file;
-    SaveStateDict(*net, &file, "image_encoder.", /*half=*/true);
-    const std::string p = Temp("mobilesam.safetensors");
-    WriteSafetensors(p, file);
-    return p;
-  }();
   return path;
 }
 
@@ -62,7 +46,7 @@ void BM_Match(benchmark::State& state, const std::string& name, const std::strin
   options.max_keypoints = 1024;
   options.precision = precision;
   if (name != "sift") options.weights = ModelFile(name);
-  if (name == "mapglue") options.semantic_weights = SemanticWeights();
+  if (name == "mapglue") options.semantic_weights = bench::RandomWeights<TinyViT>("tinyvit", "image_encoder.", true);
   auto method = MakeMethod(name, options);
   const auto [image0, image1] = Pair();
   MatchPair(*method, image0, image1);  // warm-up (first-call allocations)

@@ -10,6 +10,7 @@
 #include <random>
 #include <torch/torch.h>
 
+#include "bench_util.h"
 #include "mapglue/core/runtime.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/data/synthetic.h"
@@ -19,36 +20,11 @@
 namespace mapglue {
 namespace {
 
-const std::string& RandomWeights() {
-  static const std::string path = [] {
-    torch::manual_seed(0);
-    TinyViT net;
-    SafeTensors file;
-    SaveStateDict(*net, &file, "image_encoder.", /*half=*/true);
-    const std::string p = (std::filesystem::temp_directory_path() / "mapglue-bench-tinyvit.safetensors").string();
-    WriteSafetensors(p, file);
-    return p;
-  }();
-  return path;
-}
-
-Image Scene(int side) {
-  SceneOptions o;
-  o.size = {side, side};
-  return ImageFromRgb(GenerateScene(o).aerial);
-}
-
-double PeakMemoryMiB() {
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  return usage.ru_maxrss / 1024.0;
-}
-
 void BM_SemanticEncoder(benchmark::State& state) {
   InitRuntime();
-  const Image image = Scene(static_cast<int>(state.range(0)));
+  const Image image = bench::AerialScene({static_cast<int>(state.range(0)), static_cast<int>(state.range(0))});
   SemanticOptions o;
-  o.weights = RandomWeights();
+  o.weights = bench::RandomWeights<TinyViT>("tinyvit", "image_encoder.", /*half=*/true);
   SemanticEncoder encoder(o);
   encoder.Embed(image);  // warm-up: the first forward pays libtorch's one-off kernel and allocator setup
   double seconds = 0;
@@ -57,7 +33,7 @@ void BM_SemanticEncoder(benchmark::State& state) {
     seconds += encoder.last_seconds();
   }
   state.counters["encoder_ms"] = 1e3 * seconds / static_cast<double>(state.iterations());
-  state.counters["peak_MiB"] = PeakMemoryMiB();
+  state.counters["peak_MiB"] = bench::PeakMemoryMiB();
 }
 
 void BM_SampleSemantic(benchmark::State& state) {
@@ -73,7 +49,7 @@ void BM_SampleSemantic(benchmark::State& state) {
   std::vector<cv::Point2f> keypoints(static_cast<size_t>(state.range(0)));
   for (auto& p : keypoints) p = {u(rng), u(rng)};
   for (auto _ : state) benchmark::DoNotOptimize(SampleSemantic(e, keypoints));
-  state.counters["peak_MiB"] = PeakMemoryMiB();
+  state.counters["peak_MiB"] = bench::PeakMemoryMiB();
 }
 
 BENCHMARK(BM_SemanticEncoder)->Arg(512)->Arg(1024)->Unit(benchmark::kMillisecond)->MinTime(3.0);

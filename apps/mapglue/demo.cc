@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "cli_util.h"
 #include "commands.h"
 #include "mapglue/core/error.h"
 #include "mapglue/core/files.h"
@@ -19,12 +20,6 @@
 
 namespace mapglue::cli {
 namespace {
-
-nlohmann::json MatrixJson(const Homography& h) {
-  nlohmann::json rows = nlohmann::json::array();
-  for (int r = 0; r < 3; ++r) rows.push_back({h(r, 0), h(r, 1), h(r, 2)});
-  return rows;
-}
 
 class DemoCommand : public Command {
  public:
@@ -76,8 +71,8 @@ class DemoCommand : public Command {
         {"image_size", {scene_.size.width, scene_.size.height}},
         {"transform", {{"rotation_deg", t.rotation_deg}, {"scale", t.scale}, {"tx", t.tx}, {"ty", t.ty}}},
         {"success", r.homography.success},
-        {"H_1_from_0", MatrixJson(r.homography.H)},
-        {"H_1_from_0_true", MatrixJson(truth)},
+        {"H_1_from_0", HomographyJson(r.homography.H)},
+        {"H_1_from_0_true", HomographyJson(truth)},
         {"keypoints", {r.features0.size(), r.features1.size()}},
         {"matches", r.matches.size()},
         {"inliers", r.homography.num_inliers},

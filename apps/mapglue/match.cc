@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "cli_util.h"
 #include "commands.h"
 #include "mapglue/core/files.h"
 #include "mapglue/core/timer.h"
@@ -15,12 +16,6 @@
 
 namespace mapglue::cli {
 namespace {
-
-nlohmann::json Rows(const Homography& h) {
-  nlohmann::json rows = nlohmann::json::array();
-  for (int r = 0; r < 3; ++r) rows.push_back({h(r, 0), h(r, 1), h(r, 2)});
-  return rows;
-}
 
 class MatchCommand : public Command {
  public:
@@ -81,7 +76,7 @@ class MatchCommand : public Command {
         {"image1", path1_},
         {"method", method->name()},
         {"success", r.homography.success},
-        {"H_1_from_0", Rows(h_full)},
+        {"H_1_from_0", HomographyJson(h_full)},
         {"keypoints", {r.features0.size(), r.features1.size()}},
         {"matches", r.matches.size()},
         {"inliers", r.homography.num_inliers},
