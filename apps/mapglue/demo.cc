@@ -15,6 +15,7 @@
 #include "mapglue/geometry/metrics.h"
 #include "mapglue/geometry/transforms.h"
 #include "mapglue/io/image.h"
+#include "mapglue/pipeline/model.h"
 #include "mapglue/pipeline/pipeline.h"
 #include "mapglue/viz/draw.h"
 
@@ -27,7 +28,8 @@ class DemoCommand : public Command {
     CLI::App* sub = app.add_subcommand("demo", "Match a generated map/aerial pair and write matches.png, "
                                                "overlay.png and result.json");
     sub->add_option("--out", out_, "Output folder")->capture_default_str();
-    sub->add_option("--method", method_, "Matching method")->capture_default_str();
+    sub->add_option("--method", method_,
+                    "Matching method (default: fastmapglue when its trained weights are installed, else sift)");
     sub->add_option("--seed", seed_, "Seed of the scene and of the transform")->capture_default_str();
     sub->add_option("--reference", reference_,
                     "What the warped aerial image is matched against: the map render (cross-modal) or a "
@@ -54,6 +56,7 @@ class DemoCommand : public Command {
     const Image image1 = ImageFromRgb(reference, "synthetic " + reference_);
     const Homography truth = Invert(t.H);  // map pixels = aerial pixels before the warp
 
+    if (method_.empty()) method_ = DefaultModelPath("fastmapglue").empty() ? "sift" : "fastmapglue";
     auto method = MakeMethod(method_);
     const PairResult r = MatchPair(*method, image0, image1);
     const double error = r.homography.success ? MeanCornerError(r.homography.H, truth, image0.size())
@@ -94,7 +97,8 @@ class DemoCommand : public Command {
               << r.times.total() << " s\n"
               << "  wrote " << (dir / "matches.png").string() << ", " << (dir / "overlay.png").string() << ", "
               << (dir / "result.json").string() << "\n";
-    if (error > 10 && reference_ == "map")
+    const bool classical = method_ == "sift" || method_ == "orb" || method_ == "akaze";
+    if (error > 10 && reference_ == "map" && classical)
       std::cout << "  " << method->name() << " did not register the map: classical descriptors do not survive the "
                 << "map/photo gap (roads white in one, dark in the other). A learned model is what does; with "
                 << "--reference aerial the same pipeline registers a same-modality pair.\n";
@@ -102,7 +106,7 @@ class DemoCommand : public Command {
   }
 
  private:
-  std::string out_ = "demo-out", method_ = "sift", reference_ = "map";
+  std::string out_ = "demo-out", method_, reference_ = "map";
   uint64_t seed_ = 1;
   SceneOptions scene_;
 };
