@@ -240,6 +240,67 @@ TEST(Head, DualSoftmaxAndMutualMatches) {
   EXPECT_EQ(FilterMatches(padded, 0.0).matches1[0][3].item<int64_t>(), -1);
 }
 
+TEST(Adaptive, EarlyStoppingAndPruningKeepIndicesOfTheFullSets) {
+  torch::manual_seed(7);
+  MatcherConfig c;
+  c.filter_threshold = 0.0;
+  MapGlueNet net(c);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  MatcherInput in;
+  in.keypoints0 = torch::rand({1, 200, 2}) * 400;
+  in.keypoints1 = torch::rand({1, 150, 2}) * 400;
+  in.descriptors0 = torch::randn({1, 200, 256});
+  in.descriptors1 = torch::randn({1, 150, 256});
+  in.image_size0 = in.image_size1 = torch::tensor({400.f, 400.f}).view({1, 2});
+  EXPECT_EQ(net->forward(in).layers_run, 9);
+  // Stop as soon as any token is confident: fewer layers run.
+  MatcherConfig stop = c;
+  stop.depth_confidence = 1e-6;
+  MapGlueNet early(stop);
+  early->eval();
+  EXPECT_LT(early->forward(in).layers_run, 9);
+  // Prune every point judged unmatchable: outputs still index the full keypoint sets.
+  MatcherConfig prune = c;
+  prune.width_confidence = 0.99;
+  MapGlueNet pruned(prune);
+  pruned->eval();
+  // After layer 0 every token is confident and matchability ~ sigmoid(N(-4.6, ...)) makes about half
+  // the points unmatchable; later layers are not confident (nothing more pruned).
+  for (int l = 0; l < 8; ++l) {
+    pruned->token_confidence[l]->as<TokenConfidence>()->token[0]->as<torch::nn::Linear>()->bias.fill_(l == 0 ? 10.0 : -10.0);
+    pruned->log_assignment[l]->as<MatchAssignment>()->matchability->bias.fill_(-4.6);
+    pruned->log_assignment[l]->as<MatchAssignment>()->matchability->weight.mul_(20.0);
+  }
+  const MatcherOutput out = pruned->forward(in);
+  EXPECT_EQ(out.matches.matches0.size(1), 200);
+  EXPECT_EQ(out.matches.matches1.size(1), 150);
+  EXPECT_LT(out.descriptors0.size(1), 200);  // something was pruned
+  EXPECT_GT(out.descriptors0.size(1), 0);
+  const torch::Tensor m0 = out.matches.matches0[0];
+  for (int64_t i = 0; i < 200; ++i) {
+    const int64_t j = m0[i].item<int64_t>();
+    if (j < 0) continue;
+    ASSERT_LT(j, 150);
+    EXPECT_EQ(out.matches.matches1[0][j].item<int64_t>(), i);  // mutual in the full index space
+  }
+}
+
+TEST(Adaptive, EmptySetsGiveNoMatches) {
+  MapGlueNet net(MatcherConfig{});
+  net->eval();
+  torch::NoGradGuard no_grad;
+  MatcherInput in;
+  in.keypoints0 = torch::zeros({1, 0, 2});
+  in.keypoints1 = torch::rand({1, 5, 2});
+  in.descriptors0 = torch::zeros({1, 0, 256});
+  in.descriptors1 = torch::randn({1, 5, 256});
+  in.image_size0 = in.image_size1 = torch::tensor({10.f, 10.f}).view({1, 2});
+  const MatcherOutput out = net->forward(in);
+  EXPECT_EQ(out.matches.matches0.size(1), 0);
+  EXPECT_TRUE(torch::all(out.matches.matches1 == -1).item<bool>());
+}
+
 TEST(Batching, PaddedBatchEqualsSeparateRuns) {
   torch::manual_seed(5);
   MatcherConfig c;

@@ -55,6 +55,16 @@ torch::Tensor CombineMask(torch::Tensor graph, const torch::Tensor& valid_rows, 
   return graph.defined() ? MaskToBias(graph.unsqueeze(1), dtype) : graph;
 }
 
+// No matches for sets of m and n points (B = 1).
+MutualMatches NoMatches(int64_t m, int64_t n, const torch::TensorOptions& options) {
+  MutualMatches none;
+  none.matches0 = torch::full({1, m}, -1, options.dtype(torch::kLong));
+  none.matches1 = torch::full({1, n}, -1, options.dtype(torch::kLong));
+  none.scores0 = torch::zeros({1, m}, options.dtype(torch::kFloat32));
+  none.scores1 = torch::zeros({1, n}, options.dtype(torch::kFloat32));
+  return none;
+}
+
 }  // namespace
 
 MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
@@ -63,6 +73,12 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
   Require(in.descriptors0.size(-1) == c.input_dim && in.descriptors1.size(-1) == c.input_dim,
           "matcher: descriptors have ", in.descriptors0.size(-1), " channels, the model expects ", c.input_dim);
   MatcherOutput out;
+  if (in.keypoints0.size(1) == 0 || in.keypoints1.size(1) == 0) {
+    Require(in.keypoints0.size(0) == 1, "matcher: empty keypoint sets are supported for batch 1 only");
+    out.matches = NoMatches(in.keypoints0.size(1), in.keypoints1.size(1), in.keypoints0.options());
+    out.descriptors0 = in.descriptors0, out.descriptors1 = in.descriptors1;
+    return out;
+  }
   torch::Tensor kpts0 = in.keypoints0, kpts1 = in.keypoints1;
   torch::Tensor desc0 = in.descriptors0.contiguous(), desc1 = in.descriptors1.contiguous();
   if (fusion) {
@@ -150,6 +166,13 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
             .squeeze(-1);
       };
       const torch::Tensor keep0 = keep(desc0, conf0), keep1 = keep(desc1, conf1);
+      if (keep0.size(0) == 0 || keep1.size(0) == 0) {  // nothing left to match on one side
+        out.layers_run = layer + 1;
+        out.matches = NoMatches(in.keypoints0.size(1), in.keypoints1.size(1), in.keypoints0.options());
+        out.descriptors0 = desc0.index_select(1, keep0).to(torch::kFloat32);
+        out.descriptors1 = desc1.index_select(1, keep1).to(torch::kFloat32);
+        return out;
+      }
       ind0 = ind0.index_select(0, keep0), ind1 = ind1.index_select(0, keep1);
       desc0 = desc0.index_select(1, keep0), desc1 = desc1.index_select(1, keep1);
       kpts0 = kpts0.index_select(1, keep0), kpts1 = kpts1.index_select(1, keep1);
