@@ -6,10 +6,6 @@ file(GLOB_RECURSE MAPGLUE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_
 add_executable(mapglue_tests ${MAPGLUE_TEST_SOURCES} test_util.cc)
 target_link_libraries(mapglue_tests PRIVATE mapglue ${TORCH_LIBRARIES} GDAL::GDAL GTest::gtest GTest::gtest_main Threads::Threads)
 target_include_directories(mapglue_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_compile_definitions(mapglue_tests PRIVATE
-  MAPGLUE_SHARED_DIR="${MAPGLUE_SHARED_DIR}"
-  MAPGLUE_CLI="$<TARGET_FILE:mapglue_cli>"
-  MAPGLUE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
 add_dependencies(mapglue_tests mapglue_cli)
 mapglue_torch_pch(mapglue_tests)
 gtest_discover_tests(mapglue_tests DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60

@@ -1,5 +1,7 @@
 #include "test_util.h"
 
+#include "mapglue_build_info.h"
+
 #include <unistd.h>
 
 #include <array>

@@ -20,6 +20,7 @@
 #include "mapglue/data/synthetic.h"
 #include "mapglue/geometry/metrics.h"
 #include "mapglue/io/image.h"
+#include "mapglue_build_info.h"
 #include "test_util.h"
 
 namespace mapglue {

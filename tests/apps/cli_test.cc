@@ -12,6 +12,7 @@
 #include "mapglue/data/synthetic.h"
 #include "mapglue/io/image.h"
 #include "mapglue/pipeline/model.h"
+#include "mapglue_build_info.h"
 #include "test_util.h"
 
 namespace mapglue {

@@ -12,9 +12,8 @@
 #include <sstream>
 #include <thread>
 
-#ifndef MAPGLUE_VERSION
-#define MAPGLUE_VERSION "dev"
-#endif
+#include "mapglue_build_info.h"
+
 
 namespace mapglue {
 

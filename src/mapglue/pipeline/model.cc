@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "mapglue/core/error.h"
+#include "mapglue_build_info.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/features/superpoint.h"
 #include "mapglue/matcher/learned_matcher.h"
@@ -137,9 +138,7 @@ std::string DefaultModelPath(const std::string& name) {
   std::error_code ec;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
   if (!ec) dirs.push_back(exe.parent_path() / "weights"), dirs.push_back(exe.parent_path().parent_path() / "weights");
-#ifdef MAPGLUE_SOURCE_DIR
   dirs.emplace_back(fs::path(MAPGLUE_SOURCE_DIR) / "weights");
-#endif
   for (const auto& d : dirs) {
     const fs::path p = d / (name + ".safetensors");
     if (fs::exists(p, ec)) return p.string();
