@@ -22,5 +22,6 @@ std::unique_ptr<Command> MakeDemoCommand();
 std::unique_ptr<Command> MakeExtractCommand();
 std::unique_ptr<Command> MakeMatchCommand();
 std::unique_ptr<Command> MakeAnnotateCommand();
+std::unique_ptr<Command> MakeTrainCommand();
 
 }  // namespace mapglue::cli

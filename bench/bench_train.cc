@@ -1,0 +1,50 @@
+// Seconds of one training step at the shipped CPU size (320 px, 1024 keypoints, 4 layers, 2 pairs
+// per step, conv1 frozen) on synthetic map/aerial pairs. ./build/bench/bench_train
+#include <benchmark/benchmark.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
+#include "mapglue/core/runtime.h"
+#include "mapglue/data/synthetic.h"
+#include "mapglue/io/image.h"
+#include "mapglue/train/trainer.h"
+
+namespace fs = std::filesystem;
+
+namespace mapglue {
+namespace {
+
+void TrainStep(benchmark::State& state) {
+  InitRuntime();
+  const fs::path dir = fs::temp_directory_path() / "mapglue_bench_train";
+  fs::remove_all(dir);
+  fs::create_directories(dir / "map"), fs::create_directories(dir / "aerial");
+  for (int i = 0; i < 4; ++i) {
+    SceneOptions o;
+    o.size = cv::Size(400, 400);
+    o.seed = 100 + i;
+    const SyntheticScene s = GenerateScene(o);
+    SaveImage((dir / "map" / ("s" + std::to_string(i) + ".png")).string(), s.map);
+    SaveImage((dir / "aerial" / ("s" + std::to_string(i) + ".png")).string(), s.aerial);
+  }
+  TrainConfig c = TrainConfig::FromJson(nlohmann::json::object());
+  c.data.sources = {{"aligned:" + (dir / "map").string() + "," + (dir / "aerial").string(), 1, "1-4"}};
+  c.data.size = 320;
+  c.model.matcher.n_layers = 4;
+  c.keypoints = static_cast<int>(state.range(0));
+  c.batch_size = 2;
+  c.micro_batch = 2;
+  c.freeze_conv1 = state.range(1) != 0;
+  c.val_every = 0;
+  Trainer trainer(c, (dir / "run").string(), false);
+  for (auto _ : state) benchmark::DoNotOptimize(trainer.Step().loss);
+  state.counters["pairs"] = c.batch_size;
+}
+BENCHMARK(TrainStep)->Args({1024, 1})->Args({1024, 0})->Args({512, 1})->Unit(benchmark::kSecond)->Iterations(3);
+
+}  // namespace
+}  // namespace mapglue
+
+BENCHMARK_MAIN();

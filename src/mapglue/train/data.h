@@ -1,0 +1,113 @@
+// Training pairs (paper section V.A): datasets mixed by weight, random perspective/similarity
+// augmentation, photometric changes, square crops; prepared by worker threads ahead of the network.
+// Torch-free. Every sample is a pure function of (seed, step, index in the batch), so a resumed run
+// sees exactly the data an uninterrupted one would.
+#pragma once
+
+#include <condition_variable>
+#include <cstdint>
+#include <map>
+#include <mutex>
+#include <nlohmann/json_fwd.hpp>
+#include <opencv2/core.hpp>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "mapglue/data/dataset.h"
+#include "mapglue/geometry/homography.h"
+
+namespace mapglue {
+
+struct DataSource {
+  std::string spec;   // a dataset spec of OpenDataset (srif:DIR, nirvis:DIR, mapdata:DIR, aligned:, suffix:, csv:)
+  double weight = 1;  // relative probability of drawing a pair from it
+  std::string pairs;  // 1-based positions (SelectPairs); "" = the train split: the first 80 % of the pairs
+};
+
+struct DataOptions {
+  std::vector<DataSource> sources;
+  int size = 512;  // training images are size x size (paper: 512)
+  // Geometric augmentation of view 0 (see MakeSample): similarity about the centre, then a perspective
+  // jitter moving each corner by up to `perspective` of the size.
+  double max_rotation_deg = 180;  // rotation U(-180, 180)
+  double min_scale = 0.5, max_scale = 1.5;
+  double max_translation = 0.5;  // |t| U(0, 0.5) of the size, random direction per axis
+  double perspective = 0.1;
+  // Curriculum: the geometric ranges above are scaled by f = start + (1 - start) min(1, step /
+  // curriculum_steps) (rotation, translation and perspective by f; scales by 1 +- f times their
+  // deviation from 1), so descriptors learnt from scratch see mild transforms first. 0 steps: off.
+  int curriculum_steps = 0;
+  double curriculum_start = 0.05;
+  double swap_probability = 0.5;  // exchange the two modalities of a pair (both directions get trained)
+  // Photometric changes, drawn independently for each view.
+  double brightness = 0.15;       // added, U(-b, b) on [0, 1] intensities
+  double contrast = 0.3;          // factor U(1 - c, 1 + c) about 0.5
+  double gamma = 0.4;             // exponent exp(U(-g, g))
+  double noise = 0.03;            // Gaussian noise, sigma U(0, noise)
+  double blur_probability = 0.3;  // Gaussian blur with sigma U(0.3, max_blur_sigma)
+  double max_blur_sigma = 1.5;
+  int workers = 2;  // threads preparing batches
+  int queue = 3;    // batches prepared ahead
+  void Check() const;
+};
+
+void to_json(nlohmann::json& j, const DataSource& s);
+void from_json(const nlohmann::json& j, DataSource& s);
+nlohmann::json DataOptionsToJson(const DataOptions& o);
+// Reads the keys present over `o`; an unknown key is an Error naming it.
+void DataOptionsFromJson(const nlohmann::json& j, DataOptions* o);
+
+// One training pair: two gray views (CV_32FC1 in [0, 1], size x size) and the ground truth.
+struct TrainSample {
+  cv::Mat image0, image1;
+  Homography H_1_from_0 = Homography::eye();  // 0-based pixels of the views
+  std::string name;                           // source pair, e.g. "Optical-Map/pair5"
+};
+using TrainBatch = std::vector<TrainSample>;
+
+class TrainData {
+ public:
+  // Opens every source (throws Error naming a bad spec or an empty selection).
+  TrainData(const DataOptions& options, uint64_t seed);
+  const DataOptions& options() const { return options_; }
+  size_t pairs() const;  // pairs over all sources
+
+  // Sample `index` of the batch of `step`: the source is drawn by weight, the pair uniformly.
+  // view1 = image1 resized so its shorter side is `size`, randomly cropped to size x size (crop C);
+  // view0 = image0 warped by T * C * H_1_from_0, with T the random augmentation (so view0 is view1's
+  // frame transformed by T); the ground truth of the views is therefore H_1_from_0 = T^-1.
+  TrainSample MakeSample(int64_t step, int index) const;
+  TrainBatch MakeBatch(int64_t step, int batch_size) const;
+
+ private:
+  DataOptions options_;
+  uint64_t seed_;
+  std::vector<Dataset> datasets_;
+  std::vector<double> weights_;
+};
+
+// Batches of steps first_step, first_step + 1, ... prepared by options.workers threads, at most
+// options.queue ahead of the consumer. Next() returns them in step order.
+class BatchQueue {
+ public:
+  BatchQueue(const TrainData& data, int batch_size, int64_t first_step);
+  ~BatchQueue();
+  BatchQueue(const BatchQueue&) = delete;
+  BatchQueue& operator=(const BatchQueue&) = delete;
+  TrainBatch Next();
+
+ private:
+  void Work();
+  const TrainData& data_;
+  int batch_size_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  int64_t next_to_make_, next_to_take_;
+  std::map<int64_t, TrainBatch> ready_;
+  std::string error_;
+  bool stop_ = false;
+  std::vector<std::thread> threads_;
+};
+
+}  // namespace mapglue

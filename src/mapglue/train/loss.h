@@ -1,0 +1,39 @@
+// The matching loss of the paper (Eq. 13-14) on the dual-softmax probabilities P.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <cstdint>
+
+namespace mapglue {
+
+struct LossOptions {
+  double match_threshold = 0.1;  // tau: a predicted match is a mutual argmax of P with p > tau
+  double clamp = 1e-6;  // log(1 - p) uses p <= 1 - clamp; log p is taken from log P, floored at 8 log(clamp)
+  void Check() const;
+};
+
+// The four terms and their set sizes. Every term is a mean over its own set, 0 when the set is empty.
+struct LossTerms {
+  torch::Tensor total, pos, neg, fp, fn;  // scalars
+  int64_t n_pos = 0, n_neg = 0, n_fp = 0, n_fn = 0;
+};
+
+// One image pair. log_p: [M, N] log P of Eq. 12 (no padding: slice padded batches first);
+// positives: [P, 2] int64 (i, j) GT-positive pairs; negative: [M, N] bool GT negatives (6 px rule).
+// The sets of Eq. 14:
+//   P  = the GT-positive pairs;                            L_pos = -1/|P|  sum_P  log p_ij
+//   N  = every (i, j) that is a GT negative (all entries);  L_neg = -1/|N|  sum_N  log(1 - p_ij)
+//   Pr = the predicted matches: (i, j) with j = argmax_j' P(i, j'), i = argmax_i' P(i', j) and
+//        p_ij > tau (computed without gradient);
+//   FP = Pr intersected with N (predicted, but a GT negative); L_fp = -1/|FP| sum_FP log(1 - p_ij)
+//   FN = P minus Pr (GT positive, not predicted);           L_fn = -1/|FN| sum_FN log p_ij
+// Pairs in the ignored band (neither positive nor negative) enter only through the softmax.
+// L = L_pos + (L_neg + L_fp + L_fn) / 3  (Eq. 13).
+LossTerms MatchingLoss(const torch::Tensor& log_p, const torch::Tensor& positives, const torch::Tensor& negative,
+                       const LossOptions& options = {});
+
+// The predicted-match mask Pr above: [M, N] bool.
+torch::Tensor PredictedMatches(const torch::Tensor& log_p, double threshold);
+
+}  // namespace mapglue

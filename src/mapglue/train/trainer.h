@@ -1,0 +1,91 @@
+// The trainer of the learned models (paper sections IV.E, V.A): SES keypoints on the current
+// detector, descriptors sampled differentiably, the matcher, the loss of Eq. 13-14 (plus an
+// auxiliary detector loss), Adam with gradient accumulation and clipping, validation with the
+// benchmark's AUC, atomic checkpoints and exact resume. Torch-free header.
+//
+// Run folder: config.json (the resolved configuration), log.csv (one row per step), val.csv (one
+// row per validation), checkpoint.pt (model + Adam state + step; data order is a function of the
+// seed and the step), model.safetensors (the latest checkpoint exported as a model file).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <nlohmann/json_fwd.hpp>
+#include <string>
+
+#include "mapglue/pipeline/model.h"
+#include "mapglue/train/data.h"
+
+namespace mapglue {
+
+struct TrainConfig {
+  ModelConfig model;                    // what is trained (default: fastmapglue at the paper's size)
+  DataOptions data;                     // sources default to ../shared/data (the layout beside the project)
+  int64_t steps = 100000;               // optimiser steps
+  int batch_size = 16;                  // pairs per optimiser step (paper: 16)
+  int micro_batch = 4;                  // pairs per forward/backward (gradient accumulation)
+  double lr = 1e-4;                     // Adam (paper: 1e-4)
+  int warmup_steps = 0;                 // linear learning-rate warm-up
+  double grad_clip = 1.0;               // max global gradient norm (<= 0: off)
+  int keypoints = 1024;                 // per training image (SES on the current detector)
+  double positive_threshold = 3;        // th_pos, px
+  double negative_threshold = 6;        // th_neg, px
+  double match_threshold = 0.1;         // tau of the FP/FN sets
+  bool deep_supervision = true;         // the loss on every layer's head, averaged
+  double detector_weight = 0.5;         // auxiliary detector loss (see trainer.cc)
+  double descriptor_weight = 1;         // auxiliary: Eq. 13-14 on the dual softmax of the raw descriptors
+  double descriptor_temperature = 0.1;  // of that dual softmax: sim = <d0, d1> / temperature
+  bool freeze_conv1 = false;            // keep conv1a/conv1b at their initial weights (cheaper on a CPU)
+  uint64_t seed = 0;                    // weights and data order
+  int checkpoint_every = 50;            // steps
+  int val_every = 200;                  // steps (<= 0: never)
+  std::string val_dataset = "srif:../shared/data/srif/Optical-Map";
+  std::string val_pairs = "121-150";
+  int val_repeats = 1;
+  int val_keypoints = 1024;
+  bool export_half = true;  // model.safetensors in F16
+  double max_seconds = 0;   // stop (with a checkpoint) after this much wall time (0: no limit)
+  void Check() const;
+  nlohmann::json ToJson() const;
+  // Reads the keys present over the defaults; an unknown key is an Error naming it.
+  static TrainConfig FromJson(const nlohmann::json& j);
+};
+
+// Numbers of one optimiser step (means over its pairs; terms of the last layer).
+struct StepStats {
+  int64_t step = 0;                                   // 1-based index of the step just taken
+  double loss = 0, pos = 0, neg = 0, fp = 0, fn = 0;  // the matcher's loss (last layer) and its terms
+  double detector = 0, descriptor = 0;                // the auxiliary losses
+  double positives = 0;                               // GT positives per pair
+  double grad_norm = 0, seconds = 0, lr = 0;
+};
+
+class Trainer {
+ public:
+  // A new run in `out_dir` (created; config.json written), or with `resume` the run there continued
+  // from its checkpoint (its config.json is used; `config` is then ignored).
+  Trainer(const TrainConfig& config, const std::string& out_dir, bool resume, const std::string& device = "cpu");
+  ~Trainer();
+
+  const TrainConfig& config() const;
+  int64_t step() const;  // optimiser steps done
+  // One optimiser step on the batch of the next step; appends to log.csv.
+  StepStats Step();
+  // The loss (no update) on the batch of step index `step` (0-based), e.g. to compare weights.
+  double LossOn(int64_t step);
+  void SaveCheckpoint();
+  // Validation on config.val_dataset; appends to val.csv and returns one line of numbers.
+  std::string Validate();
+  // Steps until config.steps, max_seconds or SIGINT/SIGTERM, with checkpoints, validation and a
+  // progress bar; a final checkpoint on exit.
+  void Run();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Writes the checkpoint of run folder `run_dir` as a model file (superpoint.*, matcher.*, metadata).
+void ExportCheckpoint(const std::string& run_dir, const std::string& model_path, bool half = true);
+
+}  // namespace mapglue

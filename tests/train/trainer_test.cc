@@ -1,0 +1,154 @@
+#include "mapglue/train/trainer.h"
+
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "mapglue/core/error.h"
+#include "mapglue/data/synthetic.h"
+#include "mapglue/io/image.h"
+#include "mapglue/pipeline/model.h"
+#include "mapglue/train/data.h"
+#include "test_util.h"
+
+namespace fs = std::filesystem;
+
+namespace mapglue {
+namespace {
+
+// Four aligned synthetic map/aerial pairs in folders map/ and aerial/.
+std::string SyntheticSet() {
+  const std::string dir = test::TempDir("train_synthetic");
+  if (fs::exists(fs::path(dir) / "aerial" / "s3.png")) return dir;
+  fs::create_directories(fs::path(dir) / "map");
+  fs::create_directories(fs::path(dir) / "aerial");
+  for (int i = 0; i < 4; ++i) {
+    SceneOptions o;
+    o.size = cv::Size(160, 128);
+    o.seed = 10 + i;
+    const SyntheticScene s = GenerateScene(o);
+    SaveImage((fs::path(dir) / "map" / ("s" + std::to_string(i) + ".png")).string(), s.map);
+    SaveImage((fs::path(dir) / "aerial" / ("s" + std::to_string(i) + ".png")).string(), s.aerial);
+  }
+  return dir;
+}
+
+TrainConfig TinyConfig() {
+  const std::string dir = SyntheticSet();
+  TrainConfig c = TrainConfig::FromJson(nlohmann::json::object());
+  c.data.sources = {{"aligned:" + dir + "/map," + dir + "/aerial", 1, "1-4"}};
+  c.data.size = 96;
+  c.data.workers = 1;
+  c.data.max_translation = 0.1;
+  c.data.min_scale = 0.9, c.data.max_scale = 1.1;
+  c.model.matcher.n_layers = 2;
+  c.model.matcher.descriptor_dim = 64;
+  c.keypoints = 96;
+  c.batch_size = 2;
+  c.micro_batch = 1;
+  c.freeze_conv1 = true;
+  c.lr = 1e-3;
+  c.val_every = 0;
+  c.checkpoint_every = 1000;
+  return c;
+}
+
+TEST(TrainConfig, DefaultsRoundTripAndBadKeyIsAClearError) {
+  const TrainConfig d = TrainConfig::FromJson(nlohmann::json::object());
+  EXPECT_EQ(d.batch_size, 16);
+  EXPECT_DOUBLE_EQ(d.lr, 1e-4);
+  EXPECT_EQ(d.model.matcher.n_layers, 9);
+  const TrainConfig again = TrainConfig::FromJson(d.ToJson());
+  EXPECT_EQ(again.ToJson().dump(), d.ToJson().dump());
+  try {
+    TrainConfig::FromJson(nlohmann::json{{"learning_rate", 1}});
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("learning_rate"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"data", {{"sizes", 3}}}}), Error);
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"micro_batch", 32}}), Error);
+}
+
+TEST(TrainData, DeterministicAndConsistentGroundTruth) {
+  const TrainConfig c = TinyConfig();
+  TrainData data(c.data, 7);
+  const TrainSample a = data.MakeSample(3, 1), b = data.MakeSample(3, 1);
+  ASSERT_EQ(a.image0.size(), cv::Size(96, 96));
+  EXPECT_EQ(cv::norm(a.image0, b.image0, cv::NORM_INF), 0);
+  EXPECT_EQ(cv::norm(a.image1, b.image1, cv::NORM_INF), 0);
+  const TrainSample other = data.MakeSample(4, 1);
+  EXPECT_GT(cv::norm(a.image1, other.image1, cv::NORM_L1), 0);
+  // The queue yields the same batches as MakeBatch, in order.
+  BatchQueue queue(data, 2, 5);
+  const TrainBatch q5 = queue.Next(), q6 = queue.Next();
+  EXPECT_EQ(cv::norm(q6[1].image0, data.MakeSample(6, 1).image0, cv::NORM_INF), 0);
+  EXPECT_EQ(q5.size(), 2u);
+}
+
+TEST(TrainData, GroundTruthMapsView0OntoView1) {
+  // The same image on both sides, no photometric change: warping view 0 by the ground truth must
+  // reproduce view 1 where they overlap.
+  const std::string dir = SyntheticSet();
+  DataOptions o = TinyConfig().data;
+  o.sources = {{"aligned:" + dir + "/aerial," + dir + "/aerial", 1, "1-4"}};
+  o.brightness = o.contrast = o.gamma = o.noise = o.blur_probability = 0;
+  o.max_translation = 0.2, o.min_scale = 0.7, o.max_scale = 1.3;
+  TrainData data(o, 3);
+  for (int i = 0; i < 4; ++i) {
+    const TrainSample s = data.MakeSample(i, 0);
+    cv::Mat warped, mask;
+    cv::warpPerspective(s.image0, warped, cv::Mat(s.H_1_from_0), s.image1.size());
+    cv::warpPerspective(cv::Mat::ones(s.image0.size(), CV_8U), mask, cv::Mat(s.H_1_from_0), s.image1.size(),
+                        cv::INTER_NEAREST);
+    cv::erode(mask, mask, cv::Mat::ones(7, 7, CV_8U));
+    ASSERT_GT(cv::countNonZero(mask), 500) << i;
+    const double err = cv::mean(cv::abs(warped - s.image1), mask)[0];
+    EXPECT_LT(err, 0.05) << "sample " << i;
+  }
+}
+
+TEST(Trainer, FewStepsLowerTheLoss) {
+  const std::string dir = test::TempDir("train_lower");
+  fs::remove_all(dir);
+  Trainer trainer(TinyConfig(), dir, false);
+  const double before = trainer.LossOn(0);
+  for (int i = 0; i < 6; ++i) trainer.Step();
+  const double after = trainer.LossOn(0);
+  EXPECT_LT(after, before);
+  EXPECT_TRUE(fs::exists(fs::path(dir) / "log.csv"));
+}
+
+TEST(Trainer, ResumeContinuesExactlyAndExportLoads) {
+  const std::string a = test::TempDir("train_resume_a"), b = test::TempDir("train_resume_b");
+  fs::remove_all(a), fs::remove_all(b);
+  TrainConfig c = TinyConfig();
+  double third = 0;
+  {
+    Trainer t(c, a, false);
+    t.Step(), t.Step();
+    third = t.Step().loss;
+  }
+  {
+    Trainer t(c, b, false);
+    t.Step(), t.Step();
+    t.SaveCheckpoint();
+  }
+  Trainer resumed(c, b, true);
+  EXPECT_EQ(resumed.step(), 2);
+  EXPECT_NEAR(resumed.Step().loss, third, 1e-4 * std::max(1.0, std::abs(third)));
+  // The exported model loads as a learned method.
+  const std::string model = (fs::path(b) / "export.safetensors").string();
+  ExportCheckpoint(b, model);
+  MethodOptions mo;
+  mo.weights = model;
+  mo.max_keypoints = 64;
+  EXPECT_NO_THROW(MakeLearnedMethod("fastmapglue", mo));
+}
+
+}  // namespace
+}  // namespace mapglue
