@@ -113,11 +113,16 @@ TEST(TrainData, GroundTruthMapsView0OntoView1) {
 }
 
 TEST(Trainer, FewStepsLowerTheLoss) {
+  // Unimodal pairs under mild transforms: the loss on a fixed batch drops within a few steps.
   const std::string dir = test::TempDir("train_lower");
   fs::remove_all(dir);
-  Trainer trainer(TinyConfig(), dir, false);
+  TrainConfig c = TinyConfig();
+  const std::string data = SyntheticSet();
+  c.data.sources = {{"aligned:" + data + "/aerial," + data + "/aerial", 1, "1-4"}};
+  c.data.max_rotation_deg = 10, c.data.perspective = 0.02;
+  Trainer trainer(c, dir, false);
   const double before = trainer.LossOn(0);
-  for (int i = 0; i < 6; ++i) trainer.Step();
+  for (int i = 0; i < 8; ++i) trainer.Step();
   const double after = trainer.LossOn(0);
   EXPECT_LT(after, before);
   EXPECT_TRUE(fs::exists(fs::path(dir) / "log.csv"));

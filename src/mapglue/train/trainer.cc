@@ -539,7 +539,7 @@ void Trainer::Run() {
   StepStats s;
   while (t.step < c.steps && !g_stop) {
     s = Step();
-    char status[160];
+    char status[256];
     std::snprintf(status, sizeof status,
                   "loss %.3f (pos %.3f neg %.4f fp %.3f fn %.3f det %.3f) %.0f pos/pair %.1f s/step", s.loss, s.pos,
                   s.neg, s.fp, s.fn, s.detector, s.positives, s.seconds);
