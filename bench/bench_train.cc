@@ -1,5 +1,6 @@
-// Seconds of one training step at the shipped CPU size (320 px, 1024 keypoints, 4 layers, 2 pairs
-// per step, conv1 frozen) on synthetic map/aerial pairs. ./build/bench/bench_train
+// Seconds of one training step (4 matcher layers, 2 pairs per step) on synthetic map/aerial pairs.
+// Arguments: image size, keypoints per image, conv1 frozen. The first row is the size of the CPU
+// run (256 px, 512 keypoints, conv1 frozen). ./build/bench/bench_train
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
@@ -31,18 +32,23 @@ void TrainStep(benchmark::State& state) {
   }
   TrainConfig c = TrainConfig::FromJson(nlohmann::json::object());
   c.data.sources = {{"aligned:" + (dir / "map").string() + "," + (dir / "aerial").string(), 1, "1-4"}};
-  c.data.size = 320;
+  c.data.size = static_cast<int>(state.range(0));
   c.model.matcher.n_layers = 4;
-  c.keypoints = static_cast<int>(state.range(0));
+  c.keypoints = static_cast<int>(state.range(1));
   c.batch_size = 2;
   c.micro_batch = 2;
-  c.freeze_conv1 = state.range(1) != 0;
+  c.freeze_conv1 = state.range(2) != 0;
   c.val_every = 0;
   Trainer trainer(c, (dir / "run").string(), false);
   for (auto _ : state) benchmark::DoNotOptimize(trainer.Step().loss);
   state.counters["pairs"] = c.batch_size;
 }
-BENCHMARK(TrainStep)->Args({1024, 1})->Args({1024, 0})->Args({512, 1})->Unit(benchmark::kSecond)->Iterations(3);
+BENCHMARK(TrainStep)
+    ->Args({256, 512, 1})
+    ->Args({320, 1024, 1})
+    ->Args({320, 1024, 0})
+    ->Unit(benchmark::kSecond)
+    ->Iterations(3);
 
 }  // namespace
 }  // namespace mapglue
