@@ -56,7 +56,6 @@ class LearnedMatcher : public Matcher {
       m.indices1.push_back(static_cast<int>(idx[i]));
       m.scores.push_back(sc[i]);
     }
-    last_layers_ = out.layers_run;
     return m;
   }
 
@@ -76,7 +75,6 @@ class LearnedMatcher : public Matcher {
 
   MapGlueNet net_;
   torch::Device device_;
-  int last_layers_ = 0;
 };
 
 }  // namespace

@@ -35,12 +35,20 @@ torch::Tensor ApplyRotary(const torch::Tensor& freqs, const torch::Tensor& t) {
   return t * freqs[0] + rotated * freqs[1];
 }
 
+namespace {
+// softmax(sim + mask) v for an undefined, bool or bias mask. `sim` is overwritten only when
+// `owned` (a similarity that nothing else reads).
+torch::Tensor Weighted(const torch::Tensor& sim, const torch::Tensor& mask, const torch::Tensor& v, bool owned) {
+  if (!mask.defined()) return torch::matmul(torch::softmax(sim, -1), v);
+  if (!owned && mask.is_floating_point()) return torch::matmul(torch::softmax(sim + mask, -1), v);
+  return torch::matmul(MaskedSoftmax(owned ? sim : sim.clone(), mask), v);
+}
+}  // namespace
+
 torch::Tensor Attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                         const torch::Tensor& mask) {
   const double scale = 1.0 / std::sqrt(static_cast<double>(q.size(-1)));
-  torch::Tensor sim = torch::matmul(q, k.transpose(-2, -1)) * scale;
-  if (!mask.defined()) return torch::matmul(torch::softmax(sim, -1), v);
-  return torch::matmul(MaskedSoftmax(sim, mask), v);
+  return Weighted(torch::matmul(q, k.transpose(-2, -1)) * scale, mask, v, /*owned=*/true);
 }
 
 torch::Tensor MaskToBias(const torch::Tensor& mask, torch::ScalarType dtype) {
@@ -181,13 +189,9 @@ std::pair<torch::Tensor, torch::Tensor> CrossBlockImpl::forward(const torch::Ten
   const torch::Tensor qk0 = split(to_qk(x0)) * scale, qk1 = split(to_qk(x1)) * scale;
   const torch::Tensor v0 = split(to_v(x0)), v1 = split(to_v(x1));
   const torch::Tensor sim = torch::matmul(qk0, qk1.transpose(-2, -1));  // [B, H, M, N], shared
-  auto attend = [](torch::Tensor s, const torch::Tensor& mask, const torch::Tensor& v) {
-    if (!mask.defined()) return torch::matmul(torch::softmax(s, -1), v);
-    if (mask.is_floating_point()) return torch::matmul(torch::softmax(s + mask, -1), v);
-    return torch::matmul(MaskedSoftmax(s.clone(), mask), v);  // `sim` serves both directions
-  };
-  const torch::Tensor m0 = attend(sim, mask01, v1);
-  const torch::Tensor m1 = attend(sim.transpose(-2, -1), mask10, v0);
+  // `sim` serves both directions: neither may overwrite it.
+  const torch::Tensor m0 = Weighted(sim, mask01, v1, /*owned=*/false);
+  const torch::Tensor m1 = Weighted(sim.transpose(-2, -1), mask10, v0, /*owned=*/false);
   auto merge = [this](const torch::Tensor& m) { return to_out(m.transpose(1, 2).flatten(-2)); };
   return {x0 + ffn->forward(torch::cat({x0, merge(m0)}, -1)), x1 + ffn->forward(torch::cat({x1, merge(m1)}, -1))};
 }
