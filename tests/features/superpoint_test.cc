@@ -118,6 +118,29 @@ TEST(SuperPointParity, KeypointsScoresAndDescriptorsEndToEnd) {
   EXPECT_LT(desc_diff, 1e-5);
 }
 
+// Mean cosine similarity between the descriptors of distinct cells of a textured image.
+double MeanCellSimilarity(SuperPointNetImpl& net) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(5);
+  const torch::Tensor image = torch::rand({1, 1, 64, 64});
+  const torch::Tensor d = net.forward(image).second.flatten(2)[0];  // [256, 64]
+  const torch::Tensor sim = torch::matmul(d.t(), d);
+  const int64_t n = sim.size(0);
+  return ((sim.sum() - sim.diagonal().sum()) / static_cast<double>(n * (n - 1))).item<double>();
+}
+
+TEST(SuperPointInit, FreshNetworkDescriptorsDependOnTheImage) {
+  // With torch's default initialisation the biases swamp the signal and all cells get nearly the
+  // same descriptor (similarity ~1): the state the first training runs started from.
+  torch::manual_seed(0);
+  SuperPointNet net;
+  const double before = MeanCellSimilarity(*net);
+  net->InitForTraining();
+  const double after = MeanCellSimilarity(*net);
+  EXPECT_GT(before, 0.95);
+  EXPECT_LT(after, 0.8) << "default-init similarity " << before;
+}
+
 TEST(SuperPointLoading, StrictAndNamesTheTensor) {
   REQUIRE_FIXTURE(f);
   const std::string dir = test::TempDir("superpoint-bad");

@@ -2,6 +2,8 @@
 
 #include "mapglue/features/superpoint.h"
 
+#include <cmath>
+
 #include "mapglue/core/error.h"
 
 namespace mapglue {
@@ -24,6 +26,18 @@ SuperPointNetImpl::SuperPointNetImpl() {
   convPb = conv("convPb", 256, 65, 1);
   convDa = conv("convDa", 128, 256, 3);
   convDb = conv("convDb", 256, 256, 1);
+}
+
+void SuperPointNetImpl::InitForTraining() {
+  torch::NoGradGuard no_grad;
+  for (torch::nn::Conv2d* c : {&conv1a, &conv1b, &conv2a, &conv2b, &conv3a, &conv3b, &conv4a, &conv4b, &convPa,
+                               &convPb, &convDa, &convDb}) {
+    const bool head = c == &convPb || c == &convDb;  // no ReLU follows
+    const torch::Tensor& w = (*c)->weight;
+    const double fan_in = static_cast<double>(w.size(1) * w.size(2) * w.size(3));
+    w.normal_(0, std::sqrt((head ? 1.0 : 2.0) / fan_in));
+    (*c)->bias.zero_();
+  }
 }
 
 std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::Tensor& image) {

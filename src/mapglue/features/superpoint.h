@@ -19,6 +19,12 @@ class SuperPointNetImpl : public torch::nn::Module {
   //   descriptors: [B, 256, H/8, W/8], L2-normalised over channels.
   std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& image);
 
+  // Weights for training from scratch: He-normal convolutions (fan-in, ReLU gain) with zero biases,
+  // the two 1x1 heads with gain 1. Torch's default (uniform, bound 1/sqrt(fan_in)) shrinks the signal
+  // about six-fold per ReLU layer, so after ten layers the biases swamp it and every descriptor of
+  // a fresh network is nearly the same vector; training then starts from a flat dual softmax.
+  void InitForTraining();
+
   torch::nn::Conv2d conv1a{nullptr}, conv1b{nullptr}, conv2a{nullptr}, conv2b{nullptr}, conv3a{nullptr},
       conv3b{nullptr}, conv4a{nullptr}, conv4b{nullptr}, convPa{nullptr}, convPb{nullptr}, convDa{nullptr},
       convDb{nullptr};

@@ -16,6 +16,7 @@ void DataOptions::Check() const {
   Require(!sources.empty(), "train data: no dataset in data.sources");
   for (const auto& s : sources) Require(s.weight >= 0, "train data: negative weight for ", s.spec);
   Require(size >= 32 && size % 8 == 0, "train data: size must be a multiple of 8 and >= 32, got ", size);
+  Require(view_scale >= 0, "train data: view_scale must be >= 0 (0 = fit the shorter side), got ", view_scale);
   Require(max_rotation_deg >= 0 && max_rotation_deg <= 180, "train data: max_rotation_deg must be in [0, 180]");
   Require(min_scale > 0 && min_scale <= max_scale, "train data: need 0 < min_scale <= max_scale");
   Require(max_translation >= 0 && perspective >= 0 && perspective < 0.5, "train data: bad translation/perspective");
@@ -51,6 +52,7 @@ namespace {
 template <typename F>
 void DataFields(DataOptions& o, F&& f) {
   f("size", o.size);
+  f("view_scale", o.view_scale);
   f("max_rotation_deg", o.max_rotation_deg);
   f("min_scale", o.min_scale);
   f("max_scale", o.max_scale);
@@ -170,9 +172,10 @@ TrainSample TrainData::MakeSample(int64_t step, int index) const {
   Homography h = pair.H_1_from_0;
   if (Uniform(rng, 0, 1) < o.swap_probability) std::swap(img0, img1), h = Invert(h);
 
-  // Crop C of view 1: shorter side to `size`, a random square window.
+  // Crop C of view 1: scaled by view_scale (0: shorter side to `size`), a random square window.
   const int s = o.size;
-  const double k = static_cast<double>(s) / std::min(img1.cols, img1.rows);
+  const double fit = static_cast<double>(s) / std::min(img1.cols, img1.rows);
+  const double k = o.view_scale > 0 ? std::max(o.view_scale, fit) : fit;
   const double ox = Uniform(rng, 0, std::max(0.0, img1.cols * k - s)),
                oy = Uniform(rng, 0, std::max(0.0, img1.rows * k - s));
   const Homography crop = Compose(Translation(-ox, -oy), ResizeTransform(k, k));

@@ -28,6 +28,10 @@ struct DataSource {
 struct DataOptions {
   std::vector<DataSource> sources;
   int size = 512;  // training images are size x size (paper: 512)
+  // Scale applied to view 1 before its square crop: 0 = its shorter side becomes `size` (the whole
+  // image, at whatever scale that takes); > 0 = a fixed factor, e.g. 1 to train at the native
+  // resolution that evaluation uses (images smaller than `size` at that scale are enlarged to fit).
+  double view_scale = 0;
   // Geometric augmentation of view 0 (see MakeSample): similarity about the centre, then a perspective
   // jitter moving each corner by up to `perspective` of the size.
   double max_rotation_deg = 180;  // rotation U(-180, 180)
@@ -74,7 +78,7 @@ class TrainData {
   size_t pairs() const;  // pairs over all sources
 
   // Sample `index` of the batch of `step`: the source is drawn by weight, the pair uniformly.
-  // view1 = image1 resized so its shorter side is `size`, randomly cropped to size x size (crop C);
+  // view1 = image1 scaled (view_scale) and randomly cropped to size x size (crop C);
   // view0 = image0 warped by T * C * H_1_from_0, with T the random augmentation (so view0 is view1's
   // frame transformed by T); the ground truth of the views is therefore H_1_from_0 = T^-1.
   TrainSample MakeSample(int64_t step, int index) const;

@@ -389,6 +389,7 @@ Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool res
   t.config.Check();
   torch::manual_seed(t.config.seed);
   t.sp = SuperPointNet();
+  t.sp->InitForTraining();  // a resumed run overwrites it from the checkpoint
   t.matcher = MapGlueNet(t.config.model.matcher);
   t.sp->to(t.device);
   t.matcher->to(t.device);
