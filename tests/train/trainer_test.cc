@@ -5,10 +5,13 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/safetensors.h"
+#include "mapglue/core/torch_util.h"
 #include "mapglue/data/synthetic.h"
 #include "mapglue/io/image.h"
 #include "mapglue/pipeline/model.h"
@@ -153,6 +156,83 @@ TEST(Trainer, ResumeContinuesExactlyAndExportLoads) {
   mo.weights = model;
   mo.max_keypoints = 64;
   EXPECT_NO_THROW(MakeLearnedMethod("fastmapglue", mo));
+}
+
+// The tensors of a run's current weights, by name (F32).
+std::map<std::string, torch::Tensor> RunWeights(Trainer& trainer, const std::string& dir) {
+  trainer.SaveCheckpoint();
+  const std::string path = dir + "/weights.safetensors";
+  ExportCheckpoint(dir, path, false);
+  std::map<std::string, torch::Tensor> out;
+  for (const auto& [name, t] : ReadSafetensors(path).tensors) out[name] = ToTorch(t).clone();
+  return out;
+}
+
+// Whether any tensor whose name starts with `prefix` differs between the two.
+bool Changed(const std::map<std::string, torch::Tensor>& a, const std::map<std::string, torch::Tensor>& b,
+             const std::string& prefix) {
+  bool any = false, seen = false;
+  for (const auto& [name, t] : a) {
+    if (name.rfind(prefix, 0) != 0) continue;
+    seen = true;
+    any = any || !torch::equal(t, b.at(name));
+  }
+  EXPECT_TRUE(seen) << prefix;
+  return any;
+}
+
+TEST(Trainer, LossWeightsDecideWhichNetworkLearns) {
+  TrainConfig c = TinyConfig();
+  c.freeze_conv1 = false;
+  {
+    // Backbone-only stage: the matcher is not run and keeps its weights.
+    const std::string dir = test::TempDir("train_backbone_only");
+    fs::remove_all(dir);
+    c.matcher_weight = 0;
+    Trainer trainer(c, dir, false);
+    const auto before = RunWeights(trainer, dir);
+    const StepStats s = trainer.Step();
+    const auto after = RunWeights(trainer, dir);
+    EXPECT_FALSE(Changed(before, after, "matcher."));
+    EXPECT_TRUE(Changed(before, after, "superpoint."));
+    EXPECT_GT(s.descriptor, 0);
+    EXPECT_GT(s.positives, 0);
+  }
+  {
+    // Only the matcher's loss, with detached descriptors: SuperPoint keeps its weights.
+    const std::string dir = test::TempDir("train_matcher_only");
+    fs::remove_all(dir);
+    c.matcher_weight = 1, c.matcher_trains_backbone = false, c.descriptor_weight = 0, c.detector_weight = 0;
+    Trainer trainer(c, dir, false);
+    const auto before = RunWeights(trainer, dir);
+    trainer.Step();
+    const auto after = RunWeights(trainer, dir);
+    EXPECT_TRUE(Changed(before, after, "matcher."));
+    EXPECT_FALSE(Changed(before, after, "superpoint."));
+  }
+  c.matcher_weight = c.descriptor_weight = c.detector_weight = 0;
+  EXPECT_THROW(c.Check(), Error);
+}
+
+TEST(TrainData, ViewScaleOneCropsAtTheNativeResolution) {
+  // view_scale 1: view 1 is a window of the source image at its own scale (the 160 x 128 synthetic
+  // images are cropped to 96 x 96, not resized), so it is found in the source with correlation ~1.
+  const std::string dir = SyntheticSet();
+  DataOptions o = TinyConfig().data;
+  o.sources = {{"aligned:" + dir + "/aerial," + dir + "/aerial", 1, "1-4"}};
+  o.brightness = o.contrast = o.gamma = o.noise = o.blur_probability = 0;
+  o.swap_probability = 0;
+  o.view_scale = 1;
+  TrainData data(o, 11);
+  for (int i = 0; i < 3; ++i) {
+    const TrainSample s = data.MakeSample(i, 0);
+    cv::Mat full = LoadImage(dir + "/aerial/" + s.name).Gray(), f, result;
+    full.convertTo(f, CV_32F, 1.0 / 255);
+    cv::matchTemplate(f, s.image1, result, cv::TM_CCOEFF_NORMED);
+    double best = 0;
+    cv::minMaxLoc(result, nullptr, &best);
+    EXPECT_GT(best, 0.99) << s.name;
+  }
 }
 
 }  // namespace

@@ -62,6 +62,8 @@ void Fields(TrainConfig& c, F&& f) {
   f("negative_threshold", c.negative_threshold);
   f("match_threshold", c.match_threshold);
   f("deep_supervision", c.deep_supervision);
+  f("matcher_weight", c.matcher_weight);
+  f("matcher_trains_backbone", c.matcher_trains_backbone);
   f("detector_weight", c.detector_weight);
   f("descriptor_weight", c.descriptor_weight);
   f("descriptor_temperature", c.descriptor_temperature);
@@ -96,6 +98,8 @@ void TrainConfig::Check() const {
   Require(keypoints >= 8, "train: keypoints must be >= 8");
   GroundTruthOptions{positive_threshold, negative_threshold}.Check();
   LossOptions{match_threshold}.Check();
+  Require(matcher_weight >= 0, "train: matcher_weight must be >= 0");
+  Require(matcher_weight > 0 || descriptor_weight > 0 || detector_weight > 0, "train: every loss weight is 0");
   Require(detector_weight >= 0, "train: detector_weight must be >= 0");
   Require(descriptor_weight >= 0 && descriptor_temperature > 0,
           "train: descriptor_weight must be >= 0 and descriptor_temperature > 0");
@@ -283,22 +287,27 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
     }
     return std::make_tuple(torch::stack(kp), torch::stack(de), torch::stack(va));
   };
-  MatcherInput in;
-  std::tie(in.keypoints0, in.descriptors0, in.valid0) = pad(0);
-  std::tie(in.keypoints1, in.descriptors1, in.valid1) = pad(b);
-  in.image_size0 = torch::tensor({static_cast<float>(W), static_cast<float>(S)}, in.keypoints0.options())
-                       .view({1, 2})
-                       .expand({b, 2})
-                       .contiguous();
-  in.image_size1 = in.image_size0;
-  MatcherOutput out = matcher->forward(in, c.deep_supervision);
+  const bool run_matcher = c.matcher_weight > 0;
   std::vector<torch::Tensor> layer_log_p;
-  if (c.deep_supervision) {
-    for (size_t l = 0; l + 1 < out.layer_descriptors.size(); ++l)
-      layer_log_p.push_back(matcher->Head(static_cast<int>(l), out.layer_descriptors[l].first,
-                                          out.layer_descriptors[l].second, in.valid0, in.valid1));
+  if (run_matcher) {
+    MatcherInput in;
+    std::tie(in.keypoints0, in.descriptors0, in.valid0) = pad(0);
+    std::tie(in.keypoints1, in.descriptors1, in.valid1) = pad(b);
+    in.image_size0 = torch::tensor({static_cast<float>(W), static_cast<float>(S)}, in.keypoints0.options())
+                         .view({1, 2})
+                         .expand({b, 2})
+                         .contiguous();
+    in.image_size1 = in.image_size0;
+    if (!c.matcher_trains_backbone)
+      in.descriptors0 = in.descriptors0.detach(), in.descriptors1 = in.descriptors1.detach();
+    MatcherOutput out = matcher->forward(in, c.deep_supervision);
+    if (c.deep_supervision) {
+      for (size_t l = 0; l + 1 < out.layer_descriptors.size(); ++l)
+        layer_log_p.push_back(matcher->Head(static_cast<int>(l), out.layer_descriptors[l].first,
+                                            out.layer_descriptors[l].second, in.valid0, in.valid1));
+    }
+    layer_log_p.push_back(out.log_scores);
   }
-  layer_log_p.push_back(out.log_scores);
 
   // Matching loss per pair and layer; detector targets from the ground truth.
   const GroundTruthOptions gto{c.positive_threshold, c.negative_threshold};
@@ -325,6 +334,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
     const GroundTruth gt =
         ComputeGroundTruth(kps[i].cpu(), kps[b + i].cpu(), batch[begin + i].H_1_from_0, size, size, gto);
     const torch::Tensor positives = gt.positives.to(device), negative = gt.negative.to(device);
+    acc->positives += static_cast<double>(positives.size(0));
     torch::Tensor pair_loss = torch::zeros({}, image.options());
     for (size_t l = 0; l < layer_log_p.size(); ++l) {
       const torch::Tensor lp = layer_log_p[l][i].slice(0, 0, m).slice(1, 0, n);
@@ -333,10 +343,9 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
       if (l + 1 == layer_log_p.size()) {
         acc->loss += t.total.item<double>(), acc->pos += t.pos.item<double>(), acc->neg += t.neg.item<double>();
         acc->fp += t.fp.item<double>(), acc->fn += t.fn.item<double>();
-        acc->positives += static_cast<double>(t.n_pos);
       }
     }
-    match_loss = match_loss + pair_loss / static_cast<double>(layer_log_p.size());
+    if (run_matcher) match_loss = match_loss + c.matcher_weight * pair_loss / static_cast<double>(layer_log_p.size());
     if (c.descriptor_weight > 0 && m > 0 && n > 0) {
       // The same loss on the dual softmax of the raw descriptors (before the matcher): a direct
       // signal for the backbone and descriptor head, which start from random weights.
@@ -542,8 +551,8 @@ void Trainer::Run() {
     s = Step();
     char status[256];
     std::snprintf(status, sizeof status,
-                  "loss %.3f (pos %.3f neg %.4f fp %.3f fn %.3f det %.3f) %.0f pos/pair %.1f s/step", s.loss, s.pos,
-                  s.neg, s.fp, s.fn, s.detector, s.positives, s.seconds);
+                  "loss %.3f (pos %.3f neg %.4f fp %.3f fn %.3f) desc %.3f det %.3f %.0f pos/pair %.1f s/step", s.loss,
+                  s.pos, s.neg, s.fp, s.fn, s.descriptor, s.detector, s.positives, s.seconds);
     progress.Advance(1, status);
     if (t.step % c.checkpoint_every == 0) SaveCheckpoint();
     if (c.val_every > 0 && t.step % c.val_every == 0) std::fprintf(stderr, "\n%s\n", Validate().c_str());

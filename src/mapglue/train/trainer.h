@@ -19,19 +19,24 @@
 namespace mapglue {
 
 struct TrainConfig {
-  ModelConfig model;                    // what is trained (default: fastmapglue at the paper's size)
-  DataOptions data;                     // sources default to ../shared/data (the layout beside the project)
-  int64_t steps = 100000;               // optimiser steps
-  int batch_size = 16;                  // pairs per optimiser step (paper: 16)
-  int micro_batch = 4;                  // pairs per forward/backward (gradient accumulation)
-  double lr = 1e-4;                     // Adam (paper: 1e-4)
-  int warmup_steps = 0;                 // linear learning-rate warm-up
-  double grad_clip = 1.0;               // max global gradient norm (<= 0: off)
-  int keypoints = 1024;                 // per training image (SES on the current detector)
-  double positive_threshold = 3;        // th_pos, px
-  double negative_threshold = 6;        // th_neg, px
-  double match_threshold = 0.1;         // tau of the FP/FN sets
-  bool deep_supervision = true;         // the loss on every layer's head, averaged
+  ModelConfig model;              // what is trained (default: fastmapglue at the paper's size)
+  DataOptions data;               // sources default to ../shared/data (the layout beside the project)
+  int64_t steps = 100000;         // optimiser steps
+  int batch_size = 16;            // pairs per optimiser step (paper: 16)
+  int micro_batch = 4;            // pairs per forward/backward (gradient accumulation)
+  double lr = 1e-4;               // Adam (paper: 1e-4)
+  int warmup_steps = 0;           // linear learning-rate warm-up
+  double grad_clip = 1.0;         // max global gradient norm (<= 0: off)
+  int keypoints = 1024;           // per training image (SES on the current detector)
+  double positive_threshold = 3;  // th_pos, px
+  double negative_threshold = 6;  // th_neg, px
+  double match_threshold = 0.1;   // tau of the FP/FN sets
+  bool deep_supervision = true;   // the loss on every layer's head, averaged
+  // Weight of the matcher's loss. 0 skips the matcher altogether: a backbone-only stage in which the
+  // descriptor and detector losses train SuperPoint from scratch (a random matcher's gradient is
+  // noise for the backbone), at about half the step time.
+  double matcher_weight = 1;
+  bool matcher_trains_backbone = true;  // false: descriptors enter the matcher detached
   double detector_weight = 0.5;         // auxiliary detector loss (see trainer.cc)
   double descriptor_weight = 1;         // auxiliary: Eq. 13-14 on the dual softmax of the raw descriptors
   double descriptor_temperature = 0.1;  // of that dual softmax: sim = <d0, d1> / temperature
