@@ -4,7 +4,8 @@
 # (SRIF pairs 121-150 of each group, the last 20 % of NIR-VIS-RS: positions 58-72).
 # Writes one JSON per dataset into OUT (default bench-results/) and prints the tables.
 #   Usage: bench/run_baselines.sh [OUT]      SRIF_PAIRS=1-150 NIRVIS_PAIRS=1-72 for every pair;
-#   MAPGLUE_BIN=path runs another build of mapglue, METHODS=a,b other methods.
+#   MAPGLUE_BIN=path runs another build of mapglue, METHODS=a,b other methods, REPEATS=n fewer
+#   repeats, MODEL=file the model file of a learned method, TAG=name the prefix of the JSON files.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-bench-results}
@@ -15,8 +16,8 @@ run() {
   local spec=$1 pairs=$2 name
   name=$(basename "${spec#*:}")
   echo "== $spec (pairs $pairs)"
-  "${MAPGLUE_BIN:-./build/mapglue}" eval --dataset "$spec" --method "$methods" --repeats 5 --pairs "$pairs" --quiet \
-      --out "$out/baselines-$name.json"
+  "${MAPGLUE_BIN:-./build/mapglue}" eval --dataset "$spec" --method "$methods" --repeats "${REPEATS:-5}" \
+      --pairs "$pairs" --quiet ${MODEL:+--model "$MODEL"} --out "$out/${TAG:-baselines}-$name.json"
 }
 for group in Optical-Map Optical-Optical Optical-Infrared Optical-Depth Nighttime; do
   run "srif:$data/srif/$group" "${SRIF_PAIRS:-121-150}"
