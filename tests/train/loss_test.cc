@@ -55,5 +55,42 @@ TEST(MatchingLoss, GradientFlows) {
   EXPECT_GT(logits.grad().abs().sum().item<double>(), 0);
 }
 
+TEST(DenseDescriptorLoss, KnownAnswersForShiftedMaps) {
+  // Descriptors that are one-hot in the cell index: view 1 is view 0 shifted right by two cells, so
+  // cell (y, x) of view 0 is cell (y, x + 2) of view 1. (A cell is (8 w - 4.5) / (w - 1) px wide in
+  // SuperPoint's sampling formula, 8.7 px for w = 6.)
+  const int64_t h = 4, w = 6, dim = h * w;
+  const torch::Tensor d0 = torch::eye(dim).view({dim, h, w});
+  torch::Tensor d1 = torch::zeros({dim, h, w});
+  for (int64_t y = 0; y < h; ++y)
+    for (int64_t x = 0; x + 2 < w; ++x) d1[y * w + x][y][x + 2] = 1;
+  const cv::Size size(8 * w, 8 * h);
+  const cv::Matx33d shift(1, 0, 2 * (8.0 * w - 4.5) / (w - 1), 0, 1, 0, 0, 0, 1);
+  // Perfect descriptors: the positive has similarity 1, every negative 0 (exclusion 4 px keeps only
+  // the positive out of the negatives). Each query: -log(e^(1/t) / (e^(1/t) + (m - 1))).
+  const double t = 0.1;
+  const torch::Tensor loss = DenseDescriptorLoss(d0, d1, shift, size, size, t, 4);
+  const double m = static_cast<double>(dim);
+  const double per_query = -std::log(std::exp(1 / t) / (std::exp(1 / t) + (m - 1)));
+  EXPECT_NEAR(loss.item<double>(), per_query, 1e-4);
+  // A wrong ground truth (no shift) gives a much larger loss.
+  const torch::Tensor wrong = DenseDescriptorLoss(d0, d1, cv::Matx33d::eye(), size, size, t, 4);
+  EXPECT_GT(wrong.item<double>(), per_query + 5);
+  // Nothing covisible: 0.
+  const cv::Matx33d away(1, 0, 1000, 0, 1, 0, 0, 0, 1);
+  EXPECT_EQ(DenseDescriptorLoss(d0, d1, away, size, size, t).item<double>(), 0.0);
+}
+
+TEST(DenseDescriptorLoss, GradientFlowsToBothMaps) {
+  torch::manual_seed(1);
+  const torch::Tensor a = torch::randn({8, 5, 5}, torch::requires_grad()),
+                      b = torch::randn({8, 5, 5}, torch::requires_grad());
+  const torch::Tensor na = torch::nn::functional::normalize(a, torch::nn::functional::NormalizeFuncOptions().dim(0));
+  const torch::Tensor nb = torch::nn::functional::normalize(b, torch::nn::functional::NormalizeFuncOptions().dim(0));
+  DenseDescriptorLoss(na, nb, cv::Matx33d(1, 0, 3, 0, 1, -2, 0, 0, 1), {40, 40}, {40, 40}, 0.1).backward();
+  EXPECT_GT(a.grad().abs().sum().item<double>(), 0);
+  EXPECT_GT(b.grad().abs().sum().item<double>(), 0);
+}
+
 }  // namespace
 }  // namespace mapglue

@@ -5,6 +5,8 @@
 #include <cmath>
 
 #include "mapglue/core/error.h"
+#include "mapglue/features/superpoint.h"
+#include "mapglue/train/ground_truth.h"
 
 namespace mapglue {
 
@@ -63,6 +65,54 @@ LossTerms MatchingLoss(const torch::Tensor& log_p, const torch::Tensor& positive
   t.n_fn = (~pos_pred).sum().item<int64_t>();
   t.total = t.pos + (t.neg + t.fp + t.fn) / 3.0;
   return t;
+}
+
+namespace {
+// One direction of DenseDescriptorLoss: queries from `from` ([D, h, w], view of size_from) into `to`.
+torch::Tensor DenseDirection(const torch::Tensor& from, const torch::Tensor& to, const cv::Matx33d& h_to_from,
+                             const cv::Size& size_to, double temperature, double exclusion_px, int64_t* queries) {
+  const int64_t dim = from.size(0), hf = from.size(1), wf = from.size(2), ht = to.size(1), wt = to.size(2);
+  const auto f64 = torch::TensorOptions().dtype(torch::kFloat64);
+  // The pixel of each cell as SampleDescriptors sees it (its align-corners formula puts cell c of a
+  // w-cell row at 3.5 + c (8 w - 4.5) / (w - 1), about 8 c + 3.5), as [h w, 2] (x, y) rows.
+  auto centres = [&](int64_t h, int64_t w) {
+    auto axis = [&](int64_t n) {
+      return torch::arange(n, f64) * (n > 1 ? (8.0 * n - 4.5) / static_cast<double>(n - 1) : 0.0) + 3.5;
+    };
+    const std::vector<torch::Tensor> g = torch::meshgrid({axis(h), axis(w)}, "ij");
+    return torch::stack({g[1].flatten(), g[0].flatten()}, 1);
+  };
+  const torch::Tensor proj = ProjectPoints(centres(hf, wf), h_to_from);  // in `to`; inf behind the camera
+  const double margin = 4;
+  const torch::Tensor x = proj.select(1, 0), y = proj.select(1, 1);
+  const torch::Tensor inside =
+      (x >= margin) & (x <= size_to.width - 1 - margin) & (y >= margin) & (y <= size_to.height - 1 - margin);
+  const torch::Tensor idx = inside.nonzero().squeeze(1);
+  *queries = idx.size(0);
+  if (idx.size(0) == 0) return from.new_zeros({});
+  const torch::Tensor p = proj.index_select(0, idx);
+  const torch::Tensor query = from.reshape({dim, -1}).t().index_select(0, idx.to(from.device()));  // [q, D]
+  const torch::Tensor positive =
+      SampleDescriptors(p.to(from.options().dtype(torch::kFloat32)), to.unsqueeze(0));  // [q, D]
+  const torch::Tensor cells = to.reshape({dim, -1});                                    // [D, m]
+  // Cells of `to` near the projected point are not negatives (they see the same place).
+  const torch::Tensor near = (torch::cdist(p, centres(ht, wt)) <= exclusion_px).to(from.device());
+  const torch::Tensor neg = (torch::matmul(query, cells) / temperature).masked_fill(near, -1e9);  // [q, m]
+  const torch::Tensor pos = (query * positive).sum(1, true) / temperature;                        // [q, 1]
+  return -torch::log_softmax(torch::cat({pos, neg}, 1), 1).select(1, 0).mean();
+}
+}  // namespace
+
+torch::Tensor DenseDescriptorLoss(const torch::Tensor& d0, const torch::Tensor& d1, const cv::Matx33d& h_1_from_0,
+                                  const cv::Size& size0, const cv::Size& size1, double temperature,
+                                  double exclusion_px) {
+  Require(d0.dim() == 3 && d1.dim() == 3 && d0.size(0) == d1.size(0), "dense loss: maps must be [D, h, w] alike");
+  Require(temperature > 0, "dense loss: temperature must be > 0");
+  int64_t n01 = 0, n10 = 0;
+  const torch::Tensor a = DenseDirection(d0, d1, h_1_from_0, size1, temperature, exclusion_px, &n01);
+  const torch::Tensor b = DenseDirection(d1, d0, Invert(h_1_from_0), size0, temperature, exclusion_px, &n10);
+  if (n01 + n10 == 0) return d0.new_zeros({});
+  return (a * static_cast<double>(n01) + b * static_cast<double>(n10)) / static_cast<double>(n01 + n10);
 }
 
 }  // namespace mapglue

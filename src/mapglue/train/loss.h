@@ -4,6 +4,7 @@
 #include <torch/torch.h>
 
 #include <cstdint>
+#include <opencv2/core.hpp>
 
 namespace mapglue {
 
@@ -32,6 +33,17 @@ struct LossTerms {
 // L = L_pos + (L_neg + L_fp + L_fn) / 3  (Eq. 13).
 LossTerms MatchingLoss(const torch::Tensor& log_p, const torch::Tensor& positives, const torch::Tensor& negative,
                        const LossOptions& options = {});
+
+// Dense descriptor loss (an auxiliary for training SuperPoint from scratch, not in the paper): every
+// descriptor cell of one view whose centre (about pixel 8 c + 3.5) lands inside the other view under the
+// ground truth is a query; its positive is the other view's descriptor map sampled bilinearly at
+// the projected point, its negatives every cell of the other view whose centre is over
+// `exclusion_px` from that point. InfoNCE, -log softmax of the positive among them at
+// `temperature`, averaged over the queries of both directions (0 with none).
+// d0, d1: [D, h, w] L2-normalised maps of views of `size`; h_1_from_0 maps view-0 pixels to view 1.
+torch::Tensor DenseDescriptorLoss(const torch::Tensor& d0, const torch::Tensor& d1, const cv::Matx33d& h_1_from_0,
+                                  const cv::Size& size0, const cv::Size& size1, double temperature,
+                                  double exclusion_px = 8);
 
 // The predicted-match mask Pr above: [M, N] bool.
 torch::Tensor PredictedMatches(const torch::Tensor& log_p, double threshold);

@@ -66,6 +66,7 @@ void Fields(TrainConfig& c, F&& f) {
   f("matcher_trains_backbone", c.matcher_trains_backbone);
   f("detector_weight", c.detector_weight);
   f("descriptor_weight", c.descriptor_weight);
+  f("dense_descriptor_weight", c.dense_descriptor_weight);
   f("descriptor_temperature", c.descriptor_temperature);
   f("freeze_conv1", c.freeze_conv1);
   f("seed", c.seed);
@@ -99,7 +100,9 @@ void TrainConfig::Check() const {
   GroundTruthOptions{positive_threshold, negative_threshold}.Check();
   LossOptions{match_threshold}.Check();
   Require(matcher_weight >= 0, "train: matcher_weight must be >= 0");
-  Require(matcher_weight > 0 || descriptor_weight > 0 || detector_weight > 0, "train: every loss weight is 0");
+  Require(dense_descriptor_weight >= 0, "train: dense_descriptor_weight must be >= 0");
+  Require(matcher_weight > 0 || descriptor_weight > 0 || detector_weight > 0 || dense_descriptor_weight > 0,
+          "train: every loss weight is 0");
   Require(detector_weight >= 0, "train: detector_weight must be >= 0");
   Require(descriptor_weight >= 0 && descriptor_temperature > 0,
           "train: descriptor_weight must be >= 0 and descriptor_temperature > 0");
@@ -355,6 +358,13 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
       match_loss = match_loss + c.descriptor_weight * t.total;
       acc->descriptor += t.total.item<double>();
     }
+    if (c.dense_descriptor_weight > 0) {
+      const torch::Tensor dense_loss =
+          DenseDescriptorLoss(dense.descriptors[i], dense.descriptors[b + i], batch[begin + i].H_1_from_0, size, size,
+                              c.descriptor_temperature);
+      match_loss = match_loss + c.dense_descriptor_weight * dense_loss;
+      acc->dense += dense_loss.item<double>();
+    }
     // Detector: keypoints with a GT match are pushed up (their pixel's channel), covisible keypoints
     // without any candidate within th_neg are pushed to the dustbin.
     detector_rows(i, positives.select(1, 0), (gt.unmatched0 & gt.covisible0).to(device));
@@ -466,12 +476,15 @@ StepStats Trainer::Step() {
   ++t.step;
   const double n = static_cast<double>(batch.size());
   s.step = t.step;
-  s.loss /= n, s.pos /= n, s.neg /= n, s.fp /= n, s.fn /= n, s.detector /= n, s.descriptor /= n, s.positives /= n;
+  s.loss /= n, s.pos /= n, s.neg /= n, s.fp /= n, s.fn /= n, s.detector /= n, s.descriptor /= n, s.dense /= n,
+      s.positives /= n;
   s.seconds = watch.seconds();
   char line[256];
-  std::snprintf(line, sizeof line, "%" PRId64 ",%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.1f,%.4g,%.3f,%.3g", s.step, s.loss,
-                s.pos, s.neg, s.fp, s.fn, s.detector, s.descriptor, s.positives, s.grad_norm, s.seconds, s.lr);
-  AppendLine(t.Path("log.csv"), "step,loss,pos,neg,fp,fn,detector,descriptor,positives,grad_norm,seconds,lr", line);
+  std::snprintf(line, sizeof line, "%" PRId64 ",%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.1f,%.4g,%.3f,%.3g,%.6f", s.step,
+                s.loss, s.pos, s.neg, s.fp, s.fn, s.detector, s.descriptor, s.positives, s.grad_norm, s.seconds, s.lr,
+                s.dense);
+  AppendLine(t.Path("log.csv"), "step,loss,pos,neg,fp,fn,detector,descriptor,positives,grad_norm,seconds,lr,dense",
+             line);
   return s;
 }
 
@@ -550,9 +563,10 @@ void Trainer::Run() {
   while (t.step < c.steps && !g_stop) {
     s = Step();
     char status[256];
-    std::snprintf(status, sizeof status,
-                  "loss %.3f (pos %.3f neg %.4f fp %.3f fn %.3f) desc %.3f det %.3f %.0f pos/pair %.1f s/step", s.loss,
-                  s.pos, s.neg, s.fp, s.fn, s.descriptor, s.detector, s.positives, s.seconds);
+    std::snprintf(
+        status, sizeof status,
+        "loss %.3f (pos %.3f neg %.4f fp %.3f fn %.3f) desc %.3f dense %.3f det %.3f %.0f pos/pair %.1f s/step", s.loss,
+        s.pos, s.neg, s.fp, s.fn, s.descriptor, s.dense, s.detector, s.positives, s.seconds);
     progress.Advance(1, status);
     if (t.step % c.checkpoint_every == 0) SaveCheckpoint();
     if (c.val_every > 0 && t.step % c.val_every == 0) std::fprintf(stderr, "\n%s\n", Validate().c_str());

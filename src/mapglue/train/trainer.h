@@ -40,6 +40,9 @@ struct TrainConfig {
   double detector_weight = 0.5;         // auxiliary detector loss (see trainer.cc)
   double descriptor_weight = 1;         // auxiliary: Eq. 13-14 on the dual softmax of the raw descriptors
   double descriptor_temperature = 0.1;  // of that dual softmax: sim = <d0, d1> / temperature
+  // Auxiliary: DenseDescriptorLoss (train/loss.h) on the whole descriptor maps, every covisible cell
+  // a query (several times the positives of the keypoint loss; same temperature). 0: off.
+  double dense_descriptor_weight = 0;
   bool freeze_conv1 = false;            // keep conv1a/conv1b at their initial weights (cheaper on a CPU)
   uint64_t seed = 0;                    // weights and data order
   int checkpoint_every = 50;            // steps
@@ -60,7 +63,7 @@ struct TrainConfig {
 struct StepStats {
   int64_t step = 0;                                   // 1-based index of the step just taken
   double loss = 0, pos = 0, neg = 0, fp = 0, fn = 0;  // the matcher's loss (last layer) and its terms
-  double detector = 0, descriptor = 0;                // the auxiliary losses
+  double detector = 0, descriptor = 0, dense = 0;     // the auxiliary losses
   double positives = 0;                               // GT positives per pair
   double grad_norm = 0, seconds = 0, lr = 0;
 };
