@@ -38,7 +38,10 @@ TEST(Cli, DemoWritesItsOutputsAndRegistersASameModalityPair) {
   for (const std::string reference : {"map", "aerial"}) {
     const std::string dir = test::TempDir("cli-demo-" + reference);
     std::string out;
-    ASSERT_EQ(test::RunCommand(Cli("demo --reference " + reference + " --out " + dir), &out), 0) << out;
+    // The map run uses the default method (the shipped model when installed, else SIFT); the
+    // same-modality run pins SIFT, whose success on it is known.
+    const std::string method = reference == "aerial" ? " --method sift" : "";
+    ASSERT_EQ(test::RunCommand(Cli("demo --reference " + reference + method + " --out " + dir), &out), 0) << out;
     for (const char* file : {"matches.png", "overlay.png", "result.json"})
       EXPECT_TRUE(fs::exists(fs::path(dir) / file)) << file;
     for (const auto& entry : fs::directory_iterator(dir))
