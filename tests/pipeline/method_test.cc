@@ -7,7 +7,9 @@
 #include "mapglue/core/error.h"
 #include "mapglue/data/synthetic.h"
 #include "mapglue/geometry/metrics.h"
+#include "mapglue/pipeline/model.h"
 #include "mapglue/pipeline/pipeline.h"
+#include "test_util.h"
 
 namespace mapglue {
 namespace {
@@ -50,6 +52,28 @@ TEST(Method, EveryBaselineRegistersARotatedPair) {
     EXPECT_EQ(r.points0.size(), r.matches.size());
     EXPECT_GE(r.times.total(), r.times.match);
   }
+}
+
+TEST(Method, SesMnnTakesTheSuperPointOfAModelFile) {
+  // A mapglue model file holds superpoint.* and matcher.*: ses-mnn uses its SuperPoint alone, with
+  // the same weights (so the same keypoints) as the learned method built from that file.
+  const std::string path = test::TempDir("ses-mnn-model") + "/model.safetensors";
+  ModelConfig config = ModelConfig::Named("fastmapglue");
+  config.matcher.n_layers = 1;
+  WriteInitialModel(path, config, 3);
+  MethodOptions o;
+  o.weights = path;
+  o.max_keypoints = 256;
+  auto mnn = MakeMethod("ses-mnn", o);
+  auto learned = MakeMethod("fastmapglue", o);
+  SceneOptions scene;
+  scene.size = {192, 160};
+  const Image image = ImageFromRgb(GenerateScene(scene).aerial);
+  const PairResult a = MatchPair(*mnn, image, image), b = MatchPair(*learned, image, image);
+  ASSERT_GT(a.features0.size(), 0u);
+  EXPECT_EQ(a.features0.size(), b.features0.size());
+  // Mutual nearest neighbours of an image with itself pair every keypoint with itself.
+  EXPECT_EQ(a.matches.size(), a.features0.size());
 }
 
 }  // namespace

@@ -4,6 +4,7 @@
 #include <utility>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/safetensors.h"
 #include "mapglue/features/classical.h"
 #include "mapglue/features/superpoint_extractor.h"
 #include "mapglue/matcher/nearest_neighbour.h"
@@ -33,16 +34,19 @@ std::unique_ptr<Method> Classical(const std::string& name, ClassicalKind kind, N
   return std::make_unique<Method>(name, MakeClassicalExtractor(extractor), MakeNearestNeighbourMatcher(nn));
 }
 
-// SuperPoint or SES keypoints and descriptors, matched by mutual nearest neighbours.
+// SuperPoint or SES keypoints and descriptors, matched by mutual nearest neighbours. The weights are
+// a SuperPoint file, or a mapglue model file, whose SuperPoint (superpoint.*) is then used alone.
 std::unique_ptr<Method> SuperPointMnn(const std::string& name, bool ses, const MethodOptions& options) {
   Require(!options.weights.empty(), "method ", name, " needs SuperPoint weights (--weights FILE.safetensors); ",
           "mapglue ships none yet (see the README on converting an official checkpoint)");
+  const SafeTensors file = ReadSafetensors(options.weights);
   SuperPointOptions sp;
   sp.weights = options.weights;
+  sp.prefix = file.metadata.count("mapglue_config") ? "superpoint." : "";
   sp.ses = ses;
   sp.max_keypoints = options.max_keypoints;
   sp.device = options.device;
-  return std::make_unique<Method>(name, std::make_unique<SuperPointExtractor>(sp),
+  return std::make_unique<Method>(name, std::make_unique<SuperPointExtractor>(sp, file),
                                   MakeNearestNeighbourMatcher({0.0, true}));
 }
 
