@@ -92,5 +92,56 @@ TEST(DenseDescriptorLoss, GradientFlowsToBothMaps) {
   EXPECT_GT(b.grad().abs().sum().item<double>(), 0);
 }
 
+torch::Tensor UnitRows(const torch::Tensor& x) {
+  return torch::nn::functional::normalize(x, torch::nn::functional::NormalizeFuncOptions().dim(1));
+}
+
+TEST(SimilarityDistillationLoss, ZeroForTheSameStructureInAnyBasis) {
+  torch::manual_seed(4);
+  const torch::Tensor teacher = UnitRows(torch::randn({40, 16}));
+  EXPECT_LT(SimilarityDistillationLoss(teacher, teacher, 0.1).item<double>(), 1e-6);
+  // The same structure in a 64-d space under a random rotation: still 0 (no projection head needed).
+  const torch::Tensor q = std::get<0>(torch::linalg_qr(torch::randn({64, 64})));
+  const torch::Tensor student = torch::matmul(torch::cat({teacher, torch::zeros({40, 48})}, 1), q);
+  EXPECT_LT(SimilarityDistillationLoss(student, teacher, 0.1).item<double>(), 1e-5);
+  // Unrelated descriptors: clearly above 0.
+  EXPECT_GT(SimilarityDistillationLoss(UnitRows(torch::randn({40, 64})), teacher, 0.1).item<double>(), 0.5);
+  EXPECT_EQ(SimilarityDistillationLoss(teacher.slice(0, 0, 1), teacher.slice(0, 0, 1), 0.1).item<double>(), 0.0);
+}
+
+TEST(SimilarityDistillationLoss, KnownAnswerAndGradientOnlyToTheStudent) {
+  // Three points. Teacher: t0 = t1, t2 orthogonal; student: all orthogonal. Temperature 1.
+  // Row 0 of the teacher: softmax over j in {1, 2} of (1, 0) = (e / (e + 1), 1 / (e + 1)); the
+  // student's row is (1/2, 1/2). Row 1 alike; row 2: both uniform. KL summed over rows / 3.
+  const torch::Tensor teacher = torch::tensor({1.f, 0.f, 1.f, 0.f, 0.f, 1.f}).view({3, 2});
+  const torch::Tensor student = torch::eye(3).requires_grad_(true);
+  const double e = std::exp(1.0), p = e / (e + 1), r = 1 / (e + 1);
+  const double kl_row = p * std::log(p / 0.5) + r * std::log(r / 0.5);
+  const torch::Tensor loss = SimilarityDistillationLoss(student, teacher, 1.0);
+  EXPECT_NEAR(loss.item<double>(), 2 * kl_row / 3, 1e-6);
+  const torch::Tensor t = teacher.clone().requires_grad_(true);
+  SimilarityDistillationLoss(student, t, 1.0).backward();
+  EXPECT_GT(student.grad().abs().sum().item<double>(), 0);
+  EXPECT_FALSE(t.grad().defined());
+}
+
+TEST(CellLabels, OneLabelPerCellFromTheNmsSurvivors) {
+  torch::Tensor scores = torch::zeros({1, 24, 32});  // 3 x 4 cells
+  scores[0][8 + 3][16 + 5] = 0.9;                    // cell (1, 2), offset (dy 3, dx 5): channel 29
+  scores[0][8 + 6][16 + 1] = 0.5;                    // the same cell, 4 px away: survives NMS, lower
+  scores[0][2][26] = 0.7;                            // cell (0, 3): channel 2 * 8 + 2 = 18
+  scores[0][2][27] = 0.8;                            // its neighbour suppresses it: channel 19
+  scores[0][20][4] = 0.1;                            // under the threshold: dustbin
+  scores[0][17][30] = 0.9;                           // 1 px from the right border: dustbin with border 2
+  const torch::Tensor labels = CellLabels(scores, 2, 0.2, 2);
+  ASSERT_EQ(labels.sizes(), (c10::IntArrayRef{1, 3, 4}));
+  torch::Tensor expected = torch::full({1, 3, 4}, 64, torch::kLong);
+  expected[0][1][2] = 29;
+  expected[0][0][3] = 19;
+  EXPECT_TRUE(torch::equal(labels, expected)) << labels;
+  // Without the border, the last peak labels cell (2, 3): channel (17 - 16) * 8 + (30 - 24) = 14.
+  EXPECT_EQ(CellLabels(scores, 2, 0.2, 0)[0][2][3].item<int64_t>(), 14);
+}
+
 }  // namespace
 }  // namespace mapglue

@@ -15,6 +15,7 @@
 #include "mapglue/data/synthetic.h"
 #include "mapglue/io/image.h"
 #include "mapglue/pipeline/model.h"
+#include "mapglue/train/alike.h"
 #include "mapglue/train/data.h"
 #include "test_util.h"
 
@@ -212,6 +213,59 @@ TEST(Trainer, LossWeightsDecideWhichNetworkLearns) {
   }
   c.matcher_weight = c.descriptor_weight = c.detector_weight = 0;
   EXPECT_THROW(c.Check(), Error);
+}
+
+// A teacher file: the ALIKE tensors of `kind`, randomly initialised (a random network still has a
+// similarity structure to distil) unless the published weights are beside the checkout.
+std::string TeacherFile(const std::string& kind, bool* published) {
+  const std::string shared = test::SharedDir(), real = shared + "/weights/alike/" + kind + ".pth";
+  *published = !shared.empty() && fs::exists(real);
+  if (*published) return real;
+  const std::string path = test::TempDir("train_teacher") + "/" + kind + ".safetensors";
+  torch::manual_seed(9);
+  ALNet net(AlikeConfig::Named(kind));
+  SafeTensors file;
+  SaveStateDict(*net, &file);
+  WriteSafetensors(path, file);
+  return path;
+}
+
+TEST(Trainer, DistillationStepsLowerTheDistillationLoss) {
+  // A backbone-only stage with nothing but the two distillation losses: their sum on a fixed batch
+  // drops within a few steps.
+  bool published = false;
+  TrainConfig c = TinyConfig();
+  c.teacher = TeacherFile("alike-t", &published);
+  c.matcher_weight = c.descriptor_weight = c.detector_weight = 0;
+  c.teacher_threshold = published ? 0.2 : 0.45;  // a random teacher's scores sit near 0.5
+  const std::string dir = test::TempDir("train_distil");
+  fs::remove_all(dir);
+  Trainer trainer(c, dir, false);
+  const double before = trainer.LossOn(0);
+  StepStats s;
+  for (int i = 0; i < 8; ++i) s = trainer.Step();
+  const double after = trainer.LossOn(0);
+  EXPECT_LT(after, before) << (published ? "published" : "random") << " teacher";
+  EXPECT_GT(s.teacher_descriptor, 0);
+  EXPECT_GT(s.teacher_detector, 0);
+  std::ifstream log(fs::path(dir) / "log.csv");
+  std::string header;
+  std::getline(log, header);
+  EXPECT_NE(header.find(",teacher_descriptor,teacher_detector"), std::string::npos) << header;
+  // The teacher keys round-trip and are checked.
+  EXPECT_EQ(TrainConfig::FromJson(c.ToJson()).teacher, c.teacher);
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"teacher", dir + "/absent.pth"}}), Error);
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"teacher", c.teacher}, {"teacher_kind", "alike-x"}}), Error);
+  // Without a teacher the log keeps its columns.
+  const std::string plain = test::TempDir("train_plain_log");
+  fs::remove_all(plain);
+  {
+    Trainer t(TinyConfig(), plain, false);
+    t.Step();
+  }
+  std::ifstream plain_log(fs::path(plain) / "log.csv");
+  std::getline(plain_log, header);
+  EXPECT_EQ(header.find("teacher"), std::string::npos) << header;
 }
 
 TEST(TrainData, ViewScaleOneCropsAtTheNativeResolution) {

@@ -115,4 +115,39 @@ torch::Tensor DenseDescriptorLoss(const torch::Tensor& d0, const torch::Tensor& 
   return (a * static_cast<double>(n01) + b * static_cast<double>(n10)) / static_cast<double>(n01 + n10);
 }
 
+torch::Tensor SimilarityDistillationLoss(const torch::Tensor& student, const torch::Tensor& teacher,
+                                         double temperature) {
+  Require(student.dim() == 2 && teacher.dim() == 2 && student.size(0) == teacher.size(0),
+          "distillation loss: student [N, D] and teacher [N, Dt] must have the same rows");
+  Require(temperature > 0, "distillation loss: temperature must be > 0");
+  const int64_t n = student.size(0);
+  if (n < 2) return (student * 0).sum();  // 0, in the graph
+  // The diagonal (self-similarity, always 1) is left out of both softmaxes: a large finite
+  // negative logit rather than -inf keeps p log p finite (0 * finite) there.
+  const torch::Tensor eye = torch::eye(n, student.options().dtype(torch::kBool));
+  auto log_rows = [&](const torch::Tensor& d) {
+    return torch::log_softmax((torch::matmul(d, d.t()) / temperature).masked_fill(eye, -1e4), 1);
+  };
+  const torch::Tensor log_p = log_rows(teacher.detach().to(student.dtype()));
+  const torch::Tensor log_q = log_rows(student);
+  return (log_p.exp() * (log_p - log_q)).sum(1).mean();
+}
+
+torch::Tensor CellLabels(const torch::Tensor& scores, int nms_radius, double threshold, int border) {
+  Require(scores.dim() == 3, "CellLabels: expected [B, H, W] scores");
+  torch::NoGradGuard no_grad;
+  const int64_t b = scores.size(0), h = scores.size(1) / 8, w = scores.size(2) / 8;
+  torch::Tensor s = SimpleNms(scores.slice(1, 0, h * 8).slice(2, 0, w * 8), nms_radius);
+  if (border > 0) {
+    torch::Tensor inside = torch::zeros_like(s, s.options().dtype(torch::kBool));
+    inside.slice(1, border, h * 8 - border).slice(2, border, w * 8 - border).fill_(true);
+    s = s * inside;
+  }
+  s = torch::where(s > threshold, s, torch::zeros_like(s));
+  // [B, 8h, 8w] -> [B, h, w, 64] with channel dy * 8 + dx.
+  const torch::Tensor cells = s.view({b, h, 8, w, 8}).permute({0, 1, 3, 2, 4}).reshape({b, h, w, 64});
+  const auto best = cells.max(3);
+  return torch::where(std::get<0>(best) > 0, std::get<1>(best), torch::full_like(std::get<1>(best), 64));
+}
+
 }  // namespace mapglue

@@ -45,6 +45,24 @@ torch::Tensor DenseDescriptorLoss(const torch::Tensor& d0, const torch::Tensor& 
                                   const cv::Size& size0, const cv::Size& size1, double temperature,
                                   double exclusion_px = 8);
 
+// Relational distillation of descriptors (for the warm start from a teacher, not in the paper): row i
+// of the student's similarity structure, log q_i = log_softmax_{j != i}(<s_i, s_j> / temperature),
+// is pulled towards the teacher's, p_i = softmax_{j != i}(<t_i, t_j> / temperature), by
+// KL(p_i || q_i), averaged over the rows. It compares similarities only, so the two descriptor
+// spaces may differ in dimension and by any rotation (no projection head is needed); 0 exactly
+// when every row of the student's similarities equals the teacher's up to a constant.
+// student: [N, D], teacher: [N, Dt], both rows L2-normalised, row k of both at the same point; the
+// teacher is taken without gradient. N < 2 gives 0.
+torch::Tensor SimilarityDistillationLoss(const torch::Tensor& student, const torch::Tensor& teacher,
+                                         double temperature);
+
+// Detector targets from a dense teacher score map, SuperPoint style: [B, H/8, W/8] int64, per 8 x 8
+// cell the channel (dy * 8 + dx, as SuperPoint's 65-way softmax orders them) of its highest pixel
+// among the survivors of SimpleNms(`nms_radius`) that score above `threshold` and lie at least
+// `border` px inside the image, 64 (the dustbin) for a cell with none. scores: [B, H, W] (rows and
+// columns beyond a multiple of 8 are ignored).
+torch::Tensor CellLabels(const torch::Tensor& scores, int nms_radius, double threshold, int border);
+
 // The predicted-match mask Pr above: [M, N] bool.
 torch::Tensor PredictedMatches(const torch::Tensor& log_p, double threshold);
 

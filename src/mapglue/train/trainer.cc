@@ -20,6 +20,7 @@
 #include "mapglue/eval/benchmark.h"
 #include "mapglue/features/superpoint.h"
 #include "mapglue/matcher/mapglue_net.h"
+#include "mapglue/train/alike.h"
 #include "mapglue/train/ground_truth.h"
 #include "mapglue/train/loss.h"
 
@@ -69,6 +70,14 @@ void Fields(TrainConfig& c, F&& f) {
   f("dense_descriptor_weight", c.dense_descriptor_weight);
   f("descriptor_temperature", c.descriptor_temperature);
   f("freeze_conv1", c.freeze_conv1);
+  f("teacher", c.teacher);
+  f("teacher_kind", c.teacher_kind);
+  f("teacher_descriptor_weight", c.teacher_descriptor_weight);
+  f("teacher_detector_weight", c.teacher_detector_weight);
+  f("teacher_temperature", c.teacher_temperature);
+  f("teacher_threshold", c.teacher_threshold);
+  f("teacher_nms_radius", c.teacher_nms_radius);
+  f("teacher_max_cells", c.teacher_max_cells);
   f("seed", c.seed);
   f("checkpoint_every", c.checkpoint_every);
   f("val_every", c.val_every);
@@ -101,8 +110,19 @@ void TrainConfig::Check() const {
   LossOptions{match_threshold}.Check();
   Require(matcher_weight >= 0, "train: matcher_weight must be >= 0");
   Require(dense_descriptor_weight >= 0, "train: dense_descriptor_weight must be >= 0");
-  Require(matcher_weight > 0 || descriptor_weight > 0 || detector_weight > 0 || dense_descriptor_weight > 0,
+  const bool distil = !teacher.empty() && (teacher_descriptor_weight > 0 || teacher_detector_weight > 0);
+  Require(matcher_weight > 0 || descriptor_weight > 0 || detector_weight > 0 || dense_descriptor_weight > 0 || distil,
           "train: every loss weight is 0");
+  if (!teacher.empty()) {
+    Require(fs::is_regular_file(teacher), "train: teacher ", teacher, " does not exist");
+    if (!teacher_kind.empty()) AlikeConfig::Named(teacher_kind);
+    Require(teacher_descriptor_weight >= 0 && teacher_detector_weight >= 0 && distil,
+            "train: teacher_descriptor_weight and teacher_detector_weight must be >= 0, not both 0");
+    Require(teacher_temperature > 0, "train: teacher_temperature must be > 0");
+    Require(teacher_threshold >= 0 && teacher_threshold < 1, "train: teacher_threshold must be in [0, 1)");
+    Require(teacher_nms_radius >= 0, "train: teacher_nms_radius must be >= 0");
+    Require(teacher_max_cells >= 2, "train: teacher_max_cells must be >= 2");
+  }
   Require(detector_weight >= 0, "train: detector_weight must be >= 0");
   Require(descriptor_weight >= 0 && descriptor_temperature > 0,
           "train: descriptor_weight must be >= 0 and descriptor_temperature > 0");
@@ -153,6 +173,21 @@ struct Dense {
   torch::Tensor scores;       // [B, H, W] detached probabilities
   torch::Tensor descriptors;  // [B, 256, H/8, W/8] L2-normalised
 };
+
+// The bilinear value of a full-resolution map at the centre (8 c + 3.5) of each 8 x 8 cell:
+// [B, D, H, W] -> [B, D, H/8, W/8], L2-normalised.
+torch::Tensor AtCellCentres(const torch::Tensor& map) {
+  const int64_t h = map.size(2) / 8, w = map.size(3) / 8;
+  auto at = [&](int64_t dy, int64_t dx) { return map.slice(2, dy, h * 8, 8).slice(3, dx, w * 8, 8); };
+  return F::normalize(at(3, 3) + at(3, 4) + at(4, 3) + at(4, 4), F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
+}
+
+// At most `max_rows` rows of [N, ...] tensors, evenly spaced (the same rows of each).
+torch::Tensor EvenRows(int64_t n, int64_t max_rows, const torch::Device& device) {
+  const auto opts = torch::TensorOptions().device(device);
+  if (n <= max_rows) return torch::arange(n, opts.dtype(torch::kLong));
+  return torch::linspace(0, static_cast<double>(n - 1), max_rows, opts.dtype(torch::kFloat64)).round().to(torch::kLong);
+}
 
 Dense RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image) {
   auto pool = [](const torch::Tensor& x) { return F::max_pool2d(x, F::MaxPool2dFuncOptions(2).stride(2)); };
@@ -235,6 +270,7 @@ struct Trainer::Impl {
   torch::Device device{torch::kCPU};
   SuperPointNet sp;
   MapGlueNet matcher{nullptr};
+  ALNet teacher{nullptr};  // frozen, eval mode; null without config.teacher
   std::vector<torch::Tensor> params;
   std::unique_ptr<torch::optim::Adam> adam;
   std::unique_ptr<TrainData> data;
@@ -259,6 +295,14 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const torch::Tensor image = torch::cat(images, 0).to(device);  // [2b, 1, S, S]: views 0 then views 1
   const int64_t S = image.size(2), W = image.size(3);
   const Dense dense = RunBackbone(*sp, image);
+  torch::Tensor teacher_cells, teacher_labels;  // [2b, Dt, h, w] descriptors, [2b, h, w] int64 labels
+  if (teacher) {
+    torch::NoGradGuard no_grad;
+    // The views are gray; the teacher wants RGB: the gray value in all three channels.
+    const auto [t_scores, t_desc] = teacher->forward(image.expand({-1, 3, -1, -1}));
+    teacher_cells = AtCellCentres(t_desc);
+    teacher_labels = CellLabels(t_scores, c.teacher_nms_radius, c.teacher_threshold, kpo.remove_borders);
+  }
 
   // SES keypoints on the current detector (no gradient), descriptors sampled with gradient.
   const int64_t K = c.keypoints;
@@ -365,6 +409,18 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
       match_loss = match_loss + c.dense_descriptor_weight * dense_loss;
       acc->dense += dense_loss.item<double>();
     }
+    if (teacher && c.teacher_descriptor_weight > 0) {
+      // Cells of both views of the pair together: the teacher's within- and cross-view structure.
+      auto rows = [&](const torch::Tensor& maps) {
+        return torch::cat({maps[i].flatten(1), maps[b + i].flatten(1)}, 1).t();  // [2 h w, D]
+      };
+      const torch::Tensor student_rows = rows(dense.descriptors), teacher_rows = rows(teacher_cells);
+      const torch::Tensor keep = EvenRows(student_rows.size(0), c.teacher_max_cells, device);
+      const torch::Tensor kd = SimilarityDistillationLoss(student_rows.index_select(0, keep),
+                                                          teacher_rows.index_select(0, keep), c.teacher_temperature);
+      match_loss = match_loss + c.teacher_descriptor_weight * kd;
+      acc->teacher_descriptor += kd.item<double>();
+    }
     // Detector: keypoints with a GT match are pushed up (their pixel's channel), covisible keypoints
     // without any candidate within th_neg are pushed to the dustbin.
     detector_rows(i, positives.select(1, 0), (gt.unmatched0 & gt.covisible0).to(device));
@@ -379,6 +435,15 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
     if (logits.size(0) > 0) det_loss = det_loss + 0.5 * F::cross_entropy(logits, torch::cat(det_targets[side], 0));
   }
   acc->detector += det_loss.item<double>() * static_cast<double>(b);
+  if (teacher && c.teacher_detector_weight > 0) {
+    // Mean over the cells of each view, then over the pair's two views; summed over pairs.
+    const torch::Tensor per_view =
+        F::cross_entropy(dense.logits, teacher_labels, F::CrossEntropyFuncOptions().reduction(torch::kNone))
+            .mean({1, 2});
+    const torch::Tensor kd = per_view.sum() / 2;
+    match_loss = match_loss + c.teacher_detector_weight * kd;
+    acc->teacher_detector += kd.item<double>();
+  }
   const double scale = 1.0 / static_cast<double>(c.batch_size);
   return (match_loss + c.detector_weight * det_loss * static_cast<double>(b)) * scale;
 }
@@ -412,6 +477,11 @@ Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool res
   t.matcher = MapGlueNet(t.config.model.matcher);
   t.sp->to(t.device);
   t.matcher->to(t.device);
+  if (!t.config.teacher.empty()) {
+    t.teacher = LoadAlike(t.config.teacher, t.config.teacher_kind);
+    t.teacher->to(t.device);
+    for (auto& p : t.teacher->parameters()) p.set_requires_grad(false);
+  }
   for (auto& p : t.sp->named_parameters()) {
     const bool frozen = t.config.freeze_conv1 && p.key().rfind("conv1", 0) == 0;
     p.value().set_requires_grad(!frozen);
@@ -477,14 +547,18 @@ StepStats Trainer::Step() {
   const double n = static_cast<double>(batch.size());
   s.step = t.step;
   s.loss /= n, s.pos /= n, s.neg /= n, s.fp /= n, s.fn /= n, s.detector /= n, s.descriptor /= n, s.dense /= n,
-      s.positives /= n;
+      s.positives /= n, s.teacher_descriptor /= n, s.teacher_detector /= n;
   s.seconds = watch.seconds();
-  char line[256];
-  std::snprintf(line, sizeof line, "%" PRId64 ",%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.1f,%.4g,%.3f,%.3g,%.6f", s.step,
-                s.loss, s.pos, s.neg, s.fp, s.fn, s.detector, s.descriptor, s.positives, s.grad_norm, s.seconds, s.lr,
-                s.dense);
-  AppendLine(t.Path("log.csv"), "step,loss,pos,neg,fp,fn,detector,descriptor,positives,grad_norm,seconds,lr,dense",
-             line);
+  char line[320];
+  int len = std::snprintf(line, sizeof line, "%" PRId64 ",%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.1f,%.4g,%.3f,%.3g,%.6f",
+                          s.step, s.loss, s.pos, s.neg, s.fp, s.fn, s.detector, s.descriptor, s.positives, s.grad_norm,
+                          s.seconds, s.lr, s.dense);
+  std::string header = "step,loss,pos,neg,fp,fn,detector,descriptor,positives,grad_norm,seconds,lr,dense";
+  if (t.teacher) {  // the columns of a run are fixed by its configuration
+    std::snprintf(line + len, sizeof line - len, ",%.6f,%.6f", s.teacher_descriptor, s.teacher_detector);
+    header += ",teacher_descriptor,teacher_detector";
+  }
+  AppendLine(t.Path("log.csv"), header, line);
   return s;
 }
 
@@ -562,11 +636,14 @@ void Trainer::Run() {
   StepStats s;
   while (t.step < c.steps && !g_stop) {
     s = Step();
-    char status[256];
-    std::snprintf(
+    char status[320];
+    const int len = std::snprintf(
         status, sizeof status,
         "loss %.3f (pos %.3f neg %.4f fp %.3f fn %.3f) desc %.3f dense %.3f det %.3f %.0f pos/pair %.1f s/step", s.loss,
         s.pos, s.neg, s.fp, s.fn, s.descriptor, s.dense, s.detector, s.positives, s.seconds);
+    if (t.teacher && len > 0 && len < static_cast<int>(sizeof status))
+      std::snprintf(status + len, sizeof status - len, " teacher desc %.3f det %.3f", s.teacher_descriptor,
+                    s.teacher_detector);
     progress.Advance(1, status);
     if (t.step % c.checkpoint_every == 0) SaveCheckpoint();
     if (c.val_every > 0 && t.step % c.val_every == 0) std::fprintf(stderr, "\n%s\n", Validate().c_str());

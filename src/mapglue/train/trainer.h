@@ -3,7 +3,8 @@
 // auxiliary detector loss), Adam with gradient accumulation and clipping, validation with the
 // benchmark's AUC, atomic checkpoints and exact resume. Torch-free header.
 //
-// Run folder: config.json (the resolved configuration), log.csv (one row per step), val.csv (one
+// Run folder: config.json (the resolved configuration), log.csv (one row per step; with a teacher
+// two more columns, teacher_descriptor and teacher_detector), val.csv (one
 // row per validation), checkpoint.pt (model + Adam state + step; data order is a function of the
 // seed and the step), model.safetensors (the latest checkpoint exported as a model file).
 #pragma once
@@ -43,10 +44,27 @@ struct TrainConfig {
   // Auxiliary: DenseDescriptorLoss (train/loss.h) on the whole descriptor maps, every covisible cell
   // a query (several times the positives of the keypoint loss; same temperature). 0: off.
   double dense_descriptor_weight = 0;
-  bool freeze_conv1 = false;            // keep conv1a/conv1b at their initial weights (cheaper on a CPU)
-  uint64_t seed = 0;                    // weights and data order
-  int checkpoint_every = 50;            // steps
-  int val_every = 200;                  // steps (<= 0: never)
+  bool freeze_conv1 = false;  // keep conv1a/conv1b at their initial weights (cheaper on a CPU)
+  // Warm start by distillation from a frozen ALIKE network (train/alike.h), off while `teacher` is
+  // "". The teacher sees the same views as the student (their gray value in all three RGB
+  // channels), without gradient; its losses add to the others (matcher_weight 0: a backbone-only
+  // warm-start stage). Descriptors: SimilarityDistillationLoss (train/loss.h) over the cell
+  // descriptors of both views of a pair together (so the teacher's cross-view similarities are
+  // distilled too), the teacher's map sampled at the cell centres 8 c + 3.5; at most
+  // `teacher_max_cells` cells per pair, evenly spaced. Detector: cross-entropy of SuperPoint's
+  // 65-way cell softmax against CellLabels of the teacher's score map (its NMS radius, threshold,
+  // the model's remove_borders), the mean over cells.
+  std::string teacher;                   // alike-{t,s,n,l}.pth (or .safetensors with its tensor names)
+  std::string teacher_kind;              // alike-t/s/n/l; "": from the checkpoint's tensor shapes
+  double teacher_descriptor_weight = 1;  // of the descriptor distillation loss
+  double teacher_detector_weight = 1;    // of the detector distillation loss
+  double teacher_temperature = 0.1;      // of both similarity softmaxes
+  double teacher_threshold = 0.2;        // teacher score for a keypoint label (ALIKE's demo: 0.2)
+  int teacher_nms_radius = 2;            // ALIKE's
+  int teacher_max_cells = 2048;          // per pair
+  uint64_t seed = 0;                     // weights and data order
+  int checkpoint_every = 50;             // steps
+  int val_every = 200;                   // steps (<= 0: never)
   std::string val_dataset = "srif:../shared/data/srif/Optical-Map";
   std::string val_pairs = "121-150";
   int val_repeats = 1;
@@ -61,10 +79,11 @@ struct TrainConfig {
 
 // Numbers of one optimiser step (means over its pairs; terms of the last layer).
 struct StepStats {
-  int64_t step = 0;                                   // 1-based index of the step just taken
-  double loss = 0, pos = 0, neg = 0, fp = 0, fn = 0;  // the matcher's loss (last layer) and its terms
-  double detector = 0, descriptor = 0, dense = 0;     // the auxiliary losses
-  double positives = 0;                               // GT positives per pair
+  int64_t step = 0;                                     // 1-based index of the step just taken
+  double loss = 0, pos = 0, neg = 0, fp = 0, fn = 0;    // the matcher's loss (last layer) and its terms
+  double detector = 0, descriptor = 0, dense = 0;       // the auxiliary losses
+  double teacher_descriptor = 0, teacher_detector = 0;  // the distillation losses (0 without a teacher)
+  double positives = 0;                                 // GT positives per pair
   double grad_norm = 0, seconds = 0, lr = 0;
 };
 
