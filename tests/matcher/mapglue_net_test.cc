@@ -240,6 +240,34 @@ TEST(Head, DualSoftmaxAndMutualMatches) {
   EXPECT_EQ(FilterMatches(padded, 0.0).matches1[0][3].item<int64_t>(), -1);
 }
 
+TEST(Init, TrainingInitIsTheDualSoftmaxOfTheDescriptors) {
+  // Random weights, then the training init: every layer passes its input through and the head is
+  // <d0, d1> / T, whatever the keypoints (the graphs and the encoding have nothing to act on).
+  MatcherConfig c;
+  c.n_layers = 3, c.descriptor_dim = c.input_dim = 64, c.num_heads = 4;
+  torch::manual_seed(3);
+  MapGlueNet net(c);
+  net->eval();
+  MatcherInput in;
+  in.keypoints0 = torch::rand({1, 40, 2}) * 300, in.keypoints1 = torch::rand({1, 30, 2}) * 300;
+  in.descriptors0 = torch::nn::functional::normalize(torch::randn({1, 40, 64}),
+                                                     torch::nn::functional::NormalizeFuncOptions().dim(-1));
+  in.descriptors1 = torch::nn::functional::normalize(torch::randn({1, 30, 64}),
+                                                     torch::nn::functional::NormalizeFuncOptions().dim(-1));
+  in.image_size0 = in.image_size1 = torch::tensor({{320.f, 320.f}});
+  const double temperature = 0.1;
+  const torch::Tensor expected =
+      LogDualSoftmax(torch::matmul(in.descriptors0, in.descriptors1.transpose(1, 2)) / temperature, {}, {});
+  torch::NoGradGuard no_grad;
+  EXPECT_GT(MaxAbsDiff(net->forward(in).log_scores, expected), 0.1);  // the random net is not
+  net->InitForTraining(temperature);
+  const MatcherOutput out = net->forward(in, /*record=*/true);
+  EXPECT_LT(MaxAbsDiff(out.log_scores, expected), 1e-4);
+  ASSERT_EQ(out.layer_descriptors.size(), 3u);
+  EXPECT_LT(MaxAbsDiff(out.layer_descriptors[1].first, in.descriptors0), 1e-6);
+  EXPECT_THROW(net->InitForTraining(0), Error);
+}
+
 TEST(Adaptive, EarlyStoppingAndPruningKeepIndicesOfTheFullSets) {
   torch::manual_seed(7);
   MatcherConfig c;

@@ -215,6 +215,28 @@ TEST(Trainer, LossWeightsDecideWhichNetworkLearns) {
   EXPECT_THROW(c.Check(), Error);
 }
 
+TEST(Trainer, InitWeightsStartsTheSuperPointOfAnotherRun) {
+  TrainConfig c = TinyConfig();
+  const std::string a = test::TempDir("train_init_a"), b = test::TempDir("train_init_b");
+  fs::remove_all(a), fs::remove_all(b);
+  std::map<std::string, torch::Tensor> first;
+  {
+    Trainer t(c, a, false);
+    t.Step();
+    first = RunWeights(t, a);
+  }
+  c.init_weights = a + "/weights.safetensors";
+  c.seed = 5;  // another seed: nothing but the file can make the SuperPoints equal
+  Trainer t(c, b, false);
+  const auto second = RunWeights(t, b);
+  EXPECT_FALSE(Changed(first, second, "superpoint."));
+  EXPECT_TRUE(Changed(first, second, "matcher."));
+  c.init_weights = b + "/missing.safetensors";
+  EXPECT_THROW(c.Check(), Error);
+  c.init_weights = "", c.matcher_init = "zeros";
+  EXPECT_THROW(c.Check(), Error);
+}
+
 // A teacher file: the ALIKE tensors of `kind`, randomly initialised (a random network still has a
 // similarity structure to distil) unless the published weights are beside the checkout.
 std::string TeacherFile(const std::string& kind, bool* published) {

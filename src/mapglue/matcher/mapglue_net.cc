@@ -30,6 +30,28 @@ MapGlueNetImpl::MapGlueNetImpl(const MatcherConfig& config) : config_(config) {
   confidence_thresholds = register_buffer("confidence_thresholds", torch::tensor(thresholds));
 }
 
+void MapGlueNetImpl::InitForTraining(double temperature) {
+  Require(temperature > 0, "matcher: the initial temperature must be > 0, got ", temperature);
+  torch::NoGradGuard no_grad;
+  const int d = config_.descriptor_dim;
+  auto zero_branch = [](const torch::nn::Sequential& ffn) {
+    auto last = ffn->ptr(ffn->size() - 1)->as<torch::nn::Linear>();
+    last->weight.zero_();
+    last->bias.zero_();
+  };
+  for (size_t l = 0; l < transformers->size(); ++l) {
+    auto layer = transformers[l]->as<TransformerLayer>();
+    zero_branch(layer->self_attn->ffn);
+    zero_branch(layer->cross_attn->ffn);
+    auto head = log_assignment[l]->as<MatchAssignment>();
+    // Similarity divides each side by d^(1/4): a gain g gives g^2 <d0, d1> / sqrt(d).
+    head->final_proj->weight.copy_(torch::eye(d) * std::sqrt(std::sqrt(static_cast<double>(d)) / temperature));
+    head->final_proj->bias.zero_();
+    head->matchability->weight.zero_();
+    head->matchability->bias.fill_(2.0);
+  }
+}
+
 void MapGlueNetImpl::SetBFloat16(bool on) {
   bf16_ = on;
   transformers->to(on ? torch::kBFloat16 : torch::kFloat32);

@@ -45,6 +45,15 @@ class MapGlueNetImpl : public torch::nn::Module {
 
   const MatcherConfig& config() const { return config_; }
 
+  // The start of a training run: every residual branch (the last linear layer of each block's
+  // MLP) zeroed, so that each layer passes its input through unchanged, and every head's
+  // final_proj a scaled identity, so that the head's similarity is <d0, d1> / temperature. A fresh
+  // matcher then equals the dual softmax of its input descriptors (mutual nearest neighbours with a
+  // confidence) instead of noise, and learns from there. Matchability (LightGlue head) starts at
+  // sigmoid(2) for every point. Without input_proj and fusion the input descriptors are the
+  // backbone's.
+  void InitForTraining(double temperature);
+
   // Runs the transformer layers in bfloat16 (their weights converted; the encoding, fusion and
   // head stay float32). On CPUs with AMX / AVX512-BF16 this is ~2-3x faster at a ~1 % relative
   // change of the descriptors. Call before moving the model to another device.

@@ -56,6 +56,7 @@ void Fields(TrainConfig& c, F&& f) {
   f("batch_size", c.batch_size);
   f("micro_batch", c.micro_batch);
   f("lr", c.lr);
+  f("matcher_lr_scale", c.matcher_lr_scale);
   f("warmup_steps", c.warmup_steps);
   f("grad_clip", c.grad_clip);
   f("keypoints", c.keypoints);
@@ -69,6 +70,8 @@ void Fields(TrainConfig& c, F&& f) {
   f("descriptor_weight", c.descriptor_weight);
   f("dense_descriptor_weight", c.dense_descriptor_weight);
   f("descriptor_temperature", c.descriptor_temperature);
+  f("matcher_init", c.matcher_init);
+  f("init_weights", c.init_weights);
   f("freeze_conv1", c.freeze_conv1);
   f("teacher", c.teacher);
   f("teacher_kind", c.teacher_kind);
@@ -105,11 +108,16 @@ void TrainConfig::Check() const {
   Require(batch_size >= 1 && micro_batch >= 1 && micro_batch <= batch_size,
           "train: need 1 <= micro_batch <= batch_size, got ", micro_batch, " and ", batch_size);
   Require(lr > 0 && warmup_steps >= 0, "train: lr must be > 0 and warmup_steps >= 0");
+  Require(matcher_lr_scale > 0, "train: matcher_lr_scale must be > 0");
   Require(keypoints >= 8, "train: keypoints must be >= 8");
   GroundTruthOptions{positive_threshold, negative_threshold}.Check();
   LossOptions{match_threshold}.Check();
   Require(matcher_weight >= 0, "train: matcher_weight must be >= 0");
   Require(dense_descriptor_weight >= 0, "train: dense_descriptor_weight must be >= 0");
+  Require(matcher_init == "identity" || matcher_init == "random", "train: matcher_init must be identity or random, not '",
+          matcher_init, "'");
+  Require(init_weights.empty() || fs::is_regular_file(init_weights), "train: init_weights ", init_weights,
+          " does not exist");
   const bool distil = !teacher.empty() && (teacher_descriptor_weight > 0 || teacher_detector_weight > 0);
   Require(matcher_weight > 0 || descriptor_weight > 0 || detector_weight > 0 || dense_descriptor_weight > 0 || distil,
           "train: every loss weight is 0");
@@ -271,7 +279,7 @@ struct Trainer::Impl {
   SuperPointNet sp;
   MapGlueNet matcher{nullptr};
   ALNet teacher{nullptr};  // frozen, eval mode; null without config.teacher
-  std::vector<torch::Tensor> params;
+  std::vector<torch::Tensor> sp_params, matcher_params;  // Adam's param groups 0 and 1
   std::unique_ptr<torch::optim::Adam> adam;
   std::unique_ptr<TrainData> data;
   std::unique_ptr<BatchQueue> queue;
@@ -473,8 +481,14 @@ Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool res
   t.config.Check();
   torch::manual_seed(t.config.seed);
   t.sp = SuperPointNet();
-  t.sp->InitForTraining();  // a resumed run overwrites it from the checkpoint
+  // A resumed run overwrites these from its checkpoint.
+  t.sp->InitForTraining();
+  if (!t.config.init_weights.empty()) {
+    const SafeTensors file = ReadSafetensors(t.config.init_weights);
+    LoadStateDict(*t.sp, file, file.metadata.count("mapglue_config") ? "superpoint." : "");
+  }
   t.matcher = MapGlueNet(t.config.model.matcher);
+  if (t.config.matcher_init == "identity") t.matcher->InitForTraining(t.config.descriptor_temperature);
   t.sp->to(t.device);
   t.matcher->to(t.device);
   if (!t.config.teacher.empty()) {
@@ -485,10 +499,14 @@ Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool res
   for (auto& p : t.sp->named_parameters()) {
     const bool frozen = t.config.freeze_conv1 && p.key().rfind("conv1", 0) == 0;
     p.value().set_requires_grad(!frozen);
-    if (!frozen) t.params.push_back(p.value());
+    if (!frozen) t.sp_params.push_back(p.value());
   }
-  for (auto& p : t.matcher->parameters()) t.params.push_back(p);
-  t.adam = std::make_unique<torch::optim::Adam>(t.params, torch::optim::AdamOptions(t.config.lr));
+  t.matcher_params = t.matcher->parameters();
+  std::vector<torch::optim::OptimizerParamGroup> groups;
+  groups.emplace_back(t.sp_params, std::make_unique<torch::optim::AdamOptions>(t.config.lr));
+  groups.emplace_back(t.matcher_params,
+                      std::make_unique<torch::optim::AdamOptions>(t.config.lr * t.config.matcher_lr_scale));
+  t.adam = std::make_unique<torch::optim::Adam>(std::move(groups), torch::optim::AdamOptions(t.config.lr));
   t.data = std::make_unique<TrainData>(t.config.data, t.config.seed);
   if (resume) {
     t.LoadCheckpoint(t.Path("checkpoint.pt"));
@@ -524,19 +542,24 @@ StepStats Trainer::Step() {
   t.adam->zero_grad();
   StepStats s;
   s.lr = c.lr * (c.warmup_steps > 0 ? std::min(1.0, static_cast<double>(t.step + 1) / c.warmup_steps) : 1.0);
-  for (auto& group : t.adam->param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).lr(s.lr);
+  auto& groups = t.adam->param_groups();
+  static_cast<torch::optim::AdamOptions&>(groups.at(0).options()).lr(s.lr);
+  static_cast<torch::optim::AdamOptions&>(groups.at(1).options()).lr(s.lr * c.matcher_lr_scale);
   for (size_t begin = 0; begin < batch.size(); begin += c.micro_batch) {
     const size_t end = std::min(batch.size(), begin + static_cast<size_t>(c.micro_batch));
     t.MicroLoss(batch, begin, end, &s).backward();
   }
+  // Each network is clipped on its own: the matcher's gradient, large while it is young, must not
+  // shrink the backbone's. grad_norm is the norm of both before clipping.
   double norm = 0;
-  if (c.grad_clip > 0) {
-    norm = torch::nn::utils::clip_grad_norm_(t.params, c.grad_clip);
-  } else {
-    for (const auto& p : t.params)
-      if (p.grad().defined()) norm += p.grad().pow(2).sum().item<double>();
-    norm = std::sqrt(norm);
+  for (const std::vector<torch::Tensor>* params : {&t.sp_params, &t.matcher_params}) {
+    double squares = 0;
+    for (const auto& p : *params)
+      if (p.grad().defined()) squares += p.grad().pow(2).sum().item<double>();
+    norm += squares;
+    if (c.grad_clip > 0 && !params->empty()) torch::nn::utils::clip_grad_norm_(*params, c.grad_clip);
   }
+  norm = std::sqrt(norm);
   s.grad_norm = norm;
   if (std::isfinite(norm)) {
     t.adam->step();

@@ -26,8 +26,11 @@ struct TrainConfig {
   int batch_size = 16;            // pairs per optimiser step (paper: 16)
   int micro_batch = 4;            // pairs per forward/backward (gradient accumulation)
   double lr = 1e-4;               // Adam (paper: 1e-4)
+  // The matcher's learning rate is lr * matcher_lr_scale. Its input descriptors are unit vectors
+  // (elements ~ d^-1/2), so a step of Adam moves its residual branches by a large fraction of them.
+  double matcher_lr_scale = 1;
   int warmup_steps = 0;           // linear learning-rate warm-up
-  double grad_clip = 1.0;         // max global gradient norm (<= 0: off)
+  double grad_clip = 1.0;         // max gradient norm of each network, SuperPoint and matcher (<= 0: off)
   int keypoints = 1024;           // per training image (SES on the current detector)
   double positive_threshold = 3;  // th_pos, px
   double negative_threshold = 6;  // th_neg, px
@@ -44,6 +47,14 @@ struct TrainConfig {
   // Auxiliary: DenseDescriptorLoss (train/loss.h) on the whole descriptor maps, every covisible cell
   // a query (several times the positives of the keypoint loss; same temperature). 0: off.
   double dense_descriptor_weight = 0;
+  // How a new run's matcher starts: "identity" (MapGlueNet::InitForTraining at
+  // descriptor_temperature: every layer passes its input through, so the fresh matcher is the dual
+  // softmax of the descriptors) or "random" (torch's default init).
+  std::string matcher_init = "identity";
+  // A model file (mapglue model or SuperPoint weights) whose SuperPoint a new run starts from (""
+  // = SuperPoint's training init). Its matcher, if any, is not used: the matcher starts as
+  // matcher_init says. Ignored on --resume, whose checkpoint holds every weight.
+  std::string init_weights;
   bool freeze_conv1 = false;  // keep conv1a/conv1b at their initial weights (cheaper on a CPU)
   // Warm start by distillation from a frozen ALIKE network (train/alike.h), off while `teacher` is
   // "". The teacher sees the same views as the student (their gray value in all three RGB
