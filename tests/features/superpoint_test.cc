@@ -141,6 +141,21 @@ TEST(SuperPointInit, FreshNetworkDescriptorsDependOnTheImage) {
   EXPECT_LT(after, 0.8) << "default-init similarity " << before;
 }
 
+TEST(SuperPointSampling, CellPixelsReadEachCellExactly) {
+  // Sampling at CellPixels returns each cell's own (normalised) vector, no blend of neighbours.
+  torch::manual_seed(4);
+  const int64_t h = 5, w = 7;
+  const torch::Tensor dense = torch::randn({1, 16, h, w});
+  const torch::Tensor px = CellPixels(h, w);
+  ASSERT_EQ(px.sizes(), (torch::IntArrayRef{h * w, 2}));
+  EXPECT_NEAR(px[0][0].item<double>(), 3.5, 1e-12);  // the first cell
+  EXPECT_NEAR(px[h * w - 1][0].item<double>(), 8 * w - 1, 1e-9);  // the last: 8 w - 1, not 8 (w - 1) + 3.5
+  const torch::Tensor sampled = SampleDescriptors(px.to(torch::kFloat32), dense);
+  const torch::Tensor cells = torch::nn::functional::normalize(
+      dense[0].flatten(1).t(), torch::nn::functional::NormalizeFuncOptions().dim(1));
+  EXPECT_LT((sampled - cells).abs().max().item<float>(), 1e-5);
+}
+
 TEST(SuperPointLoading, StrictAndNamesTheTensor) {
   REQUIRE_FIXTURE(f);
   const std::string dir = test::TempDir("superpoint-bad");

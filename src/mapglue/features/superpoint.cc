@@ -157,4 +157,14 @@ torch::Tensor SampleDescriptors(const torch::Tensor& keypoints, const torch::Ten
   return F::normalize(out, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
 }
 
+torch::Tensor CellPixels(int64_t h, int64_t w, int stride) {
+  const double s = stride;
+  auto axis = [&](int64_t n) {
+    const double step = n > 1 ? (n * s - s / 2 - 0.5) / static_cast<double>(n - 1) : 0.0;
+    return torch::arange(n, torch::kFloat64) * step + (s / 2 - 0.5);
+  };
+  const std::vector<torch::Tensor> g = torch::meshgrid({axis(h), axis(w)}, "ij");
+  return torch::stack({g[1].flatten(), g[0].flatten()}, 1);
+}
+
 }  // namespace mapglue

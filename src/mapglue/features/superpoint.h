@@ -58,4 +58,10 @@ std::pair<torch::Tensor, torch::Tensor> SelectKeypoints(const torch::Tensor& sco
 // keypoints: [N, 2] pixels; dense: [1, D, h, w]; returns [N, D].
 torch::Tensor SampleDescriptors(const torch::Tensor& keypoints, const torch::Tensor& dense, int stride = 8);
 
+// The pixel at which SampleDescriptors reads cell (y, x) of an h x w map exactly: SuperPoint's
+// formula puts cell c of an n-cell row at (s/2 - 0.5) + c (n s - s/2 - 0.5) / (n - 1), which is
+// about s c + s/2 - 0.5 (3.5 for s = 8); the last cell sits at n s - 1, s/2 - 0.5 further out.
+// Returns [h w, 2] float64 (x, y) rows, row-major over the cells.
+torch::Tensor CellPixels(int64_t h, int64_t w, int stride = 8);
+
 }  // namespace mapglue

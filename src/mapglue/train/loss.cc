@@ -73,16 +73,7 @@ torch::Tensor DenseDirection(const torch::Tensor& from, const torch::Tensor& to,
                              const cv::Size& size_to, double temperature, double exclusion_px, int64_t* queries) {
   const int64_t dim = from.size(0), hf = from.size(1), wf = from.size(2), ht = to.size(1), wt = to.size(2);
   const auto f64 = torch::TensorOptions().dtype(torch::kFloat64);
-  // The pixel of each cell as SampleDescriptors sees it (its align-corners formula puts cell c of a
-  // w-cell row at 3.5 + c (8 w - 4.5) / (w - 1), about 8 c + 3.5), as [h w, 2] (x, y) rows.
-  auto centres = [&](int64_t h, int64_t w) {
-    auto axis = [&](int64_t n) {
-      return torch::arange(n, f64) * (n > 1 ? (8.0 * n - 4.5) / static_cast<double>(n - 1) : 0.0) + 3.5;
-    };
-    const std::vector<torch::Tensor> g = torch::meshgrid({axis(h), axis(w)}, "ij");
-    return torch::stack({g[1].flatten(), g[0].flatten()}, 1);
-  };
-  const torch::Tensor proj = ProjectPoints(centres(hf, wf), h_to_from);  // in `to`; inf behind the camera
+  const torch::Tensor proj = ProjectPoints(CellPixels(hf, wf), h_to_from);  // in `to`; inf behind the camera
   const double margin = 4;
   const torch::Tensor x = proj.select(1, 0), y = proj.select(1, 1);
   const torch::Tensor inside =
@@ -96,7 +87,7 @@ torch::Tensor DenseDirection(const torch::Tensor& from, const torch::Tensor& to,
       SampleDescriptors(p.to(from.options().dtype(torch::kFloat32)), to.unsqueeze(0));  // [q, D]
   const torch::Tensor cells = to.reshape({dim, -1});                                    // [D, m]
   // Cells of `to` near the projected point are not negatives (they see the same place).
-  const torch::Tensor near = (torch::cdist(p, centres(ht, wt)) <= exclusion_px).to(from.device());
+  const torch::Tensor near = (torch::cdist(p, CellPixels(ht, wt)) <= exclusion_px).to(from.device());
   const torch::Tensor neg = (torch::matmul(query, cells) / temperature).masked_fill(near, -1e9);  // [q, m]
   const torch::Tensor pos = (query * positive).sum(1, true) / temperature;                        // [q, 1]
   return -torch::log_softmax(torch::cat({pos, neg}, 1), 1).select(1, 0).mean();

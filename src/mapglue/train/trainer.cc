@@ -182,12 +182,16 @@ struct Dense {
   torch::Tensor descriptors;  // [B, 256, H/8, W/8] L2-normalised
 };
 
-// The bilinear value of a full-resolution map at the centre (8 c + 3.5) of each 8 x 8 cell:
-// [B, D, H, W] -> [B, D, H/8, W/8], L2-normalised.
-torch::Tensor AtCellCentres(const torch::Tensor& map) {
-  const int64_t h = map.size(2) / 8, w = map.size(3) / 8;
-  auto at = [&](int64_t dy, int64_t dx) { return map.slice(2, dy, h * 8, 8).slice(3, dx, w * 8, 8); };
-  return F::normalize(at(3, 3) + at(3, 4) + at(4, 3) + at(4, 4), F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
+// The bilinear value of a full-resolution map where SampleDescriptors reads each 8 x 8 cell
+// (CellPixels): [B, D, H, W] -> [B, D, H/8, W/8], L2-normalised.
+torch::Tensor AtCellPixels(const torch::Tensor& map) {
+  const int64_t b = map.size(0), h = map.size(2) / 8, w = map.size(3) / 8;
+  const torch::Tensor px = CellPixels(h, w).to(map.device());
+  // align_corners: -1 and 1 are the centres of the first and last pixel.
+  const torch::Tensor scale = torch::tensor({2.0 / (map.size(3) - 1), 2.0 / (map.size(2) - 1)}, px.options());
+  const torch::Tensor grid = (px * scale - 1).to(map.scalar_type()).view({1, h, w, 2}).expand({b, h, w, 2});
+  const torch::Tensor out = F::grid_sample(map, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).align_corners(true));
+  return F::normalize(out, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
 }
 
 // At most `max_rows` rows of [N, ...] tensors, evenly spaced (the same rows of each).
@@ -308,7 +312,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
     torch::NoGradGuard no_grad;
     // The views are gray; the teacher wants RGB: the gray value in all three channels.
     const auto [t_scores, t_desc] = teacher->forward(image.expand({-1, 3, -1, -1}));
-    teacher_cells = AtCellCentres(t_desc);
+    teacher_cells = AtCellPixels(t_desc);
     teacher_labels = CellLabels(t_scores, c.teacher_nms_radius, c.teacher_threshold, kpo.remove_borders);
   }
 

@@ -61,7 +61,8 @@ struct TrainConfig {
   // channels), without gradient; its losses add to the others (matcher_weight 0: a backbone-only
   // warm-start stage). Descriptors: SimilarityDistillationLoss (train/loss.h) over the cell
   // descriptors of both views of a pair together (so the teacher's cross-view similarities are
-  // distilled too), the teacher's map sampled at the cell centres 8 c + 3.5; at most
+  // distilled too), the teacher's map sampled where SampleDescriptors reads each cell (CellPixels in
+  // features/superpoint.h, the positions of the dense loss too); at most
   // `teacher_max_cells` cells per pair, evenly spaced. Detector: cross-entropy of SuperPoint's
   // 65-way cell softmax against CellLabels of the teacher's score map (its NMS radius, threshold,
   // the model's remove_borders), the mean over cells.
