@@ -23,5 +23,6 @@ std::unique_ptr<Command> MakeExtractCommand();
 std::unique_ptr<Command> MakeMatchCommand();
 std::unique_ptr<Command> MakeAnnotateCommand();
 std::unique_ptr<Command> MakeTrainCommand();
+std::unique_ptr<Command> MakeSynthCommand();
 
 }  // namespace mapglue::cli

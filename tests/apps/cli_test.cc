@@ -57,6 +57,25 @@ TEST(Cli, DemoWritesItsOutputsAndRegistersASameModalityPair) {
   }
 }
 
+TEST(Cli, SynthWritesAlignedPairsOfTheGenerator) {
+  const std::string dir = test::TempDir("cli-synth");
+  fs::remove_all(dir);
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli("synth --out " + dir + " --count 2 --first-seed 7 --width 96 --height 64"), &out), 0)
+      << out;
+  // The files are the generator's scenes, seeds 7 and 8.
+  for (uint64_t seed : {7, 8}) {
+    SceneOptions o;
+    o.size = cv::Size(96, 64);
+    o.seed = seed;
+    const SyntheticScene s = GenerateScene(o);
+    const Image map = LoadImage(dir + "/map/s" + std::to_string(seed) + ".png");
+    EXPECT_EQ(cv::norm(map.rgb, s.map, cv::NORM_INF), 0) << seed;
+  }
+  EXPECT_NE(test::RunCommand(Cli("synth --out " + dir + " --count 0"), &out), 0);
+  EXPECT_NE(out.find("--count"), std::string::npos) << out;
+}
+
 TEST(Cli, BadInputIsAClearErrorNamingIt) {
   std::string out;
   EXPECT_EQ(test::RunCommand(Cli("eval --dataset srif:/no/such/folder --quiet"), &out), 1);
