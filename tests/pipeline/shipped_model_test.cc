@@ -39,9 +39,10 @@ TEST(ShippedModel, BeatsSiftOnHeldOutOpticalMapPairs) {
   MAPGLUE_REQUIRE_SHARED(dir, "srif/Optical-Map");
   const std::vector<double> model = EasyAuc(dir, "fastmapglue"), sift = EasyAuc(dir, "sift");
   ASSERT_EQ(model.size(), 3u);
-  // SIFT scores 0 on this group; the model card reports the full table.
-  EXPECT_GT(model[2], sift[2] + 10) << "AUC@10 model " << model[2] << " vs SIFT " << sift[2];
-  EXPECT_GT(model[1], sift[1]) << "AUC@5 model " << model[1] << " vs SIFT " << sift[1];
+  // SIFT scores 0 on this group. The shipped model scored about 40 / 15 (AUC@10 / @5) on these
+  // ten pairs when it was trained; weights/fastmapglue.md has the full table.
+  EXPECT_GT(model[2], sift[2] + 20) << "AUC@10 model " << model[2] << " vs SIFT " << sift[2];
+  EXPECT_GT(model[1], sift[1] + 5) << "AUC@5 model " << model[1] << " vs SIFT " << sift[1];
 }
 
 }  // namespace
