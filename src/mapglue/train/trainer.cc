@@ -554,7 +554,7 @@ StepStats Trainer::Step() {
     t.MicroLoss(batch, begin, end, &s).backward();
   }
   // Each network is clipped on its own: the matcher's gradient, large while it is young, must not
-  // shrink the backbone's. grad_norm is the norm of both before clipping.
+  // set the backbone's clip factor. grad_norm is the norm of both before clipping.
   double norm = 0;
   for (const std::vector<torch::Tensor>* params : {&t.sp_params, &t.matcher_params}) {
     double squares = 0;
