@@ -1,6 +1,7 @@
 // Seconds of one training step (4 matcher layers, 2 pairs per step) on synthetic map/aerial pairs.
-// Arguments: image size, keypoints per image, conv1 frozen. The first row is the size of the CPU
-// run (256 px, 512 keypoints, conv1 frozen). ./build/bench/bench_train
+// Arguments: image size, keypoints per image, conv1 frozen, dense descriptor loss weight, matcher
+// weight (0: the backbone-only step, the baseline of the row above it). Row 2 is the shipped
+// model's stage 2 (weights/fastmapglue.md). ./build/bench/bench_train
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
@@ -38,15 +39,18 @@ void TrainStep(benchmark::State& state) {
   c.batch_size = 2;
   c.micro_batch = 2;
   c.freeze_conv1 = state.range(2) != 0;
+  c.dense_descriptor_weight = static_cast<double>(state.range(3));
+  c.matcher_weight = static_cast<double>(state.range(4));
   c.val_every = 0;
   Trainer trainer(c, (dir / "run").string(), false);
   for (auto _ : state) benchmark::DoNotOptimize(trainer.Step().loss);
   state.counters["pairs"] = c.batch_size;
 }
 BENCHMARK(TrainStep)
-    ->Args({256, 512, 1})
-    ->Args({320, 1024, 1})
-    ->Args({320, 1024, 0})
+    ->Args({256, 512, 1, 0, 1})
+    ->Args({256, 512, 0, 1, 1})
+    ->Args({256, 512, 0, 1, 0})
+    ->Args({320, 1024, 0, 0, 1})
     ->Unit(benchmark::kSecond)
     ->Iterations(3);
 
