@@ -42,7 +42,7 @@ std::unique_ptr<Method> SuperPointMnn(const std::string& name, bool ses, const M
   const SafeTensors file = ReadSafetensors(options.weights);
   SuperPointOptions sp;
   sp.weights = options.weights;
-  sp.prefix = file.metadata.count("mapglue_config") ? "superpoint." : "";
+  sp.prefix = SuperPointPrefix(file);
   sp.ses = ses;
   sp.max_keypoints = options.max_keypoints;
   sp.device = options.device;

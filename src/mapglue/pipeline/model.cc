@@ -132,6 +132,10 @@ ModelConfig ReadModelConfig(const SafeTensors& file) {
   }
 }
 
+std::string SuperPointPrefix(const SafeTensors& file) {
+  return file.metadata.count("mapglue_config") ? "superpoint." : "";
+}
+
 std::string DefaultModelPath(const std::string& name) {
   std::vector<fs::path> dirs;
   if (const char* env = std::getenv("MAPGLUE_WEIGHTS")) dirs.emplace_back(env);

@@ -37,6 +37,10 @@ struct ModelConfig {
 // The configuration stored in a model file; Error naming the file when it has none.
 ModelConfig ReadModelConfig(const SafeTensors& file);
 
+// The prefix of SuperPoint's tensors in `file`: "superpoint." in a model file, "" in a file of
+// SuperPoint weights alone.
+std::string SuperPointPrefix(const SafeTensors& file);
+
 // Where the shipped weights of `name` are: $MAPGLUE_WEIGHTS/<name>.safetensors, then weights/ beside
 // the program or in the source tree. "" when there are none.
 std::string DefaultModelPath(const std::string& name);

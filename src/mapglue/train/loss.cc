@@ -72,7 +72,6 @@ namespace {
 torch::Tensor DenseDirection(const torch::Tensor& from, const torch::Tensor& to, const cv::Matx33d& h_to_from,
                              const cv::Size& size_to, double temperature, double exclusion_px, int64_t* queries) {
   const int64_t dim = from.size(0), hf = from.size(1), wf = from.size(2), ht = to.size(1), wt = to.size(2);
-  const auto f64 = torch::TensorOptions().dtype(torch::kFloat64);
   const torch::Tensor proj = ProjectPoints(CellPixels(hf, wf), h_to_from);  // in `to`; inf behind the camera
   const double margin = 4;
   const torch::Tensor x = proj.select(1, 0), y = proj.select(1, 1);

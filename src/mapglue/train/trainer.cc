@@ -489,7 +489,7 @@ Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool res
   t.sp->InitForTraining();
   if (!t.config.init_weights.empty()) {
     const SafeTensors file = ReadSafetensors(t.config.init_weights);
-    LoadStateDict(*t.sp, file, file.metadata.count("mapglue_config") ? "superpoint." : "");
+    LoadStateDict(*t.sp, file, SuperPointPrefix(file));
   }
   t.matcher = MapGlueNet(t.config.model.matcher);
   if (t.config.matcher_init == "identity") t.matcher->InitForTraining(t.config.descriptor_temperature);
@@ -555,15 +555,19 @@ StepStats Trainer::Step() {
   }
   // Each network is clipped on its own: the matcher's gradient, large while it is young, must not
   // set the backbone's clip factor. grad_norm is the norm of both before clipping.
-  double norm = 0;
+  double squares = 0;
   for (const std::vector<torch::Tensor>* params : {&t.sp_params, &t.matcher_params}) {
-    double squares = 0;
-    for (const auto& p : *params)
-      if (p.grad().defined()) squares += p.grad().pow(2).sum().item<double>();
-    norm += squares;
-    if (c.grad_clip > 0 && !params->empty()) torch::nn::utils::clip_grad_norm_(*params, c.grad_clip);
+    double n = 0;
+    if (c.grad_clip > 0) {
+      n = torch::nn::utils::clip_grad_norm_(*params, c.grad_clip);  // the norm before clipping
+    } else {
+      for (const auto& p : *params)
+        if (p.grad().defined()) n += p.grad().pow(2).sum().item<double>();
+      n = std::sqrt(n);
+    }
+    squares += n * n;
   }
-  norm = std::sqrt(norm);
+  const double norm = std::sqrt(squares);
   s.grad_norm = norm;
   if (std::isfinite(norm)) {
     t.adam->step();
