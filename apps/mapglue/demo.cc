@@ -38,6 +38,7 @@ class DemoCommand : public Command {
         ->capture_default_str();
     sub->add_option("--width", scene_.size.width, "Scene width")->capture_default_str();
     sub->add_option("--height", scene_.size.height, "Scene height")->capture_default_str();
+    flags_.Add(sub);
     return sub;
   }
 
@@ -58,13 +59,14 @@ class DemoCommand : public Command {
 
     if (method_.empty()) method_ = DefaultModelPath("fastmapglue").empty() ? "sift" : "fastmapglue";
     auto method = MakeMethod(method_);
-    const PairResult r = MatchPair(*method, image0, image1);
+    const RegistrationOptions registration = flags_.Resolve(method_, RansacOptions{});
+    const PairResult r = RegisterPair(*method, image0, image1, registration);
     const double error = r.homography.success ? MeanCornerError(r.homography.H, truth, image0.size())
                                               : std::numeric_limits<double>::infinity();
 
     const std::filesystem::path dir(out_);
     SaveImage((dir / "matches.png").string(),
-              DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers));
+              DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers, flags_.draw_outliers));
     SaveImage((dir / "overlay.png").string(),
               CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.success ? r.homography.H : truth));
     nlohmann::json result = {
@@ -79,6 +81,8 @@ class DemoCommand : public Command {
         {"keypoints", {r.features0.size(), r.features1.size()}},
         {"matches", r.matches.size()},
         {"inliers", r.homography.num_inliers},
+        {"rotation", RotationJson(r)},
+        {"rotations", registration.rotations},
         {"corner_error_px", std::isfinite(error) ? nlohmann::json(error) : nlohmann::json(nullptr)},
         {"seconds",
          {{"extract0", r.times.extract0},
@@ -102,13 +106,14 @@ class DemoCommand : public Command {
       std::cout << "  " << method->name() << " did not register the map: classical descriptors do not survive the "
                 << "map/photo gap (roads white in one, dark in the other). A learned model is what does; with "
                 << "--reference aerial the same pipeline registers a same-modality pair.\n";
-    return 0;
+    return r.homography.success ? 0 : 3;  // 3: no homography (the README's exit statuses)
   }
 
  private:
   std::string out_ = "demo-out", method_, reference_ = "map";
   uint64_t seed_ = 1;
   SceneOptions scene_;
+  RegistrationFlags flags_;
 };
 
 }  // namespace

@@ -39,6 +39,12 @@ class EvalCommand : public Command {
     sub->add_option("--ransac-threshold", options_.ransac.threshold, "Inlier threshold (px)")->capture_default_str();
     sub->add_option("--ransac-iterations", options_.ransac.max_iterations)->capture_default_str();
     sub->add_option("--ransac-confidence", options_.ransac.confidence)->capture_default_str();
+    sub->add_option("--ransac-sampler", options_.ransac.sampler,
+                    "uniform, or prosac (most confident matches sampled first)")
+        ->capture_default_str();
+    sub->add_option("--rotations", options_.rotations,
+                    "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); 1 is the paper's protocol")
+        ->capture_default_str();
     sub->add_option("--weights,--model", method_options_.weights, "Weights / model file of a learned method");
     sub->add_option("--semantic", method_options_.semantic_weights, "MobileSAM image encoder (semantic models)");
     sub->add_option("--device", method_options_.device, "cpu or cuda (learned methods)")->capture_default_str();

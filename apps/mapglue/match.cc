@@ -37,6 +37,7 @@ class MatchCommand : public Command {
         ->capture_default_str();
     sub->add_option("--ransac-iterations", ransac_.max_iterations)->capture_default_str();
     sub->add_option("--ransac-confidence", ransac_.confidence)->capture_default_str();
+    flags_.Add(sub);
     sub->add_option("--out", out_, "Output folder")->required();
     return sub;
   }
@@ -44,6 +45,7 @@ class MatchCommand : public Command {
   int Run() override {
     Stopwatch total;
     auto method = MakeMethod(method_, options_);
+    const RegistrationOptions registration = flags_.Resolve(method_, ransac_);
     LoadOptions load;
     load.max_side = max_side_;
     Image image0, image1;
@@ -51,7 +53,7 @@ class MatchCommand : public Command {
       image0 = LoadImage(path0_, load);
       image1 = LoadImage(path1_, load);
     });
-    const PairResult r = MatchPair(*method, image0, image1, ransac_);
+    const PairResult r = RegisterPair(*method, image0, image1, registration);
 
     // Everything written is in the input images' pixels: undo the loading resize.
     const Homography s0 = image0.from_original, s1 = image1.from_original;
@@ -67,7 +69,7 @@ class MatchCommand : public Command {
     const std::filesystem::path dir(out_);
     WriteTextAtomically((dir / "matches.csv").string(), csv.str());
     SaveImage((dir / "matches.png").string(),
-              DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers));
+              DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers, flags_.draw_outliers));
     if (r.homography.success)
       SaveImage((dir / "overlay.png").string(), CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.H));
 
@@ -80,6 +82,8 @@ class MatchCommand : public Command {
         {"keypoints", {r.features0.size(), r.features1.size()}},
         {"matches", r.matches.size()},
         {"inliers", r.homography.num_inliers},
+        {"residual_px", r.homography.residual_px},
+        {"rotation", RotationJson(r)},
         {"seconds",
          {{"load", load_seconds},
           {"extract0", r.times.extract0},
@@ -101,7 +105,9 @@ class MatchCommand : public Command {
           {"ransac",
            {{"threshold", ransac_.threshold},
             {"max_iterations", ransac_.max_iterations},
-            {"confidence", ransac_.confidence}}}}}};
+            {"confidence", ransac_.confidence},
+            {"sampler", registration.ransac.sampler}}},
+          {"rotations", registration.rotations}}}};
     if (!r.homography.success) result["failure"] = r.homography.failure;
     WriteTextAtomically((dir / "result.json").string(), result.dump(2) + "\n");
     if (!options_.semantic_weights.empty())
@@ -117,6 +123,7 @@ class MatchCommand : public Command {
   int max_side_ = 1024;
   MethodOptions options_;
   RansacOptions ransac_;
+  RegistrationFlags flags_;
 };
 
 }  // namespace

@@ -57,6 +57,19 @@ TEST(Cli, DemoWritesItsOutputsAndRegistersASameModalityPair) {
   }
 }
 
+TEST(Cli, RegistrationOptionsAreChecked) {
+  const std::string dir = test::TempDir("cli-bad-registration");
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"--rotations 3", "rotations must be 1, 2, 4 or 8"},
+      {"--rotations 0", "rotations must be 1, 2, 4 or 8"},
+      {"--ransac-sampler lo", "sampler must be uniform or prosac"}};
+  for (const auto& [bad, message] : cases) {
+    std::string out;
+    EXPECT_EQ(test::RunCommand(Cli("demo --method sift " + bad + " --out " + dir), &out), 1) << bad << ": " << out;
+    EXPECT_NE(out.find(message), std::string::npos) << bad << ": " << out;
+  }
+}
+
 TEST(Cli, SynthWritesAlignedPairsOfTheGenerator) {
   const std::string dir = test::TempDir("cli-synth");
   fs::remove_all(dir);

@@ -47,6 +47,36 @@ TEST(Estimator, RecoversHomographyWithOutliers) {
   EXPECT_NEAR(r.num_inliers, 200, 15);
 }
 
+TEST(Estimator, ProsacUsesTheScoresAndKeepsTheCallersOrder) {
+  const Homography truth = SimilarityAboutCentre({640, 480}, -20, 1.05, -10, 12);
+  // 85 % outliers: the inliers (the last 15 %) get the high scores.
+  const Scene s = MakeScene(truth, 400, 0.85, 0.5, 3);
+  std::vector<float> scores;
+  for (bool inlier : s.is_inlier) scores.push_back(inlier ? 0.9f : 0.1f);
+  RansacOptions o;
+  o.sampler = "prosac";
+  const HomographyResult r = EstimateHomography(s.p0, s.p1, o, scores);
+  ASSERT_TRUE(r.success) << r.failure;
+  EXPECT_LT(MeanCornerError(r.H, truth, {640, 480}), 1.0);
+  int agree = 0;
+  for (size_t i = 0; i < s.p0.size(); ++i) agree += r.inliers[i] == s.is_inlier[i];
+  EXPECT_GT(agree, 0.95 * s.p0.size());  // the flags are in the caller's order, not the sorted one
+  EXPECT_GT(r.residual_px, 0.3);          // the inliers' noise is 0.5 px per axis
+  EXPECT_LT(r.residual_px, 1.2);
+  EXPECT_THROW(EstimateHomography(s.p0, s.p1, o, {}), Error);  // prosac needs the scores
+  o.sampler = "random";
+  EXPECT_THROW(EstimateHomography(s.p0, s.p1, o), Error);
+}
+
+TEST(Estimator, InlierResidualIsTheRmsOverTheFlaggedMatches) {
+  const Homography shift = Translation(1, 0);
+  const std::vector<cv::Point2f> p0{{0, 0}, {10, 0}, {0, 10}}, p1{{1, 0}, {15, 3}, {2, 10}};
+  // Errors 0, 5 and 1 px; the RMS of the first and last is sqrt(0.5).
+  EXPECT_NEAR(InlierResidual(shift, p0, p1, {true, false, true}), std::sqrt(0.5), 1e-9);
+  EXPECT_NEAR(InlierResidual(shift, p0, p1, {false, true, false}), 5, 1e-9);
+  EXPECT_EQ(InlierResidual(shift, p0, p1, {false, false, false}), 0);
+}
+
 TEST(Estimator, Deterministic) {
   const Scene s = MakeScene(SimilarityAboutCentre({640, 480}, -50, 0.9, 5, 5), 300, 0.5, 1.0, 2);
   const auto a = EstimateHomography(s.p0, s.p1), b = EstimateHomography(s.p0, s.p1);

@@ -215,7 +215,7 @@ TEST(Trainer, LossWeightsDecideWhichNetworkLearns) {
   EXPECT_THROW(c.Check(), Error);
 }
 
-TEST(Trainer, InitWeightsStartsTheSuperPointOfAnotherRun) {
+TEST(Trainer, InitWeightsStartsTheNetworksOfAnotherRun) {
   TrainConfig c = TinyConfig();
   const std::string a = test::TempDir("train_init_a"), b = test::TempDir("train_init_b");
   fs::remove_all(a), fs::remove_all(b);
@@ -230,10 +230,42 @@ TEST(Trainer, InitWeightsStartsTheSuperPointOfAnotherRun) {
   Trainer t(c, b, false);
   const auto second = RunWeights(t, b);
   EXPECT_FALSE(Changed(first, second, "superpoint."));
-  EXPECT_TRUE(Changed(first, second, "matcher."));
+  EXPECT_FALSE(Changed(first, second, "matcher."));  // a model file's matcher carries on too
+  // init_matcher false: only SuperPoint; the matcher starts as matcher_init says.
+  c.init_matcher = false;
+  const std::string d = test::TempDir("train_init_d");
+  fs::remove_all(d);
+  Trainer u(c, d, false);
+  const auto third = RunWeights(u, d);
+  EXPECT_FALSE(Changed(first, third, "superpoint."));
+  EXPECT_TRUE(Changed(first, third, "matcher."));
+  c.init_matcher = true;
   c.init_weights = b + "/missing.safetensors";
   EXPECT_THROW(c.Check(), Error);
   c.init_weights = "", c.matcher_init = "zeros";
+  EXPECT_THROW(c.Check(), Error);
+}
+
+TEST(Trainer, Bf16ConvolutionsGiveTheFp32LossWithinRounding) {
+  // The same weights (seed) and batch: SuperPoint's convolutions in bfloat16 (8 mantissa bits)
+  // change the loss by rounding only, and a bad precision is a clear error.
+  TrainConfig c = TinyConfig();
+  const std::string a = test::TempDir("train_fp32"), b = test::TempDir("train_bf16");
+  fs::remove_all(a), fs::remove_all(b);
+  double fp32 = 0, bf16 = 0;
+  {
+    Trainer t(c, a, false);
+    fp32 = t.LossOn(0);
+  }
+  c.precision = "bf16";
+  {
+    Trainer t(c, b, false);
+    bf16 = t.LossOn(0);
+    EXPECT_TRUE(std::isfinite(t.Step().loss));
+  }
+  EXPECT_NE(fp32, bf16);
+  EXPECT_NEAR(bf16, fp32, 0.05 * std::abs(fp32));
+  c.precision = "fp16";
   EXPECT_THROW(c.Check(), Error);
 }
 

@@ -19,22 +19,27 @@ TEST(DrawMatches, CanvasHoldsBothImagesTopAligned) {
   EXPECT_EQ(canvas.at<cv::Vec3b>(69, 179), cv::Vec3b(10, 20, 30));
 }
 
-TEST(DrawMatches, InliersGreenOutliersRed) {
+TEST(DrawMatches, InliersClearOutliersFaintOrLeftOut) {
   const cv::Mat black(100, 100, CV_8UC3, cv::Scalar::all(0));
   // A horizontal inlier at y = 20, a horizontal outlier at y = 60, and a crossing pair.
   const std::vector<cv::Point2f> p0{{10, 20}, {10, 60}, {10, 80}, {10, 96}};
   const std::vector<cv::Point2f> p1{{90, 20}, {90, 60}, {90, 96}, {90, 80}};
-  const cv::Mat canvas = DrawMatches(black, black, p0, p1, {true, false, false, true});
-  // Anti-aliased 1 px lines: close to the pure colour.
-  EXPECT_LT(cv::norm(canvas.at<cv::Vec3b>(20, 100), cv::Vec3b(0, 200, 0)), 30);
-  EXPECT_LT(cv::norm(canvas.at<cv::Vec3b>(60, 100), cv::Vec3b(230, 0, 0)), 30);
-  // Where the two diagonals cross, the inlier is on top.
-  const cv::Vec3b cross = canvas.at<cv::Vec3b>(88, 100);
+  const std::vector<bool> flags{true, false, false, true};
+  const cv::Vec3b green(40, 255, 40), faint_red(64, 10, 10);  // red blended at 25 % over black
+  // Default: only the inliers.
+  const cv::Mat canvas = DrawMatches(black, black, p0, p1, flags);
+  EXPECT_LT(cv::norm(canvas.at<cv::Vec3b>(20, 100), green), 30);
+  EXPECT_EQ(canvas.at<cv::Vec3b>(60, 100), cv::Vec3b(0, 0, 0));
+  // With outliers: faint red under the inliers; where the diagonals cross, the inlier is on top.
+  const cv::Mat all = DrawMatches(black, black, p0, p1, flags, true);
+  EXPECT_LT(cv::norm(all.at<cv::Vec3b>(60, 100), faint_red), 20);
+  EXPECT_LT(cv::norm(all.at<cv::Vec3b>(20, 100), green), 30);
+  const cv::Vec3b cross = all.at<cv::Vec3b>(88, 100);
   EXPECT_GT(cross[1], 150);
-  EXPECT_LT(cross[0], 60);
-  // No inlier flags: everything red.
-  const cv::Mat all_red = DrawMatches(black, black, p0, p1, {});
-  EXPECT_LT(cv::norm(all_red.at<cv::Vec3b>(20, 100), cv::Vec3b(230, 0, 0)), 30);
+  EXPECT_LT(cross[0], 90);
+  // No inlier at all: the matches are drawn faint red.
+  const cv::Mat none = DrawMatches(black, black, p0, p1, {});
+  EXPECT_LT(cv::norm(none.at<cv::Vec3b>(20, 100), faint_red), 20);
 }
 
 TEST(DrawMatches, RejectsMismatchedSizes) {

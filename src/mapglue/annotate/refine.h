@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "mapglue/align/structure.h"  // StructureFeatures, CornerShift (moved to align/)
 #include "mapglue/geometry/homography.h"
 
 namespace mapglue {
@@ -28,12 +29,6 @@ struct RefineOptions {
   bool affine_correction = false;
   void Check() const;
 };
-
-// Per pixel structure features that survive the map/photo modality gap: the gradient orientation
-// in doubled-angle form (so an edge that is bright-to-dark in the map and dark-to-bright in the
-// photo gives the same feature), weighted by a saturating gradient magnitude (strong edges count,
-// faint texture much less), then smoothed. CV_32FC2.
-cv::Mat StructureFeatures(const cv::Mat& image, double sigma, double blur);
 
 // One patch of the grid.
 struct PatchMatch {
@@ -67,8 +62,5 @@ struct RefineResult {
 
 RefineResult RefineTile(const cv::Mat& L, const cv::Mat& R, const Homography& H_R_from_L,
                         const RefineOptions& options = {});
-
-// Mean distance the four corners of a tile of `size` move between two homographies.
-double CornerShift(const Homography& a, const Homography& b, const cv::Size& size);
 
 }  // namespace mapglue

@@ -25,6 +25,7 @@ void EvalOptions::Check() const {
   for (double t : auc_thresholds) Require(t > 0, "AUC thresholds must be > 0, got ", t);
   for (double t : correct_thresholds) Require(t > 0, "correct-match thresholds must be > 0, got ", t);
   ransac.Check();
+  RegistrationOptions{rotations, ransac}.Check();
 }
 
 namespace {
@@ -47,11 +48,13 @@ CellRecord RunCell(Method& method, const Image& image0, const Features& features
   const Image source = ImageFromRgb(warped, pair.path0);
   const Homography truth = Normalize(truth_1_from_0 * Invert(t.H));  // image1 from warped image0
 
-  Features features0;
-  const double extract0_seconds = TimeSeconds([&] { features0 = method.extractor().Extract(source); });
-  RansacOptions ransac = options.ransac;
-  ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
-  const PairResult r = MatchFeatures(method, std::move(features0), features1, ransac);
+  RegistrationOptions registration;
+  registration.rotations = options.rotations;
+  registration.ransac = options.ransac;
+  registration.ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
+  const PairResult r = RegisterFeatures(method, source, features1, registration);
+  const double extract0_seconds = r.times.extract0;
+  c.found_rotation_deg = r.rotation_deg;
 
   c.keypoints0 = static_cast<int>(r.features0.size());
   c.keypoints1 = static_cast<int>(r.features1.size());
@@ -194,7 +197,9 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                    {{"method", "USAC MAGSAC++"},
                     {"threshold", o.ransac.threshold},
                     {"max_iterations", o.ransac.max_iterations},
-                    {"confidence", o.ransac.confidence}}}};
+                    {"confidence", o.ransac.confidence},
+                    {"sampler", o.ransac.sampler}}},
+                  {"rotations", o.rotations}};
   json summary = json::object();
   for (const auto& s : report.summary) {
     json entry;
@@ -218,6 +223,7 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"keypoints1", c.keypoints1},
                   {"matches", c.matches},
                   {"inliers", c.inliers},
+                  {"found_rotation_deg", c.found_rotation_deg},
                   {"success", c.success},
                   // JSON has no infinity: a failed estimate has error null.
                   {"error", std::isfinite(c.error) ? json(c.error) : json(nullptr)},

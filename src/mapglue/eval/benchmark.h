@@ -22,6 +22,7 @@ struct EvalOptions {
   uint64_t seed = 0;        // base seed; each (pair, difficulty, repeat) cell derives its own
   int max_side = 640;       // paper: longer side scaled down to 640 px
   RansacOptions ransac;     // paper: 1.5 px, 10,000 iterations, 0.9999
+  int rotations = 1;        // rotation search (pipeline.h RegistrationOptions); 1 = the paper's protocol
   std::vector<double> auc_thresholds{3, 5, 10};
   std::vector<double> correct_thresholds{3, 5, 10};
   bool progress = true;     // progress bar on stderr
@@ -36,6 +37,7 @@ struct CellRecord {
   uint64_t seed = 0;
   double rotation_deg = 0, scale = 1, tx = 0, ty = 0;  // the drawn transform
   int keypoints0 = 0, keypoints1 = 0, matches = 0, inliers = 0;
+  double found_rotation_deg = 0;  // the rotation search's winner (0 without a search)
   std::vector<int> correct;  // matches within each correct threshold of the truth
   bool success = false;      // a homography was estimated
   double error = 0;          // mean corner error in px (infinity on failure)

@@ -14,6 +14,9 @@ struct RansacOptions {
   int max_iterations = 10000;  // paper: 10,000
   double confidence = 0.9999;  // paper: 0.9999
   int seed = 0;                // USAC's random generator state (same seed, same result)
+  // "uniform": minimal samples drawn uniformly; "prosac": drawn from the most confident matches
+  // first (PROSAC; needs the matches' scores, higher = more confident).
+  std::string sampler = "uniform";
   void Check() const;
 };
 
@@ -25,12 +28,18 @@ struct HomographyResult {
   std::vector<bool> inliers;         // [M], one flag per input match
   int num_matches = 0;
   int num_inliers = 0;
+  double residual_px = 0;  // RMS of |H p0 - p1| over the inliers (0 on failure)
   std::string failure;
 };
 
 // Estimates H with points1 ~ H points0. Fewer than 4 matches, an exception inside OpenCV, a
 // non-finite or (nearly) singular H are failed results, never a crash or NaN.
+// `scores` (one per match, or empty) orders the matches for the PROSAC sampler.
 HomographyResult EstimateHomography(const std::vector<cv::Point2f>& points0, const std::vector<cv::Point2f>& points1,
-                                    const RansacOptions& options = {});
+                                    const RansacOptions& options = {}, const std::vector<float>& scores = {});
+
+// RMS of |H p0 - p1| over the flagged matches (0 when none is flagged).
+double InlierResidual(const Homography& H, const std::vector<cv::Point2f>& points0,
+                      const std::vector<cv::Point2f>& points1, const std::vector<bool>& inliers);
 
 }  // namespace mapglue

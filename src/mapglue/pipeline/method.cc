@@ -69,12 +69,17 @@ std::vector<std::string> MethodNames() {
   return names;
 }
 
+bool IsLearnedMethod(const std::string& name) {
+  for (const auto& model : ModelConfig::Names())
+    if (model == name) return true;
+  return false;
+}
+
 std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions& options) {
   options.Check();
   for (const auto& [known, factory] : Registry())
     if (known == name) return factory(options);
-  for (const auto& model : ModelConfig::Names())
-    if (model == name) return MakeLearnedMethod(name, options);
+  if (IsLearnedMethod(name)) return MakeLearnedMethod(name, options);
   std::string list;
   for (const auto& known : MethodNames()) list += (list.empty() ? "" : ", ") + known;
   Fail("unknown method '", name, "' (known: ", list, ")");

@@ -38,6 +38,9 @@ class Method {
 // The names MakeMethod knows, in the order they are listed to users.
 std::vector<std::string> MethodNames();
 
+// Whether `name` is a learned model (fastmapglue, mapglue and the ablations).
+bool IsLearnedMethod(const std::string& name);
+
 // Builds a method: "sift" (ratio test 0.8), "orb" and "akaze" (Hamming, ratio test 0.8, mutual),
 // "superpoint-mnn" and "ses-mnn" (SuperPoint / SES keypoints, mutual nearest neighbours; need
 // options.weights), and the learned models of pipeline/model.h (fastmapglue, mapglue, ...; their

@@ -1,5 +1,7 @@
 #include "mapglue/pipeline/pipeline.h"
 
+#include <cmath>
+#include <opencv2/imgproc.hpp>
 #include <utility>
 
 #include "mapglue/core/error.h"
@@ -29,7 +31,105 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
     r.points0.push_back(r.features0.keypoints[a]);
     r.points1.push_back(r.features1.keypoints[b]);
   }
-  r.times.estimate = TimeSeconds([&] { r.homography = EstimateHomography(r.points0, r.points1, ransac); });
+  r.times.estimate =
+      TimeSeconds([&] { r.homography = EstimateHomography(r.points0, r.points1, ransac, r.matches.scores); });
+  r.rotations.push_back({0.0, static_cast<int>(r.matches.size()), r.homography.num_inliers, r.homography.residual_px,
+                         r.homography.success});
+  return r;
+}
+
+void RegistrationOptions::Check() const {
+  Require(rotations == 1 || rotations == 2 || rotations == 4 || rotations == 8,
+          "rotations must be 1, 2, 4 or 8, got ", rotations);
+  ransac.Check();
+}
+
+Image RotateImage(const Image& image, double angle_deg, Homography* rotated_from_image) {
+  const double turns = angle_deg / 90.0;
+  const bool quarter = std::abs(turns - std::round(turns)) < 1e-9;
+  const double w = image.width(), h = image.height();
+  double c = std::cos(angle_deg * CV_PI / 180.0), s = std::sin(angle_deg * CV_PI / 180.0);
+  if (quarter) c = std::round(c), s = std::round(s);
+  // x' = c x + s y + tx, y' = -s x + c y + ty (counter-clockwise as displayed, y down), with the
+  // centre of the input going to the centre of a canvas that holds the whole turned image.
+  const int out_w = quarter ? static_cast<int>(std::abs(c) * w + std::abs(s) * h)
+                            : static_cast<int>(std::ceil(std::abs(c) * w + std::abs(s) * h - 1e-9));
+  const int out_h = quarter ? static_cast<int>(std::abs(s) * w + std::abs(c) * h)
+                            : static_cast<int>(std::ceil(std::abs(s) * w + std::abs(c) * h - 1e-9));
+  const double cx = (w - 1) / 2, cy = (h - 1) / 2, ox = (out_w - 1) / 2.0, oy = (out_h - 1) / 2.0;
+  const Homography R(c, s, ox - c * cx - s * cy, -s, c, oy + s * cx - c * cy, 0, 0, 1);
+  if (rotated_from_image) *rotated_from_image = R;
+  cv::Mat out;
+  const int k = static_cast<int>(std::lround(turns)) % 4;
+  if (quarter && (k == 0)) {
+    out = image.rgb.clone();
+  } else if (quarter) {
+    const int code = (k == 1 || k == -3)    ? cv::ROTATE_90_COUNTERCLOCKWISE
+                     : (k == 2 || k == -2) ? cv::ROTATE_180
+                                           : cv::ROTATE_90_CLOCKWISE;
+    cv::rotate(image.rgb, out, code);
+  } else {
+    cv::warpAffine(image.rgb, out, cv::Mat(cv::Matx23d(R(0, 0), R(0, 1), R(0, 2), R(1, 0), R(1, 1), R(1, 2))),
+                   cv::Size(out_w, out_h), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  }
+  Image rotated = ImageFromRgb(out, image.source);
+  rotated.original_size = image.original_size;
+  rotated.from_original = R * image.from_original;
+  return rotated;
+}
+
+namespace {
+
+bool Better(const HomographyResult& a, const HomographyResult& b) {
+  if (a.success != b.success) return a.success;
+  if (a.num_inliers != b.num_inliers) return a.num_inliers > b.num_inliers;
+  return a.residual_px < b.residual_px;
+}
+
+}  // namespace
+
+PairResult RegisterFeatures(Method& method, const Image& image0, const Features& features1,
+                            const RegistrationOptions& options) {
+  options.Check();
+  PairResult best;
+  Homography best_rotation = Homography::eye();
+  double best_angle = 0;
+  StageTimes times;
+  std::vector<RotationCandidate> candidates;
+  for (int k = 0; k < options.rotations; ++k) {
+    const double angle = 360.0 * k / options.rotations;
+    Homography R = Homography::eye();
+    Features f0;
+    double extract = 0;
+    if (k == 0) {
+      extract = TimeSeconds([&] { f0 = method.extractor().Extract(image0); });
+    } else {
+      const Image turned = RotateImage(image0, angle, &R);
+      extract = TimeSeconds([&] { f0 = method.extractor().Extract(turned); });
+    }
+    PairResult r = MatchFeatures(method, std::move(f0), features1, options.ransac);
+    times.extract0 += extract, times.match += r.times.match, times.estimate += r.times.estimate;
+    r.rotations.front().angle_deg = angle;
+    candidates.push_back(r.rotations.front());
+    if (k == 0 || Better(r.homography, best.homography)) best = std::move(r), best_rotation = R, best_angle = angle;
+  }
+  // Back into image0's pixels: H_1_from_0 = H_1_from_turned * R_turned_from_0.
+  const Homography back = Invert(best_rotation);
+  for (auto& p : best.points0) p = cv::Point2f(Project(back, cv::Point2d(p)));
+  for (auto& p : best.features0.keypoints) p = cv::Point2f(Project(back, cv::Point2d(p)));
+  best.features0.image_size = image0.size();
+  if (best.homography.success) best.homography.H = Normalize(best.homography.H * best_rotation);
+  best.rotation_deg = best_angle;
+  best.rotations = std::move(candidates);
+  best.times = times;
+  return best;
+}
+
+PairResult RegisterPair(Method& method, const Image& image0, const Image& image1, const RegistrationOptions& options) {
+  Features f1;
+  const double t1 = TimeSeconds([&] { f1 = method.extractor().Extract(image1); });
+  PairResult r = RegisterFeatures(method, image0, f1, options);
+  r.times.extract1 = t1;
   return r;
 }
 

@@ -1,7 +1,9 @@
 #include "mapglue/train/trainer.h"
 
+#include <ATen/autocast_mode.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cinttypes>
 #include <cmath>
@@ -19,6 +21,7 @@
 #include "mapglue/core/torch_util.h"
 #include "mapglue/eval/benchmark.h"
 #include "mapglue/features/superpoint.h"
+#include "mapglue/matcher/learned_matcher.h"
 #include "mapglue/matcher/mapglue_net.h"
 #include "mapglue/train/alike.h"
 #include "mapglue/train/ground_truth.h"
@@ -72,7 +75,9 @@ void Fields(TrainConfig& c, F&& f) {
   f("descriptor_temperature", c.descriptor_temperature);
   f("matcher_init", c.matcher_init);
   f("init_weights", c.init_weights);
+  f("init_matcher", c.init_matcher);
   f("freeze_conv1", c.freeze_conv1);
+  f("precision", c.precision);
   f("teacher", c.teacher);
   f("teacher_kind", c.teacher_kind);
   f("teacher_descriptor_weight", c.teacher_descriptor_weight);
@@ -114,6 +119,8 @@ void TrainConfig::Check() const {
   LossOptions{match_threshold}.Check();
   Require(matcher_weight >= 0, "train: matcher_weight must be >= 0");
   Require(dense_descriptor_weight >= 0, "train: dense_descriptor_weight must be >= 0");
+  Require(precision == "fp32" || precision == "bf16" || precision == "auto",
+          "train: precision must be fp32, bf16 or auto, not '", precision, "'");
   Require(matcher_init == "identity" || matcher_init == "random", "train: matcher_init must be identity or random, not '",
           matcher_init, "'");
   Require(init_weights.empty() || fs::is_regular_file(init_weights), "train: init_weights ", init_weights,
@@ -201,8 +208,29 @@ torch::Tensor EvenRows(int64_t n, int64_t max_rows, const torch::Device& device)
   return torch::linspace(0, static_cast<double>(n - 1), max_rows, opts.dtype(torch::kFloat64)).round().to(torch::kLong);
 }
 
-Dense RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image) {
+// CPU autocast to bfloat16 while alive (convolutions and linear layers run in bf16).
+class CpuAutocast {
+ public:
+  explicit CpuAutocast(bool on) : on_(on) {
+    if (!on_) return;
+    at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+    at::autocast::set_cpu_enabled(true);
+  }
+  ~CpuAutocast() {
+    if (!on_) return;
+    at::autocast::set_cpu_enabled(false);
+    at::autocast::clear_cache();
+  }
+  CpuAutocast(const CpuAutocast&) = delete;
+  CpuAutocast& operator=(const CpuAutocast&) = delete;
+
+ private:
+  bool on_;
+};
+
+Dense RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16) {
   auto pool = [](const torch::Tensor& x) { return F::max_pool2d(x, F::MaxPool2dFuncOptions(2).stride(2)); };
+  CpuAutocast autocast(bf16);
   torch::Tensor x = torch::relu(net.conv1b(torch::relu(net.conv1a(image))));
   x = pool(x);
   x = torch::relu(net.conv2b(torch::relu(net.conv2a(x))));
@@ -211,7 +239,7 @@ Dense RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image) {
   x = pool(x);
   x = torch::relu(net.conv4b(torch::relu(net.conv4a(x))));
   Dense d;
-  d.logits = net.convPb(torch::relu(net.convPa(x)));
+  d.logits = net.convPb(torch::relu(net.convPa(x))).to(torch::kFloat32);
   {
     torch::NoGradGuard no_grad;
     const torch::Tensor cells = torch::softmax(d.logits, 1);
@@ -220,7 +248,8 @@ Dense RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image) {
     d.scores = s.permute({0, 1, 3, 2, 4}).reshape({b, h * 8, w * 8});
   }
   d.descriptors =
-      F::normalize(net.convDb(torch::relu(net.convDa(x))), F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
+      F::normalize(net.convDb(torch::relu(net.convDa(x))).to(torch::kFloat32),
+                   F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
   return d;
 }
 
@@ -288,6 +317,7 @@ struct Trainer::Impl {
   std::unique_ptr<TrainData> data;
   std::unique_ptr<BatchQueue> queue;
   int64_t step = 0, saved_step = -1;
+  bool bf16 = false;  // SuperPoint's convolutions under CPU autocast (config.precision)
 
   std::string Path(const char* name) const { return (fs::path(dir) / name).string(); }
 
@@ -306,14 +336,19 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   for (size_t i = begin; i < end; ++i) images.push_back(ToImageTensor(batch[i].image1));
   const torch::Tensor image = torch::cat(images, 0).to(device);  // [2b, 1, S, S]: views 0 then views 1
   const int64_t S = image.size(2), W = image.size(3);
-  const Dense dense = RunBackbone(*sp, image);
+  const Dense dense = RunBackbone(*sp, image, bf16);
   torch::Tensor teacher_cells, teacher_labels;  // [2b, Dt, h, w] descriptors, [2b, h, w] int64 labels
   if (teacher) {
     torch::NoGradGuard no_grad;
     // The views are gray; the teacher wants RGB: the gray value in all three channels.
-    const auto [t_scores, t_desc] = teacher->forward(image.expand({-1, 3, -1, -1}));
-    teacher_cells = AtCellPixels(t_desc);
-    teacher_labels = CellLabels(t_scores, c.teacher_nms_radius, c.teacher_threshold, kpo.remove_borders);
+    torch::Tensor t_scores, t_desc;
+    {
+      CpuAutocast autocast(bf16);
+      std::tie(t_scores, t_desc) = teacher->forward(image.expand({-1, 3, -1, -1}));
+    }
+    teacher_cells = AtCellPixels(t_desc.to(torch::kFloat32));
+    teacher_labels =
+        CellLabels(t_scores.to(torch::kFloat32), c.teacher_nms_radius, c.teacher_threshold, kpo.remove_borders);
   }
 
   // SES keypoints on the current detector (no gradient), descriptors sampled with gradient.
@@ -373,19 +408,29 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const LossOptions lo{c.match_threshold};
   torch::Tensor match_loss = torch::zeros({}, image.options());
   std::vector<torch::Tensor> det_logits[2], det_targets[2];  // [0]: keypoints with a match, [1]: without
-  auto detector_rows = [&](int64_t k, const torch::Tensor& positive_idx, const torch::Tensor& negative_mask) {
-    const torch::Tensor kp = kps[k].to(torch::kLong);  // [n, 2] (x, y)
-    const torch::Tensor x = kp.select(1, 0), y = kp.select(1, 1);
-    const torch::Tensor channel = (y % 8) * 8 + (x % 8);
-    const torch::Tensor rows =
-        dense.logits[k]
-            .index({torch::indexing::Slice(), torch::div(y, 8, "floor"), torch::div(x, 8, "floor")})
-            .t();  // [n, 65]
-    const torch::Tensor neg_idx = negative_mask.nonzero().squeeze(1);
-    det_logits[0].push_back(rows.index_select(0, positive_idx));
-    det_targets[0].push_back(channel.index_select(0, positive_idx));
-    det_logits[1].push_back(rows.index_select(0, neg_idx));
-    det_targets[1].push_back(torch::full({neg_idx.size(0)}, 64, channel.options()));
+  // Detector targets of view k: the cells holding `targets` ([P, 2] float pixels) are pushed to the
+  // channel of the target pixel; the keypoints of `negative_mask` to the dustbin.
+  auto detector_rows = [&](int64_t k, const torch::Tensor& targets, const torch::Tensor& negative_mask) {
+    auto cell_rows = [&](const torch::Tensor& px) {  // [n, 2] int64 (x, y) -> [n, 65] logits
+      const torch::Tensor x = px.select(1, 0), y = px.select(1, 1);
+      return dense.logits[k]
+          .index({torch::indexing::Slice(), torch::div(y, 8, "floor"), torch::div(x, 8, "floor")})
+          .t();
+    };
+    const torch::Tensor t = targets.round().to(torch::kLong);
+    det_logits[0].push_back(cell_rows(t));
+    det_targets[0].push_back((t.select(1, 1) % 8) * 8 + (t.select(1, 0) % 8));
+    const torch::Tensor neg = kps[k].to(torch::kLong).index_select(0, negative_mask.nonzero().squeeze(1));
+    det_logits[1].push_back(cell_rows(neg));
+    det_targets[1].push_back(torch::full({neg.size(0)}, 64, neg.options()));
+  };
+  // The partner keypoints of `idx` in view `from`, projected into the other view by h; those that
+  // land outside the views' (8-aligned) area are dropped.
+  auto projected = [&](int64_t from, const torch::Tensor& idx, const Homography& h) {
+    const torch::Tensor q = ProjectPoints(kps[from].cpu().index_select(0, idx.cpu()), h).round();
+    const torch::Tensor inside = (q.select(1, 0) >= 0) & (q.select(1, 0) <= (W / 8) * 8 - 1) &
+                                 (q.select(1, 1) >= 0) & (q.select(1, 1) <= (S / 8) * 8 - 1);
+    return q.index_select(0, inside.nonzero().squeeze(1)).to(device);
   };
   const cv::Size size(static_cast<int>(W), static_cast<int>(S));
   for (int64_t i = 0; i < b; ++i) {
@@ -433,10 +478,15 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
       match_loss = match_loss + c.teacher_descriptor_weight * kd;
       acc->teacher_descriptor += kd.item<double>();
     }
-    // Detector: keypoints with a GT match are pushed up (their pixel's channel), covisible keypoints
-    // without any candidate within th_neg are pushed to the dustbin.
-    detector_rows(i, positives.select(1, 0), (gt.unmatched0 & gt.covisible0).to(device));
-    detector_rows(b + i, positives.select(1, 1), (gt.unmatched1 & gt.covisible1).to(device));
+    // Detector (repeatability): where a keypoint has a GT match, the cell of its partner's
+    // projection is pushed to the channel of that projection, so a view's detector learns to fire
+    // where the other view's fires on the same ground. (Pushing each keypoint's own channel, as
+    // before, rewards whatever bin the detector already picks: the shipped detector collapsed to
+    // pixel (5, 7) of every cell that way.) Covisible keypoints without any candidate within
+    // th_neg are pushed to the dustbin.
+    const Homography& h = batch[begin + i].H_1_from_0;
+    detector_rows(i, projected(b + i, positives.select(1, 1), Invert(h)), (gt.unmatched0 & gt.covisible0).to(device));
+    detector_rows(b + i, projected(i, positives.select(1, 0), h), (gt.unmatched1 & gt.covisible1).to(device));
   }
   // Balanced: the mean cross-entropy of the matched keypoints and that of the unmatched ones weigh
   // the same (unmatched keypoints far outnumber matched ones; unbalanced, the detector collapses
@@ -487,14 +537,23 @@ Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool res
   t.sp = SuperPointNet();
   // A resumed run overwrites these from its checkpoint.
   t.sp->InitForTraining();
+  t.matcher = MapGlueNet(t.config.model.matcher);
+  bool matcher_loaded = false;
   if (!t.config.init_weights.empty()) {
     const SafeTensors file = ReadSafetensors(t.config.init_weights);
     LoadStateDict(*t.sp, file, SuperPointPrefix(file));
+    const bool has_matcher = std::any_of(file.tensors.begin(), file.tensors.end(),
+                                         [](const auto& kv) { return kv.first.rfind("matcher.", 0) == 0; });
+    if (t.config.init_matcher && has_matcher) {
+      LoadStateDict(*t.matcher, file, "matcher.");
+      matcher_loaded = true;
+    }
   }
-  t.matcher = MapGlueNet(t.config.model.matcher);
-  if (t.config.matcher_init == "identity") t.matcher->InitForTraining(t.config.descriptor_temperature);
+  if (!matcher_loaded && t.config.matcher_init == "identity")
+    t.matcher->InitForTraining(t.config.descriptor_temperature);
   t.sp->to(t.device);
   t.matcher->to(t.device);
+  t.bf16 = t.device.is_cpu() && (t.config.precision == "bf16" || (t.config.precision == "auto" && CpuHasBFloat16()));
   if (!t.config.teacher.empty()) {
     t.teacher = LoadAlike(t.config.teacher, t.config.teacher_kind);
     t.teacher->to(t.device);

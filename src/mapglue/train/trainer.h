@@ -51,11 +51,17 @@ struct TrainConfig {
   // descriptor_temperature: every layer passes its input through, so the fresh matcher is the dual
   // softmax of the descriptors) or "random" (torch's default init).
   std::string matcher_init = "identity";
-  // A model file (mapglue model or SuperPoint weights) whose SuperPoint a new run starts from (""
-  // = SuperPoint's training init). Its matcher, if any, is not used: the matcher starts as
-  // matcher_init says. Ignored on --resume, whose checkpoint holds every weight.
+  // A model file (mapglue model or SuperPoint weights) that a new run starts from ("" = the
+  // training inits). Its SuperPoint is always loaded; its matcher too when the file holds one
+  // (`matcher.*`) and init_matcher is true (then matcher_init is not used; the shapes must match
+  // model.matcher). Ignored on --resume, whose checkpoint holds every weight.
   std::string init_weights;
+  bool init_matcher = true;
   bool freeze_conv1 = false;  // keep conv1a/conv1b at their initial weights (cheaper on a CPU)
+  // SuperPoint's convolutions, forward and backward: "fp32", "bf16" (CPU autocast to bfloat16;
+  // weights, optimizer state and everything after the two heads stay float32) or "auto" (bf16 on
+  // CPUs with AMX or AVX512-BF16, fp32 elsewhere and on CUDA).
+  std::string precision = "fp32";
   // Warm start by distillation from a frozen ALIKE network (train/alike.h), off while `teacher` is
   // "". The teacher sees the same views as the student (their gray value in all three RGB
   // channels), without gradient; its losses add to the others (matcher_weight 0: a backbone-only

@@ -25,7 +25,7 @@ cv::Mat ToRgb(const cv::Mat& image, const char* name) {
 }  // namespace
 
 cv::Mat DrawMatches(const cv::Mat& image0, const cv::Mat& image1, const std::vector<cv::Point2f>& points0,
-                    const std::vector<cv::Point2f>& points1, const std::vector<bool>& inliers) {
+                    const std::vector<cv::Point2f>& points1, const std::vector<bool>& inliers, bool draw_outliers) {
   Require(points0.size() == points1.size(), "DrawMatches: ", points0.size(), " points in image0 but ",
           points1.size(), " in image1");
   Require(inliers.empty() || inliers.size() == points0.size(), "DrawMatches: ", inliers.size(),
@@ -40,18 +40,23 @@ cv::Mat DrawMatches(const cv::Mat& image0, const cv::Mat& image1, const std::vec
     return cv::Point(cvRound(p.x * (1 << kShift)), cvRound(p.y * (1 << kShift)));
   };
   const cv::Point2f offset(static_cast<float>(rgb0.cols), 0);
-  // Outliers first so that inliers are drawn on top.
-  for (const bool inlier_pass : {false, true}) {
-    const cv::Scalar color = inlier_pass ? cv::Scalar(0, 200, 0) : cv::Scalar(230, 0, 0);
+  const bool any_inlier = std::find(inliers.begin(), inliers.end(), true) != inliers.end();
+  auto draw = [&](cv::Mat& target, bool inlier_pass, const cv::Scalar& color) {
     for (size_t i = 0; i < points0.size(); ++i) {
-      const bool inlier = !inliers.empty() && inliers[i];
-      if (inlier != inlier_pass) continue;
+      if ((!inliers.empty() && inliers[i]) != inlier_pass) continue;
       const cv::Point a = fixed(points0[i]), b = fixed(points1[i] + offset);
-      cv::line(canvas, a, b, color, 1, cv::LINE_AA, kShift);
-      cv::circle(canvas, a, 3 << kShift, color, 1, cv::LINE_AA, kShift);
-      cv::circle(canvas, b, 3 << kShift, color, 1, cv::LINE_AA, kShift);
+      cv::line(target, a, b, color, 1, cv::LINE_AA, kShift);
+      cv::circle(target, a, 2 << kShift, color, 1, cv::LINE_AA, kShift);
+      cv::circle(target, b, 2 << kShift, color, 1, cv::LINE_AA, kShift);
     }
+  };
+  if (draw_outliers || !any_inlier) {
+    // Faint: drawn on a copy, blended at 25 %.
+    cv::Mat layer = canvas.clone();
+    draw(layer, false, cv::Scalar(255, 40, 40));
+    cv::addWeighted(layer, 0.25, canvas, 0.75, 0, canvas);
   }
+  draw(canvas, true, cv::Scalar(40, 255, 40));
   return canvas;
 }
 

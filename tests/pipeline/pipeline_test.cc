@@ -1,0 +1,117 @@
+// The registration stages after the matcher: image rotation, the rotation search and the estimator
+// settings, with known answers.
+#include "mapglue/pipeline/pipeline.h"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "mapglue/core/error.h"
+#include "mapglue/data/synthetic.h"
+#include "mapglue/geometry/metrics.h"
+#include "mapglue/geometry/transforms.h"
+#include "mapglue/pipeline/model.h"
+#include "test_util.h"
+
+namespace mapglue {
+namespace {
+
+cv::Mat Noise(int w, int h, uint64_t seed) {
+  cv::Mat m(h, w, CV_8UC3);
+  cv::RNG rng(seed);
+  rng.fill(m, cv::RNG::UNIFORM, 0, 256);
+  return m;
+}
+
+TEST(RotateImage, QuarterTurnsArePixelPermutations) {
+  const Image image = ImageFromRgb(Noise(7, 4, 1));
+  for (double angle : {90.0, 180.0, 270.0}) {
+    Homography R;
+    const Image turned = RotateImage(image, angle, &R);
+    const bool swap = angle != 180.0;
+    ASSERT_EQ(turned.width(), swap ? 4 : 7) << angle;
+    ASSERT_EQ(turned.height(), swap ? 7 : 4) << angle;
+    for (int y = 0; y < 4; ++y)
+      for (int x = 0; x < 7; ++x) {
+        const cv::Point2d q = Project(R, cv::Point2d(x, y));
+        const int qx = static_cast<int>(std::lround(q.x)), qy = static_cast<int>(std::lround(q.y));
+        ASSERT_NEAR(q.x, qx, 1e-9);
+        ASSERT_NEAR(q.y, qy, 1e-9);
+        ASSERT_EQ(turned.rgb.at<cv::Vec3b>(qy, qx), image.rgb.at<cv::Vec3b>(y, x)) << angle << " at " << x << "," << y;
+      }
+  }
+  // 90 degrees counter-clockwise as displayed: the top-right pixel goes to the top-left.
+  Homography R;
+  RotateImage(image, 90, &R);
+  const cv::Point2d q = Project(R, cv::Point2d(6, 0));
+  EXPECT_NEAR(q.x, 0, 1e-9);
+  EXPECT_NEAR(q.y, 0, 1e-9);
+}
+
+TEST(RotateImage, OtherAnglesKeepTheWholeImageAndItsCentre) {
+  const Image image = ImageFromRgb(Noise(64, 32, 2));
+  Homography R;
+  const Image turned = RotateImage(image, 45, &R);
+  for (const cv::Point2d& c : Corners(image.size())) {
+    const cv::Point2d q = Project(R, c);
+    EXPECT_GE(q.x, -0.5);
+    EXPECT_GE(q.y, -0.5);
+    EXPECT_LE(q.x, turned.width() - 0.5);
+    EXPECT_LE(q.y, turned.height() - 0.5);
+  }
+  const cv::Point2d centre = Project(R, cv::Point2d(31.5, 15.5));
+  EXPECT_NEAR(centre.x, (turned.width() - 1) / 2.0, 1e-9);
+  EXPECT_NEAR(centre.y, (turned.height() - 1) / 2.0, 1e-9);
+}
+
+TEST(RegistrationOptions, RejectsBadRotationCounts) {
+  for (int n : {0, 3, 5, 16, -1}) {
+    RegistrationOptions o;
+    o.rotations = n;
+    EXPECT_THROW(o.Check(), Error) << n;
+  }
+  RegistrationOptions o;
+  o.ransac.sampler = "lo";
+  EXPECT_THROW(o.Check(), Error);
+}
+
+// The demo's kind of scene: the aerial render turned by 180 degrees (plus a small rotation)
+// against the map. The learned model is not rotation invariant: N = 1 misses it, N = 4 finds it.
+TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
+  if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
+  SceneOptions so;
+  so.seed = 3;
+  const SyntheticScene scene = GenerateScene(so);
+  const Homography T = SimilarityAboutCentre(so.size, 183, 1.0, 4, -3);
+  cv::Mat warped;
+  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
+  const Image image0 = ImageFromRgb(warped), image1 = ImageFromRgb(scene.map);
+  const Homography truth = Invert(T);
+  MethodOptions mo;
+  mo.max_keypoints = 1024;
+  auto method = MakeMethod("fastmapglue", mo);
+  RegistrationOptions one;
+  const PairResult plain = RegisterPair(*method, image0, image1, one);
+  const double plain_error =
+      plain.homography.success ? MeanCornerError(plain.homography.H, truth, image0.size()) : 1e9;
+  RegistrationOptions four;
+  four.rotations = 4;
+  const PairResult searched = RegisterPair(*method, image0, image1, four);
+  ASSERT_TRUE(searched.homography.success) << searched.homography.failure;
+  const double error = MeanCornerError(searched.homography.H, truth, image0.size());
+  EXPECT_GT(plain_error, 20) << "one candidate should miss a half turn";
+  EXPECT_LT(error, 5) << "inliers " << searched.homography.num_inliers;
+  EXPECT_EQ(searched.rotation_deg, 180);
+  ASSERT_EQ(searched.rotations.size(), 4u);
+  // The result is in image0's own pixels: the inlier points map onto their partners by H.
+  for (size_t i = 0; i < searched.points0.size(); ++i) {
+    if (!searched.homography.inliers[i]) continue;
+    const cv::Point2d d = Project(searched.homography.H, cv::Point2d(searched.points0[i])) -
+                          cv::Point2d(searched.points1[i]);
+    EXPECT_LT(std::hypot(d.x, d.y), 3.0);
+  }
+}
+
+}  // namespace
+}  // namespace mapglue
