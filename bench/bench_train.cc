@@ -1,7 +1,9 @@
 // Seconds of one training step (4 matcher layers, 2 pairs per step) on synthetic map/aerial pairs.
 // Arguments: image size, keypoints per image, conv1 frozen, dense descriptor loss weight, matcher
-// weight (0: the backbone-only step, the baseline of the row above it). Row 2 is the shipped
-// model's stage 2 (weights/fastmapglue.md). ./build/bench/bench_train
+// weight (0: the backbone-only step, the baseline of the row above it), bf16 convolutions (1) or
+// fp32 (0), ALIKE-t teacher detector loss (1, when ../shared/weights/alike is there) or none (0).
+// Row 2 is the shipped model's stage 2 (weights/fastmapglue.md); the last two rows are the
+// campaign's step (scripts/campaign.json) in fp32 and bf16. ./build/bench/bench_train
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
@@ -12,6 +14,7 @@
 #include "mapglue/data/synthetic.h"
 #include "mapglue/io/image.h"
 #include "mapglue/train/trainer.h"
+#include "mapglue_build_info.h"
 
 namespace fs = std::filesystem;
 
@@ -42,15 +45,24 @@ void TrainStep(benchmark::State& state) {
   c.dense_descriptor_weight = static_cast<double>(state.range(3));
   c.matcher_weight = static_cast<double>(state.range(4));
   c.val_every = 0;
+  c.precision = state.range(5) != 0 ? "bf16" : "fp32";
+  const std::string teacher = std::string(MAPGLUE_SHARED_DIR) + "/weights/alike/alike-t.pth";
+  if (state.range(6) != 0) {
+    if (!fs::exists(teacher)) return state.SkipWithError("the ALIKE teacher is absent");
+    c.teacher = teacher, c.teacher_descriptor_weight = 0, c.teacher_detector_weight = 0.25;
+  }
   Trainer trainer(c, (dir / "run").string(), false);
   for (auto _ : state) benchmark::DoNotOptimize(trainer.Step().loss);
   state.counters["pairs"] = c.batch_size;
 }
 BENCHMARK(TrainStep)
-    ->Args({256, 512, 1, 0, 1})
-    ->Args({256, 512, 0, 1, 1})
-    ->Args({256, 512, 0, 1, 0})
-    ->Args({320, 1024, 0, 0, 1})
+    ->Args({256, 512, 1, 0, 1, 0, 0})
+    ->Args({256, 512, 0, 1, 1, 0, 0})
+    ->Args({256, 512, 0, 1, 0, 0, 0})
+    ->Args({320, 1024, 0, 0, 1, 0, 0})
+    ->Args({256, 512, 0, 1, 1, 1, 0})
+    ->Args({256, 512, 0, 1, 1, 0, 1})
+    ->Args({256, 512, 0, 1, 1, 1, 1})
     ->Unit(benchmark::kSecond)
     ->Iterations(3);
 

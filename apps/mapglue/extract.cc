@@ -6,6 +6,7 @@
 #include "mapglue/core/safetensors.h"
 #include "mapglue/features/superpoint_extractor.h"
 #include "mapglue/io/image.h"
+#include "mapglue/pipeline/model.h"
 #include "mapglue/semantic/semantic.h"
 
 namespace mapglue::cli {
@@ -19,7 +20,7 @@ class ExtractCommand : public Command {
     sub->add_option("--method", method_, "ses (saliency-guided NMS) or superpoint (fixed-radius NMS)")
         ->check(CLI::IsMember({"ses", "superpoint"}))
         ->capture_default_str();
-    sub->add_option("--weights", options_.weights, "SuperPoint weights (safetensors)")->required();
+    sub->add_option("--weights", options_.weights, "SuperPoint weights, or a mapglue model file (its SuperPoint)")->required();
     sub->add_option("--max-keypoints", options_.max_keypoints)->capture_default_str();
     sub->add_option("--max-side", options_.max_side, "Network input longer side (0 = as given)")
         ->capture_default_str();
@@ -38,7 +39,10 @@ class ExtractCommand : public Command {
 
   int Run() override {
     options_.ses = method_ == "ses";
-    SuperPointExtractor extractor(options_);
+    // A SuperPoint file, or a mapglue model file whose SuperPoint (superpoint.*) is used alone.
+    const SafeTensors weights = ReadSafetensors(options_.weights);
+    options_.prefix = SuperPointPrefix(weights);
+    SuperPointExtractor extractor(options_, weights);
     const Image image = LoadImage(image_);
     DenseMaps dense;
     Features f = extractor.Extract(image, dense_ ? &dense : nullptr);

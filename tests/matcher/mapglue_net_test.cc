@@ -151,6 +151,24 @@ TEST(Graphs, SemanticGraphKeepsTheTopHalfPerRow) {
 // ---------------------------------------------------------------------------------------------
 // Masks are applied for real
 
+TEST(Masks, ChunkedAttentionEqualsOnePass) {
+  // 3,000 queries against 600 keys: chunks of a few hundred rows (the last one shorter), with
+  // and without a per-row mask, against the one-pass formula.
+  torch::manual_seed(4);
+  const torch::Tensor q = torch::randn({1, 4, 3000, 16}), k = torch::randn({1, 4, 600, 16}),
+                      v = torch::randn({1, 4, 600, 16});
+  const torch::Tensor mask = torch::rand({1, 1, 3000, 600}) > 0.3;
+  const double scale = 0.25;
+  const torch::Tensor sim = torch::matmul(q, k.transpose(-2, -1)) * scale;
+  const torch::Tensor dense = torch::matmul(torch::softmax(sim, -1), v);
+  const torch::Tensor masked =
+      torch::matmul(torch::softmax(sim.masked_fill(mask.logical_not(), -INFINITY), -1), v);
+  EXPECT_LT((ChunkedAttention(q, k, v, {}, scale) - dense).abs().max().item<double>(), 1e-5);
+  EXPECT_LT((ChunkedAttention(q, k, v, mask, scale) - masked).abs().max().item<double>(), 1e-5);
+  EXPECT_LT((ChunkedAttention(q, k, v, MaskToBias(mask, torch::kFloat32), scale) - masked).abs().max().item<double>(),
+            1e-5);
+}
+
 TEST(Masks, MaskedPairsHaveZeroWeightAndFullyMaskedRowsStayFinite) {
   torch::manual_seed(2);
   const torch::Tensor q = torch::randn({1, 1, 4, 8}), k = torch::randn({1, 1, 5, 8});

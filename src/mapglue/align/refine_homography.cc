@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <mutex>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -69,17 +71,6 @@ double OverlapFraction(const Homography& h, const cv::Size& size0, const cv::Siz
   return std::max(CoveredFraction(Normalize(h), size0, size1), CoveredFraction(hinv, size1, size0));
 }
 
-// CV_8U mask over image0: 255 where h maps the pixel at least `guard` px inside image1.
-cv::Mat OverlapMask(const Homography& h, const cv::Size& size0, const cv::Size& size1, int guard) {
-  cv::Mat inside(size1, CV_8U, cv::Scalar(0));
-  const cv::Rect core(guard, guard, size1.width - 2 * guard, size1.height - 2 * guard);
-  if (core.width > 0 && core.height > 0) inside(core).setTo(255);
-  cv::Mat mask;
-  cv::warpPerspective(inside, mask, cv::Mat(Normalize(h)), size0, cv::INTER_NEAREST | cv::WARP_INVERSE_MAP,
-                      cv::BORDER_CONSTANT, cv::Scalar(0));
-  return mask;
-}
-
 double Rho(RobustLoss loss, double k, double e) {
   if (loss == RobustLoss::kHuber) return e <= k ? 0.5 * e * e : k * (e - 0.5 * k);
   if (e >= k) return k * k / 6.0;
@@ -94,12 +85,22 @@ double Weight(RobustLoss loss, double k, double e) {
   return t * t;
 }
 
-// One pyramid level: features and their gradients of both images, and the samples of image0.
+// Bilinear sample of a CV_32FC2 field; needs 0 <= u <= cols - 2 and 0 <= v <= rows - 2.
+inline cv::Vec2f Sample(const cv::Mat& f, double u, double v) {
+  const int x = static_cast<int>(u), y = static_cast<int>(v);
+  const float ax = static_cast<float>(u - x), ay = static_cast<float>(v - y);
+  const cv::Vec2f* r0 = f.ptr<cv::Vec2f>(y) + x;
+  const cv::Vec2f* r1 = f.ptr<cv::Vec2f>(y + 1) + x;
+  const cv::Vec2f top = r0[0] + (r0[1] - r0[0]) * ax, bottom = r1[0] + (r1[1] - r1[0]) * ax;
+  return top + (bottom - top) * ay;
+}
+
+// One pyramid level: the features of both images and the samples of image0.
 struct Level {
   double scale = 1;
   cv::Size size0, size1;
   Homography S0, S1;  // level pixels from input pixels
-  cv::Mat F0, F1, G1x, G1y;
+  cv::Mat F0, F1;
   double cx = 0, cy = 0, norm = 1;  // normalised coordinates: x = norm * x~ + c
   // Samples (structured pixels of image0): position, normalised position, F0 and its gradient.
   std::vector<cv::Point2f> pos;
@@ -113,13 +114,7 @@ cv::Mat Resized(const cv::Mat& image, const cv::Size& size) {
   return out;
 }
 
-void Gradients(const cv::Mat& f, cv::Mat* gx, cv::Mat* gy) {
-  cv::Scharr(f, *gx, CV_32F, 1, 0, 1.0 / 32.0, 0, cv::BORDER_REPLICATE);
-  cv::Scharr(f, *gy, CV_32F, 0, 1, 1.0 / 32.0, 0, cv::BORDER_REPLICATE);
-}
-
-Level MakeLevel(const cv::Mat& image0, const cv::Mat& image1, double scale, const RefineHomographyOptions& o,
-                const cv::Mat* full_f0, const cv::Mat* full_f1) {
+Level MakeLevel(const cv::Mat& image0, const cv::Mat& image1, double scale, const RefineHomographyOptions& o) {
   Level l;
   l.scale = scale;
   auto scaled = [scale](const cv::Size& s) {
@@ -130,11 +125,8 @@ Level MakeLevel(const cv::Mat& image0, const cv::Mat& image1, double scale, cons
   l.size1 = scaled(image1.size());
   l.S0 = ResizeTransform(image0.size(), l.size0);
   l.S1 = ResizeTransform(image1.size(), l.size1);
-  l.F0 = full_f0 ? *full_f0 : StructureFeatures(Resized(image0, l.size0), o.feature_sigma, o.feature_blur);
-  l.F1 = full_f1 ? *full_f1 : StructureFeatures(Resized(image1, l.size1), o.feature_sigma, o.feature_blur);
-  cv::Mat g0x, g0y;
-  Gradients(l.F0, &g0x, &g0y);
-  Gradients(l.F1, &l.G1x, &l.G1y);
+  l.F0 = StructureFeatures(Resized(image0, l.size0), o.feature_sigma, o.feature_blur);
+  l.F1 = StructureFeatures(Resized(image1, l.size1), o.feature_sigma, o.feature_blur);
   l.cx = (l.size0.width - 1) / 2.0;
   l.cy = (l.size0.height - 1) / 2.0;
   l.norm = std::max(l.size0.width, l.size0.height) / 2.0;
@@ -142,21 +134,27 @@ Level MakeLevel(const cv::Mat& image0, const cv::Mat& image1, double scale, cons
   // Structured pixels away from image0's border, thinned evenly (raster order) to max_samples.
   const int guard = FeatureGuard(o.feature_sigma, o.feature_blur);
   const float t2 = static_cast<float>(o.min_structure * o.min_structure);
-  std::vector<cv::Point> candidates;
-  for (int y = guard; y < l.size0.height - guard; ++y) {
-    const cv::Vec2f* f = l.F0.ptr<cv::Vec2f>(y);
-    for (int x = guard; x < l.size0.width - guard; ++x)
-      if (f[x][0] * f[x][0] + f[x][1] * f[x][1] > t2) candidates.emplace_back(x, y);
-  }
-  const size_t n = std::min(candidates.size(), static_cast<size_t>(o.max_samples));
+  auto structured = [&](int x, int y) {
+    const cv::Vec2f f = l.F0.at<cv::Vec2f>(y, x);
+    return f[0] * f[0] + f[1] * f[1] > t2;
+  };
+  size_t total = 0;
+  for (int y = guard; y < l.size0.height - guard; ++y)
+    for (int x = guard; x < l.size0.width - guard; ++x) total += structured(x, y);
+  const size_t n = std::min(total, static_cast<size_t>(o.max_samples));
   l.pos.reserve(n);
-  for (size_t i = 0; i < n; ++i) {
-    const cv::Point p = candidates[i * candidates.size() / n];
-    l.pos.emplace_back(static_cast<float>(p.x), static_cast<float>(p.y));
-    l.pos_n.emplace_back(static_cast<float>((p.x - l.cx) / l.norm), static_cast<float>((p.y - l.cy) / l.norm));
-    l.f0.push_back(l.F0.at<cv::Vec2f>(p));
-    l.g0x.push_back(g0x.at<cv::Vec2f>(p));
-    l.g0y.push_back(g0y.at<cv::Vec2f>(p));
+  size_t index = 0, next = 0;  // keep candidate number floor(i * total / n) for i = 0, 1, ...
+  for (int y = guard; y < l.size0.height - guard && l.pos.size() < n; ++y) {
+    for (int x = guard; x < l.size0.width - guard && l.pos.size() < n; ++x) {
+      if (!structured(x, y)) continue;
+      if (index++ != next) continue;
+      next = (l.pos.size() + 1) * total / n;
+      l.pos.emplace_back(static_cast<float>(x), static_cast<float>(y));
+      l.pos_n.emplace_back(static_cast<float>((x - l.cx) / l.norm), static_cast<float>((y - l.cy) / l.norm));
+      l.f0.push_back(l.F0.at<cv::Vec2f>(y, x));
+      l.g0x.push_back((l.F0.at<cv::Vec2f>(y, x + 1) - l.F0.at<cv::Vec2f>(y, x - 1)) * 0.5f);
+      l.g0y.push_back((l.F0.at<cv::Vec2f>(y + 1, x) - l.F0.at<cv::Vec2f>(y - 1, x)) * 0.5f);
+    }
   }
   return l;
 }
@@ -175,24 +173,6 @@ struct Evaluation {
 Evaluation Evaluate(const Level& l, const Homography& h, const RefineHomographyOptions& o, bool jacobian) {
   const int n = static_cast<int>(l.pos.size());
   const double guard = FeatureGuard(o.feature_sigma, o.feature_blur);
-  cv::Mat map(1, n, CV_32FC2);
-  std::vector<uchar> valid(n, 0);
-  cv::Vec2f* m = map.ptr<cv::Vec2f>();
-  for (int i = 0; i < n; ++i) {
-    double u, v;
-    if (ProjectFront(h, l.pos[i].x, l.pos[i].y, &u, &v) && Inside(u, v, l.size1, guard)) {
-      valid[i] = 1;
-      m[i] = cv::Vec2f(static_cast<float>(u), static_cast<float>(v));
-    } else {
-      m[i] = cv::Vec2f(-10.f, -10.f);
-    }
-  }
-  cv::Mat f1, g1x, g1y;
-  cv::remap(l.F1, f1, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
-  if (jacobian) {
-    cv::remap(l.G1x, g1x, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
-    cv::remap(l.G1y, g1y, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
-  }
   Evaluation e;
   e.A = Mat8::zeros();
   e.b = Vec8::all(0);
@@ -200,29 +180,32 @@ Evaluation Evaluate(const Level& l, const Homography& h, const RefineHomographyO
   const double worst = Rho(o.loss, k, 2.0);
   double cost = 0;
   for (int i = 0; i < n; ++i) {
-    if (!valid[i]) {
+    const double x = l.pos[i].x, y = l.pos[i].y;
+    double u, v;
+    if (!ProjectFront(h, x, y, &u, &v) || !Inside(u, v, l.size1, guard)) {
       cost += worst;
       continue;
     }
     ++e.valid;
-    const cv::Vec2f f = f1.at<cv::Vec2f>(i);
+    const cv::Vec2f f = Sample(l.F1, u, v);
     const double r0 = f[0] - l.f0[i][0], r1 = f[1] - l.f0[i][1];
     const double err = std::sqrt(r0 * r0 + r1 * r1);
     cost += Rho(o.loss, k, err);
     if (!jacobian) continue;
     const double w = Weight(o.loss, k, err);
     if (w <= 0) continue;
+    // Gradient of F1 at H x (central differences; the guard keeps u +- 1, v +- 1 inside).
+    const cv::Vec2f ax = (Sample(l.F1, u + 1, v) - Sample(l.F1, u - 1, v)) * 0.5f;
+    const cv::Vec2f ay = (Sample(l.F1, u, v + 1) - Sample(l.F1, u, v - 1)) * 0.5f;
     // d(H x)/dx: the 2x2 Jacobian of the projective map at the sample.
-    const double x = l.pos[i].x, y = l.pos[i].y;
     const double den = h(2, 0) * x + h(2, 1) * y + h(2, 2);
-    const double u = m[i][0], v = m[i][1];
     const double j00 = (h(0, 0) - u * h(2, 0)) / den, j01 = (h(0, 1) - u * h(2, 1)) / den;
     const double j10 = (h(1, 0) - v * h(2, 0)) / den, j11 = (h(1, 1) - v * h(2, 1)) / den;
-    const cv::Vec2f ax = g1x.at<cv::Vec2f>(i), ay = g1y.at<cv::Vec2f>(i);
     const double un = l.pos_n[i][0], vn = l.pos_n[i][1];
     const double r[2] = {r0, r1};
     for (int c = 0; c < 2; ++c) {
-      // ESM: the mean of image0's gradient and that of image1 warped into image0 (chain rule).
+      // ESM: the mean of image0's gradient and that of image1 warped into image0 (chain rule),
+      // in normalised coordinates.
       const double gx = 0.5 * (l.g0x[i][c] + ax[c] * j00 + ay[c] * j10) * l.norm;
       const double gy = 0.5 * (l.g0y[i][c] + ax[c] * j01 + ay[c] * j11) * l.norm;
       const double gp = -(gx * un + gy * vn);
@@ -249,13 +232,18 @@ Homography Update(const Level& l, const Homography& h, const Vec8& d) {
   return Normalize(h * to_pixels * g * to_normalised);
 }
 
+// Below this (smallest over largest eigenvalue of the scaled normal matrix) the structure leaves a
+// combination of the parameters unconstrained: a straight edge, parallel lines. Textured images
+// give ~0.2, a single disc ~0.01.
+constexpr double kMinConditioning = 1e-4;
+
 // Smallest over largest eigenvalue of the Jacobi-scaled normal matrix (1: perfectly conditioned).
 double Conditioning(const Mat8& a) {
   Mat8 s;
   for (int i = 0; i < 8; ++i)
     for (int j = 0; j < 8; ++j) {
       const double d = std::sqrt(a(i, i) * a(j, j));
-      s(i, j) = d > 0 ? a(i, j) / d : (i == j ? 0.0 : 0.0);
+      s(i, j) = d > 0 ? a(i, j) / d : 0.0;
     }
   cv::Mat values;
   cv::eigen(cv::Mat(s), values);
@@ -271,46 +259,80 @@ bool AllFinite(const Vec8& v) {
 
 }  // namespace
 
-double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_1_from_0, int guard,
-                      const cv::Mat& mask0, int* count) {
+namespace {
+
+// Zero-mean NCC of F0 and F1 warped by each of `hs`, over the pixels of image0 that every h maps
+// at least `guard` px inside image1 (so the scores compare like with like). *count: pixels used.
+std::vector<double> JointScores(const cv::Mat& F0, const cv::Mat& F1, const std::vector<Homography>& hs, int guard,
+                                int* count) {
   Require(F0.type() == CV_32FC2 && F1.type() == CV_32FC2, "StructureScore: expected CV_32FC2 feature fields");
-  Require(mask0.empty() || (mask0.type() == CV_8U && mask0.size() == F0.size()),
-          "StructureScore: mask0 must be CV_8U of image0's size");
+  const int m = static_cast<int>(hs.size());
+  std::vector<double> scores(m, 0.0);
   if (count) *count = 0;
-  if (!IsFinite(H_1_from_0)) return 0.0;
-  const Homography h = Normalize(H_1_from_0);
-  cv::Mat warped;
-  cv::warpPerspective(F1, warped, cv::Mat(h), F0.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT);
-  cv::Mat mask = OverlapMask(h, F0.size(), F1.size(), guard);
-  if (!mask0.empty()) cv::bitwise_and(mask, mask0, mask);
-  double sa[2] = {0, 0}, sb[2] = {0, 0}, saa = 0, sbb = 0, sab = 0;
-  long long n = 0;
-  for (int y = 0; y < F0.rows; ++y) {
-    const cv::Vec2f *a = F0.ptr<cv::Vec2f>(y), *b = warped.ptr<cv::Vec2f>(y);
-    const uchar* mk = mask.ptr<uchar>(y);
-    for (int x = 0; x < F0.cols; ++x) {
-      if (!mk[x]) continue;
-      ++n;
-      for (int c = 0; c < 2; ++c) {
-        sa[c] += a[x][c];
-        sb[c] += b[x][c];
-        saa += a[x][c] * a[x][c];
-        sbb += b[x][c] * b[x][c];
-        sab += a[x][c] * b[x][c];
+  for (const auto& h : hs)
+    if (!IsFinite(h)) return scores;
+  std::vector<Homography> hn;
+  for (const auto& h : hs) hn.push_back(Normalize(h));
+  // Per h: sum a, sum b (per channel), sum aa, bb, ab (both channels); then the pixel count.
+  struct Sums {
+    std::vector<double> v;
+    long long n = 0;
+  };
+  const int per = 7;
+  Sums total;
+  total.v.assign(per * m, 0.0);
+  std::mutex lock;
+  const double g = std::max(guard, 1);  // bilinear sampling needs u <= cols - 2
+  cv::parallel_for_(cv::Range(0, F0.rows), [&](const cv::Range& rows) {
+    Sums part;
+    part.v.assign(per * m, 0.0);
+    std::vector<cv::Vec2f> b(m);
+    for (int y = rows.start; y < rows.end; ++y) {
+      const cv::Vec2f* a = F0.ptr<cv::Vec2f>(y);
+      for (int x = 0; x < F0.cols; ++x) {
+        bool ok = true;
+        for (int j = 0; j < m && ok; ++j) {
+          double u, v;
+          ok = ProjectFront(hn[j], x, y, &u, &v) && Inside(u, v, F1.size(), g);
+          if (ok) b[j] = Sample(F1, u, v);
+        }
+        if (!ok) continue;
+        ++part.n;
+        for (int j = 0; j < m; ++j) {
+          double* s = &part.v[per * j];
+          s[0] += a[x][0];
+          s[1] += a[x][1];
+          s[2] += b[j][0];
+          s[3] += b[j][1];
+          s[4] += a[x][0] * a[x][0] + a[x][1] * a[x][1];
+          s[5] += b[j][0] * b[j][0] + b[j][1] * b[j][1];
+          s[6] += a[x][0] * b[j][0] + a[x][1] * b[j][1];
+        }
       }
     }
+    std::lock_guard<std::mutex> hold(lock);
+    for (size_t i = 0; i < total.v.size(); ++i) total.v[i] += part.v[i];
+    total.n += part.n;
+  });
+  if (count) *count = static_cast<int>(std::min<long long>(total.n, std::numeric_limits<int>::max()));
+  if (total.n < 16) return scores;
+  const double n = static_cast<double>(total.n);
+  for (int j = 0; j < m; ++j) {
+    const double* s = &total.v[per * j];
+    // Zero-mean per channel, one correlation over both channels.
+    const double caa = s[4] - (s[0] * s[0] + s[1] * s[1]) / n;
+    const double cbb = s[5] - (s[2] * s[2] + s[3] * s[3]) / n;
+    const double cab = s[6] - (s[0] * s[2] + s[1] * s[3]) / n;
+    const double den = std::sqrt(std::max(caa, 0.0) * std::max(cbb, 0.0));
+    scores[j] = den > 1e-12 ? cab / den : 0.0;
   }
-  if (count) *count = static_cast<int>(n);
-  if (n < 16) return 0.0;
-  // Zero-mean per channel, one correlation over both channels.
-  double caa = saa, cbb = sbb, cab = sab;
-  for (int c = 0; c < 2; ++c) {
-    caa -= sa[c] * sa[c] / n;
-    cbb -= sb[c] * sb[c] / n;
-    cab -= sa[c] * sb[c] / n;
-  }
-  const double den = std::sqrt(caa * cbb);
-  return den > 1e-12 ? cab / den : 0.0;
+  return scores;
+}
+
+}  // namespace
+
+double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_1_from_0, int guard, int* count) {
+  return JointScores(F0, F1, {H_1_from_0}, guard, count)[0];
 }
 
 RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& image1, const Homography& H_1_from_0,
@@ -333,13 +355,13 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
 
   // Finest level first (its features are also the score's), then the coarser ones that fit.
   std::vector<Level> levels;
-  levels.push_back(MakeLevel(image0, image1, 1.0, options, nullptr, nullptr));
+  levels.push_back(MakeLevel(image0, image1, 1.0, options));
   for (int k = 1; k < options.levels; ++k) {
     const double s = std::ldexp(1.0, -k);
     const int side = static_cast<int>(std::floor(
         s * std::min(std::min(image0.cols, image0.rows), std::min(image1.cols, image1.rows))));
     if (side < options.min_level_side) break;
-    levels.push_back(MakeLevel(image0, image1, s, options, nullptr, nullptr));
+    levels.push_back(MakeLevel(image0, image1, s, options));
   }
   const int guard = FeatureGuard(options.feature_sigma, options.feature_blur);
   const cv::Mat& F0 = levels.front().F0;
@@ -365,7 +387,7 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
       return refuse(detail::Concat("too little structure: ", ev.valid, " usable samples (need ",
                                    options.min_samples, ")"));
     }
-    if (Conditioning(ev.A) < 1e-6)
+    if (Conditioning(ev.A) < kMinConditioning)
       return refuse("degenerate: the structure does not constrain every parameter of the homography");
     double lambda = 1e-3;
     for (int it = 0; it < options.max_iterations; ++it) {
@@ -403,10 +425,9 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
   if (!std::isfinite(res.update_px)) return refuse("the refined homography is not finite");
   const double overlap_after = OverlapFraction(h, image0.size(), image1.size());
   // Both scores over the pixels that overlap under both homographies.
-  const cv::Mat mask_in = OverlapMask(h_in, image0.size(), image1.size(), guard);
-  const cv::Mat mask_out = OverlapMask(h, image0.size(), image1.size(), guard);
-  res.score_before = StructureScore(F0, F1, h_in, guard, mask_out);
-  res.score_after = StructureScore(F0, F1, h, guard, mask_in);
+  const std::vector<double> scores = JointScores(F0, F1, {h_in, h}, guard, nullptr);
+  res.score_before = scores[0];
+  res.score_after = scores[1];
   if (res.update_px > options.max_update_px)
     return refuse(detail::Concat("the refinement moved the corners by ", res.update_px, " px (max ",
                                  options.max_update_px, ")"));

@@ -77,10 +77,10 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
                                         const RefineHomographyOptions& options = {});
 
 // The acceptance score alone: zero-mean NCC of the feature fields F0 and F1 (CV_32FC2, e.g. from
-// StructureFeatures) with F1 warped into image0 by H_1_from_0, over the pixels of image0 that
-// map at least `guard` px inside image1 and where `mask0` (CV_8U, image0's size, optional) is
-// non-zero. 0 when fewer than 16 pixels overlap or a field is constant. *count (optional): pixels used.
-double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_1_from_0, int guard = 0,
-                      const cv::Mat& mask0 = cv::Mat(), int* count = nullptr);
+// StructureFeatures), F1 warped into image0 by H_1_from_0 (bilinear), over the pixels of image0
+// that map at least `guard` px inside image1. 0 when fewer than 16 pixels overlap or a field is
+// constant there. *count (optional): the pixels used.
+double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_1_from_0, int guard = 1,
+                      int* count = nullptr);
 
 }  // namespace mapglue

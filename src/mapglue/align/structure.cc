@@ -1,7 +1,7 @@
 #include "mapglue/align/structure.h"
 
+#include <cmath>
 #include <opencv2/imgproc.hpp>
-#include <vector>
 
 #include "mapglue/core/error.h"
 
@@ -22,26 +22,28 @@ cv::Mat StructureFeatures(const cv::Mat& image, double sigma, double blur) {
   cv::Mat gx, gy;
   cv::Sobel(gray, gx, CV_32F, 1, 0, 3, 0.125);
   cv::Sobel(gray, gy, CV_32F, 0, 1, 3, 0.125);
-  cv::Mat m2 = gx.mul(gx) + gy.mul(gy);
-  cv::Mat m;
-  cv::sqrt(m2, m);
   // Saturation scale: twice the mean gradient of the image, so that each modality's own strong
   // edges reach ~1 whatever its contrast.
-  const float c = static_cast<float>(2.0 * cv::mean(m)[0] + 1e-4);
-  cv::Mat a(gray.size(), CV_32F), b(gray.size(), CV_32F);
+  double sum = 0;
   for (int y = 0; y < gray.rows; ++y) {
-    const float *px = gx.ptr<float>(y), *py = gy.ptr<float>(y), *pm = m.ptr<float>(y);
-    float *pa = a.ptr<float>(y), *pb = b.ptr<float>(y);
+    const float *px = gx.ptr<float>(y), *py = gy.ptr<float>(y);
+    double row = 0;
+    for (int x = 0; x < gray.cols; ++x) row += std::sqrt(px[x] * px[x] + py[x] * py[x]);
+    sum += row;
+  }
+  const float c = static_cast<float>(2.0 * sum / static_cast<double>(gray.total()) + 1e-4);
+  cv::Mat features(gray.size(), CV_32FC2);
+  for (int y = 0; y < gray.rows; ++y) {
+    const float *px = gx.ptr<float>(y), *py = gy.ptr<float>(y);
+    cv::Vec2f* f = features.ptr<cv::Vec2f>(y);
     for (int x = 0; x < gray.cols; ++x) {
-      const float mag = pm[x];
+      const float mag = std::sqrt(px[x] * px[x] + py[x] * py[x]);
       // (cos 2t, sin 2t) * mag / (mag + c) with cos 2t = (gx^2 - gy^2) / mag^2, sin 2t = 2 gx gy / mag^2.
       const float w = mag > 1e-12f ? 1.0f / (mag * (mag + c)) : 0.0f;
-      pa[x] = (px[x] * px[x] - py[x] * py[x]) * w;
-      pb[x] = 2.0f * px[x] * py[x] * w;
+      f[x][0] = (px[x] * px[x] - py[x] * py[x]) * w;
+      f[x][1] = 2.0f * px[x] * py[x] * w;
     }
   }
-  cv::Mat features;
-  cv::merge(std::vector<cv::Mat>{a, b}, features);
   if (blur > 0) cv::GaussianBlur(features, features, cv::Size(), blur);
   return features;
 }

@@ -36,19 +36,35 @@ torch::Tensor ApplyRotary(const torch::Tensor& freqs, const torch::Tensor& t) {
 }
 
 namespace {
-// softmax(sim + mask) v for an undefined, bool or bias mask. `sim` is overwritten only when
-// `owned` (a similarity that nothing else reads).
-torch::Tensor Weighted(const torch::Tensor& sim, const torch::Tensor& mask, const torch::Tensor& v, bool owned) {
+// softmax(sim + mask) v for an undefined, bool or bias mask; overwrites `sim`.
+torch::Tensor Weighted(torch::Tensor sim, const torch::Tensor& mask, const torch::Tensor& v) {
   if (!mask.defined()) return torch::matmul(torch::softmax(sim, -1), v);
-  if (!owned && mask.is_floating_point()) return torch::matmul(torch::softmax(sim + mask, -1), v);
-  return torch::matmul(MaskedSoftmax(owned ? sim : sim.clone(), mask), v);
+  return torch::matmul(MaskedSoftmax(std::move(sim), mask), v);
 }
 }  // namespace
 
+torch::Tensor ChunkedAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                               const torch::Tensor& mask, double scale) {
+  // Rows of queries per chunk: their [B, H, rows, Nk] scores take at most about 4 MiB. At 2,048
+  // points the whole score matrix (64 MiB in fp32) leaves the caches, and the softmax and the
+  // second matmul then run at memory speed (9 dense layers: 21.8 s against 3.3 s at 1,024).
+  const int64_t per_row = q.numel() / std::max<int64_t>(1, q.size(-2) * q.size(-1)) * k.size(-2) * q.element_size();
+  const int64_t rows = std::max<int64_t>(32, (int64_t{4} << 20) / std::max<int64_t>(1, per_row));
+  const torch::Tensor kt = k.transpose(-2, -1);
+  const int64_t n = q.size(-2);
+  if (n <= rows) return Weighted(torch::matmul(q, kt) * scale, mask, v);
+  std::vector<torch::Tensor> parts;
+  for (int64_t start = 0; start < n; start += rows) {
+    const int64_t len = std::min(rows, n - start);
+    const torch::Tensor m = !mask.defined() || mask.size(-2) == 1 ? mask : mask.narrow(-2, start, len);
+    parts.push_back(Weighted(torch::matmul(q.narrow(-2, start, len), kt) * scale, m, v));
+  }
+  return torch::cat(parts, -2);
+}
+
 torch::Tensor Attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                         const torch::Tensor& mask) {
-  const double scale = 1.0 / std::sqrt(static_cast<double>(q.size(-1)));
-  return Weighted(torch::matmul(q, k.transpose(-2, -1)) * scale, mask, v, /*owned=*/true);
+  return ChunkedAttention(q, k, v, mask, 1.0 / std::sqrt(static_cast<double>(q.size(-1))));
 }
 
 torch::Tensor MaskToBias(const torch::Tensor& mask, torch::ScalarType dtype) {
@@ -188,10 +204,10 @@ std::pair<torch::Tensor, torch::Tensor> CrossBlockImpl::forward(const torch::Ten
   const double scale = std::pow(static_cast<double>(x0.size(-1) / heads), -0.25);
   const torch::Tensor qk0 = split(to_qk(x0)) * scale, qk1 = split(to_qk(x1)) * scale;
   const torch::Tensor v0 = split(to_v(x0)), v1 = split(to_v(x1));
-  const torch::Tensor sim = torch::matmul(qk0, qk1.transpose(-2, -1));  // [B, H, M, N], shared
-  // `sim` serves both directions: neither may overwrite it.
-  const torch::Tensor m0 = Weighted(sim, mask01, v1, /*owned=*/false);
-  const torch::Tensor m1 = Weighted(sim.transpose(-2, -1), mask10, v0, /*owned=*/false);
+  // Each direction computes its own scores by chunks of rows (the softmax of the other direction
+  // would run over the columns of a shared matrix, a strided and cache-hostile walk).
+  const torch::Tensor m0 = ChunkedAttention(qk0, qk1, v1, mask01, 1.0);
+  const torch::Tensor m1 = ChunkedAttention(qk1, qk0, v0, mask10, 1.0);
   auto merge = [this](const torch::Tensor& m) { return to_out(m.transpose(1, 2).flatten(-2)); };
   return {x0 + ffn->forward(torch::cat({x0, merge(m0)}, -1)), x1 + ffn->forward(torch::cat({x1, merge(m1)}, -1))};
 }

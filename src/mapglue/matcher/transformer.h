@@ -32,6 +32,11 @@ torch::Tensor ApplyRotary(const torch::Tensor& freqs, const torch::Tensor& t);
 torch::Tensor Attention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
                         const torch::Tensor& mask);
 
+// softmax(q k^T * scale + mask) v, computed over chunks of query rows small enough for the caches
+// (the same numbers as one pass, up to rounding). mask: [B, 1 or H, Nq or 1, Nk] or undefined.
+torch::Tensor ChunkedAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v,
+                               const torch::Tensor& mask, double scale);
+
 // The same result as Attention() with the mask RadiusGraph(keypoints, eps), computed only over
 // the pairs that can be within eps: points are bucketed in cells of eps px, and each cell's queries
 // attend to the keys of its 3 x 3 cells. For one image (batch 1) without padding.
