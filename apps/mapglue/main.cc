@@ -28,7 +28,9 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // CLI11 prints the message (or the help); its own codes (104, 105, ...) become the
+    // documented 1 for every usage error, 0 for --help and --version.
+    return app.exit(e) == 0 ? 0 : 1;
   }
   try {
     mapglue::InitRuntime();

@@ -70,6 +70,32 @@ TEST(Cli, RegistrationOptionsAreChecked) {
   }
 }
 
+TEST(Cli, UsageErrorsAndTinyImagesExitOne) {
+  const std::string dir = test::TempDir("cli-usage");
+  std::string out;
+  EXPECT_EQ(test::RunCommand(Cli("demo --max-keypoints abc"), &out), 1) << out;
+  EXPECT_EQ(test::RunCommand(Cli("match a.png"), &out), 1) << out;
+  EXPECT_EQ(test::RunCommand(Cli("no-such-command"), &out), 1) << out;
+  EXPECT_EQ(test::RunCommand(Cli("demo --reference foo"), &out), 1) << out;
+  EXPECT_EQ(test::RunCommand(Cli("--help"), &out), 0) << out;
+  // 1 x 1, 2 x 2 and 1 x 300 images with the classical methods: an input error naming the file.
+  const cv::Mat big(200, 240, CV_8UC3, cv::Scalar(90, 120, 30));
+  SaveImage(dir + "/big.png", big);
+  for (const cv::Size size : {cv::Size(1, 1), cv::Size(2, 2), cv::Size(1, 300)}) {
+    const std::string tiny = dir + "/tiny" + std::to_string(size.width) + "x" + std::to_string(size.height) + ".png";
+    SaveImage(tiny, cv::Mat(size, CV_8UC3, cv::Scalar::all(128)));
+    for (const char* method : {"sift", "orb", "akaze"}) {
+      EXPECT_EQ(test::RunCommand(Cli("match " + tiny + " " + dir + "/big.png --method " + std::string(method) +
+                                     " --out " + dir + "/out"),
+                                 &out),
+                1)
+          << method << ": " << out;
+      EXPECT_NE(out.find(tiny), std::string::npos) << out;
+      EXPECT_NE(out.find("too small"), std::string::npos) << out;
+    }
+  }
+}
+
 TEST(Cli, SynthWritesAlignedPairsOfTheGenerator) {
   const std::string dir = test::TempDir("cli-synth");
   fs::remove_all(dir);

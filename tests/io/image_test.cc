@@ -1,5 +1,6 @@
 #include "mapglue/io/image.h"
 
+#include <cpl_string.h>
 #include <gdal.h>
 #include <gtest/gtest.h>
 
@@ -295,6 +296,44 @@ TEST(ImageLoad, ErrorsNameTheFile) {
   outside.window = cv::Rect(15, 15, 10, 10);
   EXPECT_NE(ExpectLoadError(dir + "/big.png", outside).find("outside"), std::string::npos);
   EXPECT_NE(ExpectLoadError(dir + "/big.tif", outside).find("outside"), std::string::npos);
+}
+
+TEST(ImageLoad, TruncatedJpegIsRefused) {
+  const std::string dir = test::TempDir("image-jpeg-cut");
+  cv::Mat img(64, 80, CV_8UC3);
+  cv::randu(img, 0, 255);
+  std::vector<uchar> jpeg;
+  cv::imencode(".jpg", img, jpeg);
+  const std::string whole = dir + "/whole.jpg", cut = dir + "/cut.jpg";
+  WriteBytes(whole, std::string(jpeg.begin(), jpeg.end()));
+  WriteBytes(cut, std::string(jpeg.begin(), jpeg.begin() + jpeg.size() / 2));
+  EXPECT_EQ(LoadImage(whole).size(), cv::Size(80, 64));
+  try {
+    LoadImage(cut);
+    ADD_FAILURE() << "a JPEG cut at half was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(cut), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("truncated"), std::string::npos) << e.what();
+  }
+}
+
+TEST(ImageLoad, PixelLimitCountsHugeHeadersIn64Bits) {
+  // A sparse 65536 x 65536 GeoTIFF (4.3 Gpx; its int product overflows to 0): over the default limit.
+  GDALAllRegister();
+  const std::string path = test::TempDir("image-huge") + "/huge.tif";
+  char** opts = CSLSetNameValue(nullptr, "SPARSE_OK", "TRUE");
+  opts = CSLSetNameValue(opts, "TILED", "YES");
+  GDALDatasetH ds = GDALCreate(GDALGetDriverByName("GTiff"), path.c_str(), 65536, 65536, 1, GDT_Byte, opts);
+  CSLDestroy(opts);
+  ASSERT_NE(ds, nullptr);
+  GDALClose(ds);
+  try {
+    LoadImage(path);
+    ADD_FAILURE() << "a 65536 x 65536 raster was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("too large"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("4.29"), std::string::npos) << e.what();
+  }
 }
 
 TEST(ImageLoad, OptionsCheck) {

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <mutex>
 #include <opencv2/imgcodecs.hpp>
@@ -256,6 +257,22 @@ void LoadOptions::Check() const {
   }
 }
 
+namespace {
+
+// libjpeg decodes a truncated file with a warning and grey rows: refuse a JPEG without its
+// end-of-image marker (FF D9) in its last 4 KiB (some cameras append data after it).
+void RequireJpegEnd(const std::string& path, uintmax_t bytes) {
+  std::ifstream in(path, std::ios::binary);
+  const uintmax_t tail = std::min<uintmax_t>(bytes, 4096);
+  in.seekg(static_cast<std::streamoff>(bytes - tail));
+  std::string buffer(tail, '\0');
+  in.read(buffer.data(), static_cast<std::streamsize>(tail));
+  Require(static_cast<bool>(in) && buffer.find("\xFF\xD9") != std::string::npos, path,
+          ": truncated or corrupt JPEG (no end-of-image marker)");
+}
+
+}  // namespace
+
 Image LoadImage(const std::string& path, const LoadOptions& options) {
   options.Check();
   std::error_code ec;
@@ -301,7 +318,9 @@ Image LoadImage(const std::string& path, const LoadOptions& options) {
   };
   // The limit applies to the pixels decoded at full resolution: the window for GDAL reads, the
   // whole raster for formats OpenCV decodes whole.
-  auto check_pixels = [&](double pixels, const cv::Size& size) {
+  // In 64-bit floating point: a header may claim sizes whose int product overflows.
+  auto check_pixels = [&](const cv::Size& size) {
+    const double pixels = static_cast<double>(size.width) * static_cast<double>(size.height);
     Require(pixels <= options.max_pixels, path, ": image is too large (", size.width, " x ", size.height,
             " = ", pixels, " pixels to decode, more than max_pixels = ", options.max_pixels, ")");
   };
@@ -315,7 +334,7 @@ Image LoadImage(const std::string& path, const LoadOptions& options) {
     Require(SupportedType(probe.type), path, ": unsupported pixel type ", GDALGetDataTypeName(probe.type),
             " (supported: 8/16/32-bit integers, float32/64)");
     const cv::Rect region = has_window ? window : cv::Rect(cv::Point(), probe.size);
-    check_pixels(static_cast<double>(region.area()), region.size());
+    check_pixels(region.size());
     const cv::Size out_size = ScaledSize(region.size(), options.max_side);
     {
       QuietGdal quiet;
@@ -328,7 +347,7 @@ Image LoadImage(const std::string& path, const LoadOptions& options) {
 
   if (probe.opened) {
     check_layout(probe.size, probe.bands);
-    check_pixels(static_cast<double>(probe.size.area()), probe.size);
+    check_pixels(probe.size);
   }
   cv::Mat decoded;
   try {
@@ -339,7 +358,8 @@ Image LoadImage(const std::string& path, const LoadOptions& options) {
   if (decoded.empty()) Fail(path, ": cannot be decoded (corrupt or unsupported image)");
   // Without a GDAL probe the size is only known now.
   check_layout(decoded.size(), decoded.channels());
-  check_pixels(static_cast<double>(decoded.size().area()), decoded.size());
+  check_pixels(decoded.size());
+  if (ext == ".jpg" || ext == ".jpeg" || probe.driver == "JPEG") RequireJpegEnd(path, bytes);
   image.original_size = decoded.size();
   if (has_window) {
     decoded = decoded(window);

@@ -9,7 +9,22 @@
 
 namespace mapglue {
 
+namespace {
+
+// Below this the extractors have nothing to work with (OpenCV's fail inside; SuperPoint needs a cell).
+constexpr int kMinSide = 16;
+
+void RequireMatchable(const Image& image, const char* which) {
+  Require(image.width() >= kMinSide && image.height() >= kMinSide,
+          image.source.empty() ? std::string(which) : image.source, ": ", image.width(), " x ", image.height(),
+          " px is too small to match (at least ", kMinSide, " x ", kMinSide, ")");
+}
+
+}  // namespace
+
 PairResult MatchPair(Method& method, const Image& image0, const Image& image1, const RansacOptions& ransac) {
+  RequireMatchable(image0, "image0");
+  RequireMatchable(image1, "image1");
   Features f0, f1;
   const double t0 = TimeSeconds([&] { f0 = method.extractor().Extract(image0); });
   const double t1 = TimeSeconds([&] { f1 = method.extractor().Extract(image1); });
@@ -91,6 +106,7 @@ bool Better(const HomographyResult& a, const HomographyResult& b) {
 PairResult RegisterFeatures(Method& method, const Image& image0, const Features& features1,
                             const RegistrationOptions& options) {
   options.Check();
+  RequireMatchable(image0, "image0");
   PairResult best;
   Homography best_rotation = Homography::eye();
   double best_angle = 0;
@@ -126,6 +142,7 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Features&
 }
 
 PairResult RegisterPair(Method& method, const Image& image0, const Image& image1, const RegistrationOptions& options) {
+  RequireMatchable(image1, "image1");
   Features f1;
   const double t1 = TimeSeconds([&] { f1 = method.extractor().Extract(image1); });
   PairResult r = RegisterFeatures(method, image0, f1, options);
