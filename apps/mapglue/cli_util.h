@@ -5,18 +5,12 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "mapglue/core/json_util.h"
 #include "mapglue/geometry/homography.h"
 #include "mapglue/pipeline/method.h"
 #include "mapglue/pipeline/pipeline.h"
 
 namespace mapglue::cli {
-
-// A homography as JSON: three rows of three numbers.
-inline nlohmann::json HomographyJson(const Homography& h) {
-  nlohmann::json rows = nlohmann::json::array();
-  for (int r = 0; r < 3; ++r) rows.push_back({h(r, 0), h(r, 1), h(r, 2)});
-  return rows;
-}
 
 // The registration stages' options of `match` and `demo`.
 struct RegistrationFlags {

@@ -83,7 +83,7 @@ class DemoCommand : public Command {
         {"inliers", r.homography.num_inliers},
         {"rotation", RotationJson(r)},
         {"rotations", registration.rotations},
-        {"corner_error_px", std::isfinite(error) ? nlohmann::json(error) : nlohmann::json(nullptr)},
+        {"corner_error_px", NumberOrNull(error)},
         {"seconds",
          {{"extract0", r.times.extract0},
           {"extract1", r.times.extract1},

@@ -1,8 +1,6 @@
 // Tests of the dense structure alignment (align/): known answers on a synthetic map/aerial pair
 // whose aerial image is warped by a known homography, refusals on pairs that do not match, option
 // checks, and one real NIR-VIS-RS pair when the shared data is present.
-#include "mapglue/align/refine_homography.h"
-
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -14,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "mapglue/align/refine_homography.h"
 #include "mapglue/align/structure.h"
 #include "mapglue/core/error.h"
 #include "mapglue/data/dataset.h"
@@ -30,11 +29,13 @@ namespace {
 // casts building shadows 2-4.5 px to the lower right (and tree shadows 1.5 px): extra edges
 // parallel to the buildings' sides that the map does not have. Measured on the unwarped pair
 // (identity truth), the NCC of the structure features over translations (a 1/8 px grid) peaks at
-// (-0.375, -0.375) px for seeds 1-4, not at (0, 0), and the 8-parameter refinement from the exact
-// truth of the warped pair settles 0.50 (seed 3) to 1.04 px (seeds 1, 2) mean corner error away,
-// with a higher NCC than the truth's; both the loss and the acceptance score prefer that pose.
-// Same-modality pairs (a warped map against the map) have their optimum at the truth and stay
-// within 0.1 px of it. So the cross-modal known-answer bounds below are this offset plus a margin.
+// (-0.375, -0.375) px for seeds 1-4, not at (0, 0); on the warped pairs below the refinement from
+// the exact truth settles 1.12 (seed 1), 0.81 (seed 2) and 0.56 px (seed 3) mean corner error
+// away, with a higher NCC than the truth's: the loss and the acceptance score both prefer that
+// pose, and starts 0-5 px off all reach it. Same-modality pairs (the warped map against the map)
+// have their optimum at the truth and stay within 0.1 px of it (measured 0.03-0.06 px). So the
+// cross-modal known-answer bound is that offset plus a margin, not the 1 px / 0.1 px one would
+// ask of an unbiased pair.
 constexpr double kSyntheticOptimumPx = 1.4;
 
 // The aerial image warped by T (rotation 20 deg, scale 1.05, a shift and a mild perspective);
@@ -63,8 +64,7 @@ const SyntheticPair& Pair(uint64_t seed) {
   SyntheticPair x;
   x.T = TestTransform(scene.map.size());
   x.truth = Invert(x.T);
-  cv::warpPerspective(scene.aerial, x.image0, cv::Mat(x.T), scene.aerial.size(), cv::INTER_LINEAR,
-                      cv::BORDER_CONSTANT);
+  cv::warpPerspective(scene.aerial, x.image0, cv::Mat(x.T), scene.aerial.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
   x.image1 = scene.map;
   x.map = scene.map;
   return cache.emplace(seed, x).first->second;
@@ -124,8 +124,8 @@ TEST(AlignRefine, ThreePixelsOffConvergeToTheStructureOptimum) {
       const double ms = (cv::getTickCount() - t0) * 1000.0 / cv::getTickFrequency();
       const double err = MeanCornerError(res.H, p.truth, size);
       std::cout << "[refine] seed " << seed << ": 3.00 px -> " << err << " px, " << res.iterations << " iterations, "
-                << res.num_samples << " samples, NCC " << res.score_before << " -> " << res.score_after << ", "
-                << ms << " ms (640x480)\n";
+                << res.num_samples << " samples, NCC " << res.score_before << " -> " << res.score_after << ", " << ms
+                << " ms (640x480)\n";
       ASSERT_TRUE(res.accepted) << res.reason;
       EXPECT_TRUE(res.reason.empty());
       EXPECT_LT(err, kSyntheticOptimumPx);
@@ -267,15 +267,23 @@ TEST(AlignRefine, OptionsAreChecked) {
     return o;
   };
   const std::vector<RefineHomographyOptions> cases = {
-      bad([](auto& o) { o.levels = 0; }),          bad([](auto& o) { o.levels = 9; }),
-      bad([](auto& o) { o.min_level_side = 8; }),  bad([](auto& o) { o.max_iterations = 0; }),
-      bad([](auto& o) { o.converge_px = 0; }),     bad([](auto& o) { o.feature_sigma = 0; }),
-      bad([](auto& o) { o.feature_blur = -1; }),   bad([](auto& o) { o.min_structure = 1; }),
-      bad([](auto& o) { o.max_samples = 10; }),    bad([](auto& o) { o.min_samples = 10; }),
+      bad([](auto& o) { o.levels = 0; }),
+      bad([](auto& o) { o.levels = 9; }),
+      bad([](auto& o) { o.min_level_side = 8; }),
+      bad([](auto& o) { o.max_iterations = 0; }),
+      bad([](auto& o) { o.converge_px = 0; }),
+      bad([](auto& o) { o.feature_sigma = 0; }),
+      bad([](auto& o) { o.feature_blur = -1; }),
+      bad([](auto& o) { o.min_structure = 1; }),
+      bad([](auto& o) { o.max_samples = 10; }),
+      bad([](auto& o) { o.min_samples = 10; }),
       bad([](auto& o) { o.min_samples = o.max_samples + 1; }),
-      bad([](auto& o) { o.loss_scale = 0; }),      bad([](auto& o) { o.min_gain = 1; }),
-      bad([](auto& o) { o.min_score = -1; }),      bad([](auto& o) { o.max_update_px = 0; }),
-      bad([](auto& o) { o.min_overlap = 0; }),     bad([](auto& o) { o.min_overlap = 1.5; }),
+      bad([](auto& o) { o.loss_scale = 0; }),
+      bad([](auto& o) { o.min_gain = 1; }),
+      bad([](auto& o) { o.min_score = -1; }),
+      bad([](auto& o) { o.max_update_px = 0; }),
+      bad([](auto& o) { o.min_overlap = 0; }),
+      bad([](auto& o) { o.min_overlap = 1.5; }),
   };
   for (size_t i = 0; i < cases.size(); ++i) {
     EXPECT_THROW(cases[i].Check(), Error) << "case " << i;
@@ -362,8 +370,9 @@ TEST(AlignRealPair, NirVisValidationPairsConvergeOrKeepTheirInput) {
     const RefineHomographyResult from_truth = RefineHomography(i0.rgb, i1.rgb, pair.H_1_from_0);
     const Homography start = Perturb(pair.H_1_from_0, i0.size(), 3.0, 7);
     const RefineHomographyResult res = RefineHomography(i0.rgb, i1.rgb, start);
-    std::cout << "[nirvis] " << pair.name << ": from the ground truth " << MeanCornerError(from_truth.H, pair.H_1_from_0, i0.size())
-              << " px away; from 3 px off " << MeanCornerError(res.H, pair.H_1_from_0, i0.size()) << " px away, "
+    std::cout << "[nirvis] " << pair.name << ": from the ground truth "
+              << MeanCornerError(from_truth.H, pair.H_1_from_0, i0.size()) << " px away; from 3 px off "
+              << MeanCornerError(res.H, pair.H_1_from_0, i0.size()) << " px away, "
               << MeanCornerError(res.H, from_truth.H, i0.size()) << " px from the former (accepted " << res.accepted
               << ") " << res.reason << "\n";
     if (!res.accepted) {

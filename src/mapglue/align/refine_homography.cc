@@ -29,14 +29,15 @@ void RefineHomographyOptions::Check() const {
   Require(min_gain > -1 && min_gain < 1, "refine homography: min gain must be in (-1, 1), got ", min_gain);
   Require(min_score > -1 && min_score < 1, "refine homography: min score must be in (-1, 1), got ", min_score);
   Require(max_update_px > 0, "refine homography: max update must be > 0 px, got ", max_update_px);
-  Require(min_overlap > 0 && min_overlap <= 1, "refine homography: min overlap must be in (0, 1], got ",
-          min_overlap);
+  Require(min_overlap > 0 && min_overlap <= 1, "refine homography: min overlap must be in (0, 1], got ", min_overlap);
 }
 
 namespace {
 
 // Border (px) inside which features are shaped by the image edge (blur extrapolation).
-int FeatureGuard(double sigma, double blur) { return static_cast<int>(std::ceil(3.0 * (sigma + blur))) + 1; }
+int FeatureGuard(double sigma, double blur) {
+  return static_cast<int>(std::ceil(3.0 * (sigma + blur))) + 1;
+}
 
 // Maps p by h; false when p lands at or beyond the horizon (w <= 0 for a normalised h).
 inline bool ProjectFront(const Homography& h, double x, double y, double* u, double* v) {
@@ -257,10 +258,6 @@ bool AllFinite(const Vec8& v) {
   return true;
 }
 
-}  // namespace
-
-namespace {
-
 // Zero-mean NCC of F0 and F1 warped by each of `hs`, over the pixels of image0 that every h maps
 // at least `guard` px inside image1 (so the scores compare like with like). *count: pixels used.
 std::vector<double> JointScores(const cv::Mat& F0, const cv::Mat& F1, const std::vector<Homography>& hs, int guard,
@@ -358,8 +355,8 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
   levels.push_back(MakeLevel(image0, image1, 1.0, options));
   for (int k = 1; k < options.levels; ++k) {
     const double s = std::ldexp(1.0, -k);
-    const int side = static_cast<int>(std::floor(
-        s * std::min(std::min(image0.cols, image0.rows), std::min(image1.cols, image1.rows))));
+    const int side = static_cast<int>(
+        std::floor(s * std::min(std::min(image0.cols, image0.rows), std::min(image1.cols, image1.rows))));
     if (side < options.min_level_side) break;
     levels.push_back(MakeLevel(image0, image1, s, options));
   }
@@ -384,8 +381,8 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
     if (finest) res.num_samples = ev.valid;
     if (ev.valid < options.min_samples) {
       if (!finest) continue;  // a coarse level may be too small; the finer ones decide
-      return refuse(detail::Concat("too little structure: ", ev.valid, " usable samples (need ",
-                                   options.min_samples, ")"));
+      return refuse(
+          detail::Concat("too little structure: ", ev.valid, " usable samples (need ", options.min_samples, ")"));
     }
     if (Conditioning(ev.A) < kMinConditioning)
       return refuse("degenerate: the structure does not constrain every parameter of the homography");
@@ -429,17 +426,17 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
   res.score_before = scores[0];
   res.score_after = scores[1];
   if (res.update_px > options.max_update_px)
-    return refuse(detail::Concat("the refinement moved the corners by ", res.update_px, " px (max ",
-                                 options.max_update_px, ")"));
+    return refuse(
+        detail::Concat("the refinement moved the corners by ", res.update_px, " px (max ", options.max_update_px, ")"));
   if (overlap_after < options.min_overlap)
     return refuse(detail::Concat("the images overlap too little under the refined H (", overlap_after, " < ",
                                  options.min_overlap, ")"));
   if (res.score_after < res.score_before + options.min_gain)
-    return refuse(detail::Concat("the refined H does not score better (NCC ", res.score_after, " vs ",
-                                 res.score_before, " for the input, margin ", options.min_gain, ")"));
+    return refuse(detail::Concat("the refined H does not score better (NCC ", res.score_after, " vs ", res.score_before,
+                                 " for the input, margin ", options.min_gain, ")"));
   if (res.score_after < options.min_score)
-    return refuse(detail::Concat("the structure barely correlates (NCC ", res.score_after, " < ",
-                                 options.min_score, "): the images may not show the same scene"));
+    return refuse(detail::Concat("the structure barely correlates (NCC ", res.score_after, " < ", options.min_score,
+                                 "): the images may not show the same scene"));
   res.H = h;
   res.accepted = true;
   res.reason.clear();

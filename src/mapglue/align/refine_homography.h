@@ -31,18 +31,18 @@ struct RefineHomographyOptions {
   RobustLoss loss = RobustLoss::kTukey;
   double loss_scale = 0.5;  // Huber's k or Tukey's c
   // Acceptance (see RefineHomography).
-  double min_gain = 0.0;        // the refined score must exceed the input's by at least this
-  double min_score = 0.05;      // ... and be at least this (unrelated images score ~0)
-  double max_update_px = 8.0;   // larger mean corner moves are refused
-  double min_overlap = 0.25;    // overlap fraction (of the better covered image) needed
+  double min_gain = 0.0;       // the refined score must exceed the input's by at least this
+  double min_score = 0.05;     // ... and be at least this (unrelated images score ~0)
+  double max_update_px = 8.0;  // larger mean corner moves are refused
+  double min_overlap = 0.25;   // overlap fraction (of the better covered image) needed
   void Check() const;
 };
 
 struct RefineHomographyResult {
   Homography H = Homography::eye();  // the refined H_1_from_0, or the input when not accepted
   bool accepted = false;
-  std::string reason;  // why the input was kept ("" when accepted)
-  int iterations = 0;  // Levenberg-Marquardt iterations, all levels
+  std::string reason;   // why the input was kept ("" when accepted)
+  int iterations = 0;   // Levenberg-Marquardt iterations, all levels
   int num_samples = 0;  // samples used at the finest level (valid at the final H)
   // Zero-mean NCC of the structure features over the common overlap at full resolution, for the
   // input H and for the refined one (the latter 0 when the refinement stopped before scoring).
@@ -57,7 +57,8 @@ struct RefineHomographyResult {
 // F1 are the images' StructureFeatures. Levenberg-Marquardt with iteratively reweighted least
 // squares; the update composes on the right in normalised image0 coordinates, its Jacobian the
 // mean of the two images' feature gradients (ESM, which converges in fewer iterations than plain
-// Gauss-Newton). Samples whose H x falls outside image1 (less a border guard) are left out.
+// Gauss-Newton). Samples whose H x falls outside image1 (less a border guard) are left out. Only
+// image0's structure is sampled: with a map and a photo, the map as image0 samples real edges only.
 //
 // Acceptance. The refined H replaces the input only when all of these hold:
 //   - the optimisation ran: enough samples (`min_samples`), a well-conditioned normal matrix
@@ -67,12 +68,17 @@ struct RefineHomographyResult {
 //   - score: the zero-mean normalised cross-correlation of F0 and F1 warped by H (both channels,
 //     full resolution, over the pixels that overlap under both Hs, so the two scores compare like
 //     with like) is >= score(input) + `min_gain` and >= `min_score`.
-// The NCC is independent of the loss being minimised (no robust weights, all overlapping pixels,
-// structured or not, at full resolution), so it is a fair judge of whether the images agree
-// better: refinement never returns a pose whose features correlate worse than the input's.
-// Otherwise the result holds the input H, accepted = false and the reason. Throws Error for empty
-// images or bad options; never for images that merely fail to align.
-// Images: 8-bit gray or RGB (as StructureFeatures), any sizes.
+// Otherwise the result holds the input H, accepted = false and the reason. The NCC is independent
+// of the loss being minimised (no robust weights, all overlapping pixels, structured or not, full
+// resolution), so it is a fair judge of whether the images agree better: refinement never returns
+// a pose whose features correlate worse than the input's.
+//
+// The optimum is where the two images' structure agrees best. Where one modality has edges the
+// other lacks next to shared ones (building shadows in a photo, not in the map) it can sit a
+// fraction of a pixel to a pixel from the geometric truth, and the score agrees with the loss there.
+//
+// Throws Error for empty images or bad options; never for images that merely fail to align.
+// Images: gray or RGB (as StructureFeatures), any sizes.
 RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& image1, const Homography& H_1_from_0,
                                         const RefineHomographyOptions& options = {});
 

@@ -11,6 +11,7 @@
 
 #include "mapglue/core/error.h"
 #include "mapglue/core/files.h"
+#include "mapglue/core/json_util.h"
 #include "mapglue/core/progress.h"
 #include "mapglue/io/image.h"
 
@@ -19,12 +20,6 @@ using nlohmann::json;
 
 namespace mapglue {
 namespace {
-
-json MatrixJson(const Homography& h) {
-  json rows = json::array();
-  for (int r = 0; r < 3; ++r) rows.push_back({h(r, 0), h(r, 1), h(r, 2)});
-  return rows;
-}
 
 Homography MatrixFromJson(const json& j, const std::string& where) {
   Require(j.is_array() && j.size() == 3, where, ": expected a 3x3 matrix (3 rows of 3 numbers)");
@@ -47,10 +42,6 @@ cv::Rect RectFromJson(const json& j) {
   return {j[0].get<int>(), j[1].get<int>(), j[2].get<int>(), j[3].get<int>()};
 }
 
-// JSON has no infinity: non-finite numbers are written as null.
-json Number(double v) {
-  return std::isfinite(v) ? json(v) : json(nullptr);
-}
 double NumberFrom(const json& j, const char* key, double fallback = 0) {
   if (!j.contains(key) || j[key].is_null()) return j.contains(key) ? std::numeric_limits<double>::infinity() : fallback;
   return j[key].get<double>();
@@ -75,21 +66,21 @@ json RecordJson(const TileRecord& t) {
             {"src_rect", RectJson(t.src_rect)},
             {"ref_rect", RectJson(t.ref_rect)},
             {"empty_fraction", {t.empty_src, t.empty_ref}},
-            {"H_coarse", MatrixJson(t.H_coarse)},
-            {"H_R_from_L", MatrixJson(t.H)}};
+            {"H_coarse", HomographyJson(t.H_coarse)},
+            {"H_R_from_L", HomographyJson(t.H)}};
   if (t.refined)
     j["refine"] = {{"iterations", t.refine_iterations},
                    {"matches", t.refine_matches},
                    {"inliers", t.refine_inliers},
-                   {"residual_rms_px", Number(t.refine_rms_px)},
-                   {"last_update_px", Number(t.refine_last_update_px)},
-                   {"shift_from_coarse_px", Number(t.refine_shift_px)}};
+                   {"residual_rms_px", NumberOrNull(t.refine_rms_px)},
+                   {"last_update_px", NumberOrNull(t.refine_last_update_px)},
+                   {"shift_from_coarse_px", NumberOrNull(t.refine_shift_px)}};
   if (t.validated)
-    j["validate"] = {{"log10_nfa", Number(t.log10_nfa)},
+    j["validate"] = {{"log10_nfa", NumberOrNull(t.log10_nfa)},
                      {"patches", t.nfa_n},
                      {"group", t.nfa_k},
-                     {"epsilon_px", Number(t.nfa_epsilon_px)},
-                     {"drift_px", Number(t.drift_px)}};
+                     {"epsilon_px", NumberOrNull(t.nfa_epsilon_px)},
+                     {"drift_px", NumberOrNull(t.drift_px)}};
   return j;
 }
 
@@ -280,7 +271,7 @@ void CheckSceneSettings(const fs::path& out, const AnnotateOptions& options, con
             "); use another --out or --scene, or delete that scene folder to start over");
     return;
   }
-  const json j = {{"src", src}, {"ref", ref}, {"H_ref_from_src", MatrixJson(H)}, {"geometry", geometry}};
+  const json j = {{"src", src}, {"ref", ref}, {"H_ref_from_src", HomographyJson(H)}, {"geometry", geometry}};
   WriteTextAtomically(p.string(), j.dump(1) + "\n");
 }
 
@@ -457,12 +448,12 @@ void WriteCoarseJson(const std::string& path, const CoarseResult& result, const 
                    {"line", r.line},
                    {"src", {points[i].src.x, points[i].src.y}},
                    {"ref", {points[i].ref.x, points[i].ref.y}},
-                   {"residual_px", Number(r.residual)},
+                   {"residual_px", NumberOrNull(r.residual)},
                    {"inlier", r.inlier}});
   }
-  const json j = {{"points_file", points_file},      {"H_ref_from_src", MatrixJson(result.H_ref_from_src)},
+  const json j = {{"points_file", points_file},      {"H_ref_from_src", HomographyJson(result.H_ref_from_src)},
                   {"num_points", result.num_points}, {"num_inliers", result.num_inliers},
-                  {"rms_px", Number(result.rms_px)}, {"max_px", Number(result.max_px)},
+                  {"rms_px", NumberOrNull(result.rms_px)}, {"max_px", NumberOrNull(result.max_px)},
                   {"warnings", result.warnings},     {"points", pts}};
   WriteTextAtomically(path, j.dump(1) + "\n");
 }

@@ -12,6 +12,7 @@
 #include <opencv2/calib3d.hpp>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/text.h"
 #include "mapglue/geometry/estimator.h"
 
 namespace mapglue {
@@ -21,11 +22,6 @@ std::string Trim(const std::string& s) {
   const auto b = s.find_first_not_of(" \t\r\n");
   if (b == std::string::npos) return "";
   return s.substr(b, s.find_last_not_of(" \t\r\n") - b + 1);
-}
-
-std::string Lower(std::string s) {
-  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
-  return s;
 }
 
 std::vector<std::string> SplitFields(const std::string& line) {
@@ -54,7 +50,7 @@ bool ParseNumber(const std::string& text, double* value) {
 int FindColumn(const std::vector<std::string>& header, std::initializer_list<const char*> names) {
   for (size_t i = 0; i < header.size(); ++i)
     for (const char* n : names)
-      if (Lower(header[i]) == Lower(n)) return static_cast<int>(i);
+      if (ToLower(header[i]) == ToLower(n)) return static_cast<int>(i);
   return -1;
 }
 
@@ -108,7 +104,7 @@ std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::
   if (!ref_geotransform.empty())
     Require(GDALInvGeoTransform(const_cast<double*>(ref_geotransform.data()), inverse), path,
             ": the reference geotransform is not invertible");
-  const bool qgis_ext = Lower(std::filesystem::path(path).extension().string()) == ".points";
+  const bool qgis_ext = ToLower(std::filesystem::path(path).extension().string()) == ".points";
   bool qgis = false, seen_data = false;
   int col_mx = -1, col_my = -1, col_sx = -1, col_sy = -1, col_enable = -1;
   std::vector<ControlPoint> points;

@@ -5,6 +5,7 @@
 #include <filesystem>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/text.h"
 #include "mapglue/io/image.h"
 
 namespace mapglue {
@@ -69,8 +70,7 @@ double EmptyFraction(const cv::Mat& rgb, int empty_level) {
 }
 
 RasterReader::RasterReader(const std::string& path) : path_(path) {
-  std::string ext = std::filesystem::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return std::tolower(ch); });
+  const std::string ext = ToLower(std::filesystem::path(path).extension().string());
   const bool gdal_windows = ext == ".tif" || ext == ".tiff" || ext == ".vrt" || ext == ".img";
   if (gdal_windows) {
     LoadOptions probe;

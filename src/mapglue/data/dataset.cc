@@ -25,6 +25,7 @@
 #include <sstream>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/text.h"
 
 namespace mapglue {
 namespace {
@@ -32,11 +33,6 @@ namespace {
 namespace fs = std::filesystem;
 
 constexpr const char* kKnownKinds = "srif, nirvis, mapdata, aligned, suffix, csv";
-
-std::string Lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
 
 std::string Trim(const std::string& s) {
   const auto begin = s.find_first_not_of(" \t\r\n");
@@ -58,7 +54,7 @@ std::vector<std::string> Split(const std::string& s, char sep) {
 
 bool IsImageFile(const fs::path& p) {
   static const std::set<std::string> kExts = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp"};
-  return kExts.count(Lower(p.extension().string())) > 0;
+  return kExts.count(ToLower(p.extension().string())) > 0;
 }
 
 // Natural order: runs of digits compare by value ("pair2" < "pair10"), the rest by character.

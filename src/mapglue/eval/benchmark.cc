@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/json_util.h"
 #include "mapglue/core/progress.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/geometry/metrics.h"
@@ -226,7 +227,7 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"found_rotation_deg", c.found_rotation_deg},
                   {"success", c.success},
                   // JSON has no infinity: a failed estimate has error null.
-                  {"error", std::isfinite(c.error) ? json(c.error) : json(nullptr)},
+                  {"error", NumberOrNull(c.error)},
                   {"seconds", c.seconds}};
     for (size_t i = 0; i < c.correct.size(); ++i) entry[Label("correct@", o.correct_thresholds[i])] = c.correct[i];
     if (!c.failure.empty()) entry["failure"] = c.failure;

@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/text.h"
 
 namespace mapglue {
 
@@ -18,8 +19,7 @@ const char* DifficultyName(Difficulty d) {
 }
 
 Difficulty ParseDifficulty(const std::string& name) {
-  std::string lower(name);
-  std::transform(lower.begin(), lower.end(), lower.begin(), [](unsigned char c) { return std::tolower(c); });
+  const std::string lower = ToLower(name);
   if (lower == "easy") return Difficulty::kEasy;
   if (lower == "normal") return Difficulty::kNormal;
   if (lower == "hard") return Difficulty::kHard;

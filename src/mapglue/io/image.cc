@@ -15,6 +15,7 @@
 
 #include "mapglue/core/error.h"
 #include "mapglue/core/files.h"
+#include "mapglue/core/text.h"
 #include "mapglue/geometry/homography.h"
 
 namespace fs = std::filesystem;
@@ -57,11 +58,6 @@ class GdalDataset {
  private:
   GDALDatasetH handle_;
 };
-
-std::string Lower(std::string s) {
-  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
-  return s;
-}
 
 std::string RectString(const cv::Rect& r) {
   return detail::Concat("[x ", r.x, ", y ", r.y, ", ", r.width, " x ", r.height, "]");
@@ -291,7 +287,7 @@ Image LoadImage(const std::string& path, const LoadOptions& options) {
     if (!h) probe.message = GdalMessage();
     return h;
   }());
-  const std::string ext = Lower(fs::path(path).extension().string());
+  const std::string ext = ToLower(fs::path(path).extension().string());
   const bool opencv_can = cv::haveImageReader(path);
   if (ds.get()) {
     probe.opened = true;
