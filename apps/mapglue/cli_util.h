@@ -3,7 +3,9 @@
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
+#include <memory>
 #include <string>
+#include <vector>
 
 #include "mapglue/core/json_util.h"
 #include "mapglue/geometry/homography.h"
@@ -16,6 +18,7 @@ namespace mapglue::cli {
 struct RegistrationFlags {
   int rotations = -1;  // -1: 4 for learned methods, 1 for classical ones
   std::string sampler = "uniform";
+  std::string refine = "on";
   bool draw_outliers = false;
 
   void Add(CLI::App* sub) {
@@ -24,6 +27,9 @@ struct RegistrationFlags {
                     "methods, 1 for classical ones");
     sub->add_option("--ransac-sampler", sampler, "uniform, or prosac (most confident matches sampled first)")
         ->capture_default_str();
+    sub->add_option("--refine", refine, "Structure refinement of the homography: on or off")
+        ->check(CLI::IsMember({"on", "off"}))
+        ->capture_default_str();
     sub->add_flag("--draw-outliers", draw_outliers, "matches.png: draw the outliers too (faint red)");
   }
   RegistrationOptions Resolve(const std::string& method, const RansacOptions& ransac) const {
@@ -31,10 +37,44 @@ struct RegistrationFlags {
     o.rotations = rotations != -1 ? rotations : (IsLearnedMethod(method) ? 4 : 1);
     o.ransac = ransac;
     o.ransac.sampler = sampler;
+    o.refine = refine == "on";
     o.Check();
     return o;
   }
+  // One member per '+'-joined method, each with its own defaults.
+  std::vector<EnsembleMember> Members(const std::vector<std::unique_ptr<Method>>& methods,
+                                      const RansacOptions& ransac) const {
+    std::vector<EnsembleMember> members;
+    for (const auto& m : methods) members.push_back({m.get(), Resolve(m->name(), ransac), nullptr});
+    return members;
+  }
 };
+
+// The refinement of a result (null when it did not run).
+inline nlohmann::json RefinementJson(const PairResult& r) {
+  if (!r.refined) return nullptr;
+  const RefineHomographyResult& f = r.refinement;
+  nlohmann::json j = {{"accepted", f.accepted},     {"iterations", f.iterations}, {"samples", f.num_samples},
+                      {"score_before", f.score_before}, {"score_after", f.score_after}, {"update_px", f.update_px},
+                      {"overlap", f.overlap},       {"seconds", r.refine_seconds}};
+  if (!f.accepted) j["reason"] = f.reason;
+  return j;
+}
+
+// The members of an ensemble and the winner (null for one method).
+inline nlohmann::json EnsembleJson(const EnsembleResult& e) {
+  if (e.candidates.size() < 2) return nullptr;
+  nlohmann::json candidates = nlohmann::json::array();
+  for (const auto& c : e.candidates)
+    candidates.push_back({{"method", c.method},
+                          {"success", c.success},
+                          {"matches", c.matches},
+                          {"inliers", c.inliers},
+                          {"rotation_deg", c.rotation_deg},
+                          {"verification_score", c.score},
+                          {"seconds", c.seconds}});
+  return {{"winner", e.candidates[e.winner].method}, {"candidates", candidates}};
+}
 
 // The rotation search of a result: the winning angle and every candidate.
 inline nlohmann::json RotationJson(const PairResult& r) {

@@ -58,9 +58,10 @@ class DemoCommand : public Command {
     const Homography truth = Invert(t.H);  // map pixels = aerial pixels before the warp
 
     if (method_.empty()) method_ = DefaultModelPath("fastmapglue").empty() ? "sift" : "fastmapglue";
-    auto method = MakeMethod(method_);
-    const RegistrationOptions registration = flags_.Resolve(method_, RansacOptions{});
-    const PairResult r = RegisterPair(*method, image0, image1, registration);
+    const auto methods = MakeMethods(method_);
+    const std::vector<EnsembleMember> members = flags_.Members(methods, RansacOptions{});
+    const EnsembleResult ensemble = RegisterEnsemble(members, image0, image1);
+    const PairResult& r = ensemble.best;
     const double error = r.homography.success ? MeanCornerError(r.homography.H, truth, image0.size())
                                               : std::numeric_limits<double>::infinity();
 
@@ -70,7 +71,7 @@ class DemoCommand : public Command {
     SaveImage((dir / "overlay.png").string(),
               CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.success ? r.homography.H : truth));
     nlohmann::json result = {
-        {"method", method->name()},
+        {"method", method_},
         {"seed", seed_},
         {"reference", reference_},
         {"image_size", {scene_.size.width, scene_.size.height}},
@@ -82,28 +83,31 @@ class DemoCommand : public Command {
         {"matches", r.matches.size()},
         {"inliers", r.homography.num_inliers},
         {"rotation", RotationJson(r)},
-        {"rotations", registration.rotations},
+        {"rotations", members.front().options.rotations},
+        {"refinement", RefinementJson(r)},
+        {"ensemble", EnsembleJson(ensemble)},
         {"corner_error_px", NumberOrNull(error)},
         {"seconds",
          {{"extract0", r.times.extract0},
           {"extract1", r.times.extract1},
           {"match", r.times.match},
           {"estimate", r.times.estimate},
-          {"total", r.times.total()}}}};
+          {"refine", r.refine_seconds},
+          {"total", r.times.total() + r.refine_seconds}}}};
     if (!r.homography.success) result["failure"] = r.homography.failure;
     WriteTextAtomically((dir / "result.json").string(), result.dump(2) + "\n");
 
-    std::cout << "demo: " << method->name() << " matched a " << scene_.size.width << "x" << scene_.size.height
+    std::cout << "demo: " << method_ << " matched a " << scene_.size.width << "x" << scene_.size.height
               << " aerial image, warped by a Normal transform (rotation " << std::round(t.rotation_deg)
               << " deg, scale " << t.scale << "), against the " << reference_ << "\n"
               << "  matches " << r.matches.size() << ", inliers " << r.homography.num_inliers << ", corner error "
               << (std::isfinite(error) ? std::to_string(error) + " px" : std::string("failed")) << ", "
-              << r.times.total() << " s\n"
+              << r.times.total() + r.refine_seconds << " s\n"
               << "  wrote " << (dir / "matches.png").string() << ", " << (dir / "overlay.png").string() << ", "
               << (dir / "result.json").string() << "\n";
     const bool classical = method_ == "sift" || method_ == "orb" || method_ == "akaze";
     if (error > 10 && reference_ == "map" && classical)
-      std::cout << "  " << method->name() << " did not register the map: classical descriptors do not survive the "
+      std::cout << "  " << method_ << " did not register the map: classical descriptors do not survive the "
                 << "map/photo gap (roads white in one, dark in the other). A learned model is what does; with "
                 << "--reference aerial the same pipeline registers a same-modality pair.\n";
     return r.homography.success ? 0 : 3;  // 3: no homography (the README's exit statuses)

@@ -42,6 +42,9 @@ class EvalCommand : public Command {
     sub->add_option("--ransac-sampler", options_.ransac.sampler,
                     "uniform, or prosac (most confident matches sampled first)")
         ->capture_default_str();
+    sub->add_option("--refine", refine_, "Structure refinement of each estimate: on or off (the paper's protocol)")
+        ->check(CLI::IsMember({"on", "off"}))
+        ->capture_default_str();
     sub->add_option("--rotations", options_.rotations,
                     "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); 1 is the paper's protocol")
         ->capture_default_str();
@@ -59,6 +62,7 @@ class EvalCommand : public Command {
     options_.difficulties.clear();
     for (const auto& d : SplitCommas(difficulties_)) options_.difficulties.push_back(ParseDifficulty(d));
     options_.progress = !quiet_;
+    options_.refine = refine_ == "on";
     options_.Check();
     Dataset dataset = OpenDataset(dataset_);
     if (!pairs_.empty()) dataset = SelectPairs(dataset, pairs_);
@@ -67,10 +71,18 @@ class EvalCommand : public Command {
     std::vector<EvalReport> reports;
     std::vector<nlohmann::json> method_json;
     for (const auto& name : methods) {
-      auto method = MakeMethod(name, method_options_);
-      reports.push_back(RunBenchmark(dataset, dataset_, *method, options_));
-      method_json.push_back({{"extractor", method->extractor().Name()},
-                             {"matcher", method->matcher().Name()},
+      // "a+b": an ensemble, each cell keeping the best verified registration of its members.
+      const auto members = MakeMethods(name, method_options_);
+      std::vector<Method*> pointers;
+      std::string extractors, matchers;
+      for (const auto& m : members) {
+        pointers.push_back(m.get());
+        extractors += (extractors.empty() ? "" : "+") + m->extractor().Name();
+        matchers += (matchers.empty() ? "" : "+") + m->matcher().Name();
+      }
+      reports.push_back(RunBenchmark(dataset, dataset_, pointers, options_));
+      method_json.push_back({{"extractor", extractors},
+                             {"matcher", matchers},
                              {"max_keypoints", method_options_.max_keypoints},
                              {"weights", method_options_.weights},
                              {"semantic_weights", method_options_.semantic_weights},
@@ -99,6 +111,7 @@ class EvalCommand : public Command {
  private:
   std::string dataset_, methods_ = "sift", difficulties_ = "easy,normal,hard", pairs_, out_;
   bool quiet_ = false;
+  std::string refine_ = "off";
   EvalOptions options_;
   MethodOptions method_options_;
 };

@@ -23,7 +23,9 @@ class MatchCommand : public Command {
     CLI::App* sub = app.add_subcommand("match", "Match two images and estimate the homography between them");
     sub->add_option("image0", path0_, "Source image")->required();
     sub->add_option("image1", path1_, "Reference image")->required();
-    sub->add_option("--method", method_, "fastmapglue, mapglue (and the ablations), sift, orb, akaze")
+    sub->add_option("--method", method_,
+                    "fastmapglue, mapglue (and the ablations), sift, orb, akaze; several joined by '+' "
+                    "(fastmapglue+sift) keep the best verified registration")
         ->capture_default_str();
     sub->add_option("--model", options_.weights, "Model file (default: the installed weights of --method)");
     sub->add_option("--semantic", options_.semantic_weights,
@@ -38,14 +40,18 @@ class MatchCommand : public Command {
     sub->add_option("--ransac-iterations", ransac_.max_iterations)->capture_default_str();
     sub->add_option("--ransac-confidence", ransac_.confidence)->capture_default_str();
     flags_.Add(sub);
+    sub->add_option("--refine-max-side", refine_max_side_,
+                    "The refinement runs on the input images scaled down to this longer side")
+        ->capture_default_str();
     sub->add_option("--out", out_, "Output folder")->required();
     return sub;
   }
 
   int Run() override {
     Stopwatch total;
-    auto method = MakeMethod(method_, options_);
-    const RegistrationOptions registration = flags_.Resolve(method_, ransac_);
+    const auto methods = MakeMethods(method_, options_);
+    const std::vector<EnsembleMember> members = flags_.Members(methods, ransac_);
+    const RegistrationOptions& registration = members.front().options;
     LoadOptions load;
     load.max_side = max_side_;
     Image image0, image1;
@@ -53,11 +59,27 @@ class MatchCommand : public Command {
       image0 = LoadImage(path0_, load);
       image1 = LoadImage(path1_, load);
     });
-    const PairResult r = RegisterPair(*method, image0, image1, registration);
+    const EnsembleResult ensemble = RegisterEnsemble(members, image0, image1);
+    PairResult r = ensemble.best;
 
     // Everything written is in the input images' pixels: undo the loading resize.
     const Homography s0 = image0.from_original, s1 = image1.from_original;
-    const Homography h_full = Normalize(Invert(s1) * r.homography.H * s0);
+    Homography h_full = Normalize(Invert(s1) * r.homography.H * s0);
+    const bool scaled = image0.size() != image0.original_size || image1.size() != image1.original_size;
+    if (registration.refine && r.homography.success && scaled) {
+      // Once more at the input resolution (up to --refine-max-side), from the matched one's result.
+      LoadOptions fine;
+      fine.max_side = refine_max_side_;
+      const Image full0 = LoadImage(path0_, fine), full1 = LoadImage(path1_, fine);
+      const Homography f0 = full0.from_original, f1 = full1.from_original;
+      PairResult at_full = r;
+      at_full.homography.H = Normalize(f1 * h_full * Invert(f0));
+      RefineRegistration(&at_full, full0, full1, registration.refine_options);
+      r.refinement = at_full.refinement;
+      r.refine_seconds += at_full.refine_seconds;
+      h_full = Normalize(Invert(f1) * at_full.homography.H * f0);
+      r.homography.H = Normalize(s1 * h_full * Invert(s0));
+    }
     std::ostringstream csv;
     csv << "x0,y0,x1,y1,score,inlier\n" << std::setprecision(7);
     for (size_t i = 0; i < r.points0.size(); ++i) {
@@ -76,7 +98,7 @@ class MatchCommand : public Command {
     nlohmann::json result = {
         {"image0", path0_},
         {"image1", path1_},
-        {"method", method->name()},
+        {"method", method_},
         {"success", r.homography.success},
         {"H_1_from_0", HomographyJson(h_full)},
         {"keypoints", {r.features0.size(), r.features1.size()}},
@@ -84,12 +106,15 @@ class MatchCommand : public Command {
         {"inliers", r.homography.num_inliers},
         {"residual_px", r.homography.residual_px},
         {"rotation", RotationJson(r)},
+        {"refinement", RefinementJson(r)},
+        {"ensemble", EnsembleJson(ensemble)},
         {"seconds",
          {{"load", load_seconds},
           {"extract0", r.times.extract0},
           {"extract1", r.times.extract1},
           {"match", r.times.match},
           {"estimate", r.times.estimate},
+          {"refine", r.refine_seconds},
           {"total", total.seconds()}}},
         {"options",
          {{"method", method_},
@@ -99,20 +124,23 @@ class MatchCommand : public Command {
           {"max_side", max_side_},
           {"device", options_.device},
           {"precision", options_.precision},
-          {"extractor", method->extractor().Name()},
-          {"matcher", method->matcher().Name()},
+          {"extractor", methods[ensemble.winner]->extractor().Name()},
+          {"matcher", methods[ensemble.winner]->matcher().Name()},
           {"matched_sizes", {{image0.width(), image0.height()}, {image1.width(), image1.height()}}},
           {"ransac",
            {{"threshold", ransac_.threshold},
             {"max_iterations", ransac_.max_iterations},
             {"confidence", ransac_.confidence},
             {"sampler", registration.ransac.sampler}}},
-          {"rotations", registration.rotations}}}};
+          {"rotations", registration.rotations},
+          {"refine", registration.refine},
+          {"refine_max_side", refine_max_side_}}}};
     if (!r.homography.success) result["failure"] = r.homography.failure;
     WriteTextAtomically((dir / "result.json").string(), result.dump(2) + "\n");
     if (!options_.semantic_weights.empty())
       std::cout << "match: semantic descriptors from " << options_.semantic_weights << "\n";
-    std::cout << "match: " << method->name() << ", " << r.matches.size() << " matches, " << r.homography.num_inliers
+    std::cout << "match: " << method_ << (methods.size() > 1 ? " (" + methods[ensemble.winner]->name() + " won)" : "")
+              << ", " << r.matches.size() << " matches, " << r.homography.num_inliers
               << " inliers, " << (r.homography.success ? "homography found" : "no homography (" + r.homography.failure + ")")
               << ", " << total.seconds() << " s; wrote " << out_ << "\n";
     return 0;
@@ -120,7 +148,7 @@ class MatchCommand : public Command {
 
  private:
   std::string path0_, path1_, method_ = "fastmapglue", out_;
-  int max_side_ = 1024;
+  int max_side_ = 1024, refine_max_side_ = 4096;
   MethodOptions options_;
   RansacOptions ransac_;
   RegistrationFlags flags_;

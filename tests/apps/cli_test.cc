@@ -233,8 +233,24 @@ TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
   EXPECT_NEAR(result["H_1_from_0"][0][2].get<double>(), 12.0, 1.0);
   EXPECT_NEAR(result["H_1_from_0"][1][2].get<double>(), -7.0, 1.0);
   EXPECT_EQ(result["options"]["max_side"], 160);
+  // Matched at 160 px, refined at the 320 px input: the translation to a fraction of a pixel.
+  ASSERT_TRUE(result["refinement"].is_object()) << result.dump(1);
+  EXPECT_TRUE(result["refinement"]["accepted"].get<bool>()) << result["refinement"].dump();
+  EXPECT_NEAR(result["H_1_from_0"][0][2].get<double>(), 12.0, 0.3);
+  EXPECT_NEAR(result["H_1_from_0"][1][2].get<double>(), -7.0, 0.3);
+  EXPECT_EQ(result["rotation"]["candidates"].size(), 1u);  // classical: no rotation search by default
   for (const char* file : {"matches.csv", "matches.png", "overlay.png", "result.json"})
     EXPECT_TRUE(fs::exists(dir + "/sift/" + file)) << file;
+  // An ensemble names its winner and every candidate.
+  ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method orb+sift --max-side 160 --out " +
+                                 dir + "/both"),
+                             &out),
+            0)
+      << out;
+  const auto both = ReadJson(dir + "/both/result.json");
+  ASSERT_TRUE(both["ensemble"].is_object()) << both.dump(1);
+  EXPECT_EQ(both["ensemble"]["candidates"].size(), 2u);
+  EXPECT_TRUE(both["success"].get<bool>());
   std::ifstream csv(dir + "/sift/matches.csv");
   std::string header, row;
   std::getline(csv, header);

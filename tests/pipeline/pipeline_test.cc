@@ -113,5 +113,80 @@ TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
   }
 }
 
+// An ensemble keeps the verified registration: on a map/aerial pair SIFT finds no homography (or a
+// wrong one, which the images do not support) and the learned model does, in either order.
+TEST(Ensemble, KeepsTheRegistrationTheImagesVerify) {
+  if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
+  SceneOptions so;
+  so.seed = 5;
+  const SyntheticScene scene = GenerateScene(so);
+  const Homography T = SimilarityAboutCentre(so.size, 12, 1.03, 10, -6);
+  cv::Mat warped;
+  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
+  const Image image0 = ImageFromRgb(warped), image1 = ImageFromRgb(scene.map);
+  MethodOptions mo;
+  mo.max_keypoints = 1024;
+  auto learned = MakeMethod("fastmapglue", mo), sift = MakeMethod("sift", mo);
+  RegistrationOptions o;
+  o.refine = true;
+  for (const bool learned_first : {false, true}) {
+    std::vector<EnsembleMember> members{{sift.get(), o, nullptr}, {learned.get(), o, nullptr}};
+    if (learned_first) std::swap(members[0], members[1]);
+    const EnsembleResult e = RegisterEnsemble(members, image0, image1);
+    ASSERT_EQ(e.candidates.size(), 2u);
+    EXPECT_EQ(e.candidates[e.winner].method, "fastmapglue");
+    ASSERT_TRUE(e.best.homography.success);
+    EXPECT_LT(MeanCornerError(e.best.homography.H, Invert(T), image0.size()), 5.0);
+    const EnsembleCandidate& other = e.candidates[1 - e.winner];
+    EXPECT_LT(other.score, e.candidates[e.winner].score);
+    EXPECT_GT(e.candidates[e.winner].score, 0.2);
+  }
+}
+
+TEST(Ensemble, VerificationScoreSeparatesRightFromWrong) {
+  SceneOptions so;
+  so.seed = 6;
+  const SyntheticScene scene = GenerateScene(so);
+  const Image map = ImageFromRgb(scene.map), aerial = ImageFromRgb(scene.aerial);
+  PairResult r;
+  r.homography.success = true;
+  r.homography.H = Homography::eye();
+  const double right = VerificationScore(r, aerial, map);
+  r.homography.H = SimilarityAboutCentre(so.size, 90, 1.0, 0, 0);
+  const double wrong = VerificationScore(r, aerial, map);
+  EXPECT_GT(right, 0.2);
+  EXPECT_LT(std::abs(wrong), 0.1);
+  r.homography.success = false;
+  EXPECT_EQ(VerificationScore(r, aerial, map), -1);
+}
+
+TEST(Refinement, RegisterPairRefinesAndReportsIt) {
+  // SIFT on a same-modality pair (the aerial render against another exposure of itself), with the
+  // refinement on: it runs, keeps the estimate within a pixel of the truth, and says what it did.
+  SceneOptions so;
+  so.seed = 7;
+  const SyntheticScene scene = GenerateScene(so);
+  const Homography T = SimilarityAboutCentre(so.size, 25, 0.95, -8, 5);
+  cv::Mat warped, other;
+  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
+  scene.aerial.convertTo(other, -1, 0.7, 40);
+  const Image image0 = ImageFromRgb(warped), image1 = ImageFromRgb(other);
+  auto sift = MakeMethod("sift");
+  RegistrationOptions o;
+  o.refine = true;
+  const PairResult r = RegisterPair(*sift, image0, image1, o);
+  ASSERT_TRUE(r.homography.success);
+  EXPECT_TRUE(r.refined);
+  EXPECT_LT(MeanCornerError(r.homography.H, Invert(T), image0.size()), 1.0);
+  if (r.refinement.accepted) {
+    EXPECT_GE(r.refinement.score_after, r.refinement.score_before);
+  } else {
+    EXPECT_FALSE(r.refinement.reason.empty());
+  }
+  RegistrationOptions bad;
+  bad.refine_options.max_iterations = 0;
+  EXPECT_THROW(bad.Check(), Error);
+}
+
 }  // namespace
 }  // namespace mapglue

@@ -31,10 +31,11 @@ void EvalOptions::Check() const {
 
 namespace {
 
-// One cell: warp the source, match against the (cached) reference features, score.
-CellRecord RunCell(Method& method, const Image& image0, const Features& features1, double extract1_seconds,
-                   const Homography& truth_1_from_0, const ImagePair& pair, Difficulty difficulty, int repeat,
-                   const EvalOptions& options) {
+// One cell: warp the source, register it against the reference with every method (features of
+// the reference cached per method), score the verified best.
+CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, const Image& image1,
+                   const std::vector<Features>& features1, double extract1_seconds, const Homography& truth_1_from_0,
+                   const ImagePair& pair, Difficulty difficulty, int repeat, const EvalOptions& options) {
   CellRecord c;
   c.pair = pair.name;
   c.difficulty = difficulty;
@@ -49,13 +50,24 @@ CellRecord RunCell(Method& method, const Image& image0, const Features& features
   const Image source = ImageFromRgb(warped, pair.path0);
   const Homography truth = Normalize(truth_1_from_0 * Invert(t.H));  // image1 from warped image0
 
-  RegistrationOptions registration;
-  registration.rotations = options.rotations;
-  registration.ransac = options.ransac;
-  registration.ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
-  const PairResult r = RegisterFeatures(method, source, features1, registration);
-  const double extract0_seconds = r.times.extract0;
+  std::vector<EnsembleMember> members;
+  for (size_t i = 0; i < methods.size(); ++i) {
+    EnsembleMember m;
+    m.method = methods[i];
+    m.features1 = &features1[i];
+    m.options.rotations = options.rotations;
+    m.options.ransac = options.ransac;
+    m.options.ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
+    m.options.refine = options.refine;
+    members.push_back(m);
+  }
+  Stopwatch watch;
+  const EnsembleResult ensemble = RegisterEnsemble(members, source, image1);
+  const double register_seconds = watch.seconds();
+  const PairResult& r = ensemble.best;
   c.found_rotation_deg = r.rotation_deg;
+  if (methods.size() > 1) c.winner = ensemble.candidates[ensemble.winner].method;
+  if (r.refined) c.refine_accepted = r.refinement.accepted, c.refine_update_px = r.refinement.update_px;
 
   c.keypoints0 = static_cast<int>(r.features0.size());
   c.keypoints1 = static_cast<int>(r.features1.size());
@@ -66,7 +78,7 @@ CellRecord RunCell(Method& method, const Image& image0, const Features& features
   c.success = r.homography.success;
   c.failure = r.homography.failure;
   c.error = c.success ? MeanCornerError(r.homography.H, truth, source.size()) : std::numeric_limits<double>::infinity();
-  c.seconds = extract0_seconds + extract1_seconds + r.times.match + r.times.estimate;
+  c.seconds = register_seconds + extract1_seconds;
   return c;
 }
 
@@ -102,20 +114,26 @@ std::string Label(const char* prefix, double threshold) {
 
 EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec, Method& method,
                         const EvalOptions& options) {
+  return RunBenchmark(dataset, dataset_spec, std::vector<Method*>{&method}, options);
+}
+
+EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec, const std::vector<Method*>& methods,
+                        const EvalOptions& options) {
+  Require(!methods.empty(), "the benchmark needs a method");
   options.Check();
   Require(!dataset.pairs.empty(), dataset_spec, ": no pairs to evaluate");
   for (const auto& pair : dataset.pairs)
     Require(pair.has_ground_truth, dataset_spec, ": pair ", pair.name, " has no ground truth; the benchmark needs ",
             "aligned pairs or a homography for each pair");
   EvalReport report;
-  report.method = method.name();
+  for (const Method* m : methods) report.method += (report.method.empty() ? "" : "+") + m->name();
   report.dataset = dataset_spec;
   report.pairs = static_cast<int>(dataset.pairs.size());
   report.options = options;
 
   const int64_t total = static_cast<int64_t>(dataset.pairs.size() * options.difficulties.size() * options.repeats);
   std::optional<Progress> progress;
-  if (options.progress) progress.emplace("eval " + method.name(), total);
+  if (options.progress) progress.emplace("eval " + report.method, total);
   LoadOptions load;
   load.max_side = options.max_side;
   for (const auto& pair : dataset.pairs) {
@@ -123,12 +141,15 @@ EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec,
     const Image image1 = LoadImage(pair.path1, load);
     // Ground truth between the loaded (possibly resized) images.
     const Homography truth = Normalize(image1.from_original * pair.H_1_from_0 * Invert(image0.from_original));
-    Features features1;  // the reference is the same in every cell of this pair: extract it once
-    const double extract1_seconds = TimeSeconds([&] { features1 = method.extractor().Extract(image1); });
+    // The reference is the same in every cell of this pair: each method extracts it once.
+    std::vector<Features> features1(methods.size());
+    const double extract1_seconds = TimeSeconds([&] {
+      for (size_t i = 0; i < methods.size(); ++i) features1[i] = methods[i]->extractor().Extract(image1);
+    });
     for (Difficulty difficulty : options.difficulties) {
       for (int repeat = 0; repeat < options.repeats; ++repeat) {
         report.cells.push_back(
-            RunCell(method, image0, features1, extract1_seconds, truth, pair, difficulty, repeat, options));
+            RunCell(methods, image0, image1, features1, extract1_seconds, truth, pair, difficulty, repeat, options));
         if (options.progress) {
           std::ostringstream status;
           status << pair.name << " " << DifficultyName(difficulty) << " err "
@@ -200,7 +221,8 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                     {"max_iterations", o.ransac.max_iterations},
                     {"confidence", o.ransac.confidence},
                     {"sampler", o.ransac.sampler}}},
-                  {"rotations", o.rotations}};
+                  {"rotations", o.rotations},
+                  {"refine", o.refine}};
   json summary = json::object();
   for (const auto& s : report.summary) {
     json entry;
@@ -225,12 +247,15 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"matches", c.matches},
                   {"inliers", c.inliers},
                   {"found_rotation_deg", c.found_rotation_deg},
+                  {"refine_accepted", c.refine_accepted},
+                  {"refine_update_px", c.refine_update_px},
                   {"success", c.success},
                   // JSON has no infinity: a failed estimate has error null.
                   {"error", NumberOrNull(c.error)},
                   {"seconds", c.seconds}};
     for (size_t i = 0; i < c.correct.size(); ++i) entry[Label("correct@", o.correct_thresholds[i])] = c.correct[i];
     if (!c.failure.empty()) entry["failure"] = c.failure;
+    if (!c.winner.empty()) entry["winner"] = c.winner;
     pairs.push_back(entry);
   }
   return {{"options", options}, {"method", report.method}, {"dataset", report.dataset},

@@ -23,6 +23,7 @@ struct EvalOptions {
   int max_side = 640;       // paper: longer side scaled down to 640 px
   RansacOptions ransac;     // paper: 1.5 px, 10,000 iterations, 0.9999
   int rotations = 1;        // rotation search (pipeline.h RegistrationOptions); 1 = the paper's protocol
+  bool refine = false;      // structure refinement of each estimate (off: the paper's protocol)
   std::vector<double> auc_thresholds{3, 5, 10};
   std::vector<double> correct_thresholds{3, 5, 10};
   bool progress = true;     // progress bar on stderr
@@ -38,6 +39,9 @@ struct CellRecord {
   double rotation_deg = 0, scale = 1, tx = 0, ty = 0;  // the drawn transform
   int keypoints0 = 0, keypoints1 = 0, matches = 0, inliers = 0;
   double found_rotation_deg = 0;  // the rotation search's winner (0 without a search)
+  bool refine_accepted = false;   // the refinement ran and was accepted
+  double refine_update_px = 0;    // its corner move
+  std::string winner;             // an ensemble's chosen method ("" for one method)
   std::vector<int> correct;  // matches within each correct threshold of the truth
   bool success = false;      // a homography was estimated
   double error = 0;          // mean corner error in px (infinity on failure)
@@ -64,6 +68,11 @@ struct EvalReport {
 
 // Runs the protocol on every pair. Pairs without ground truth are an Error (nothing to score).
 EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec, Method& method,
+                        const EvalOptions& options);
+
+// The same with several methods as one ensemble (named "a+b"): each cell keeps the registration
+// with the best verification score (pipeline.h RegisterEnsemble).
+EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec, const std::vector<Method*>& methods,
                         const EvalOptions& options);
 
 // Table II-style text: one row per report, AUC@thresholds per difficulty; then correct matches,

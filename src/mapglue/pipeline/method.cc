@@ -85,4 +85,18 @@ std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions&
   Fail("unknown method '", name, "' (known: ", list, ")");
 }
 
+std::vector<std::unique_ptr<Method>> MakeMethods(const std::string& names, const MethodOptions& options) {
+  std::vector<std::unique_ptr<Method>> methods;
+  size_t start = 0;
+  while (true) {
+    const size_t end = names.find('+', start);
+    const std::string name = names.substr(start, end == std::string::npos ? std::string::npos : end - start);
+    Require(!name.empty(), "method '", names, "': an empty name in the '+' list");
+    methods.push_back(MakeMethod(name, options));  // the classical methods ignore the weight files
+    if (end == std::string::npos) break;
+    start = end + 1;
+  }
+  return methods;
+}
+
 }  // namespace mapglue

@@ -48,4 +48,8 @@ bool IsLearnedMethod(const std::string& name);
 // Throws Error listing the known names for an unknown one.
 std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions& options = {});
 
+// The members of an ensemble name joined by '+' ("fastmapglue+sift"; one name gives one method).
+// Every member gets `options` (the classical methods ignore its weight files).
+std::vector<std::unique_ptr<Method>> MakeMethods(const std::string& names, const MethodOptions& options = {});
+
 }  // namespace mapglue

@@ -4,6 +4,7 @@
 #include <opencv2/imgproc.hpp>
 #include <utility>
 
+#include "mapglue/align/structure.h"
 #include "mapglue/core/error.h"
 #include "mapglue/core/timer.h"
 
@@ -57,6 +58,7 @@ void RegistrationOptions::Check() const {
   Require(rotations == 1 || rotations == 2 || rotations == 4 || rotations == 8,
           "rotations must be 1, 2, 4 or 8, got ", rotations);
   ransac.Check();
+  refine_options.Check();
 }
 
 Image RotateImage(const Image& image, double angle_deg, Homography* rotated_from_image) {
@@ -103,7 +105,7 @@ bool Better(const HomographyResult& a, const HomographyResult& b) {
 
 }  // namespace
 
-PairResult RegisterFeatures(Method& method, const Image& image0, const Features& features1,
+PairResult RegisterFeatures(Method& method, const Image& image0, const Image& image1, const Features& features1,
                             const RegistrationOptions& options) {
   options.Check();
   RequireMatchable(image0, "image0");
@@ -138,16 +140,68 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Features&
   best.rotation_deg = best_angle;
   best.rotations = std::move(candidates);
   best.times = times;
+  if (options.refine) RefineRegistration(&best, image0, image1, options.refine_options);
   return best;
+}
+
+void RefineRegistration(PairResult* result, const Image& image0, const Image& image1,
+                        const RefineHomographyOptions& options) {
+  if (!result->homography.success) return;
+  result->refine_seconds = TimeSeconds(
+      [&] { result->refinement = RefineHomography(image0.rgb, image1.rgb, result->homography.H, options); });
+  result->refined = true;
+  result->homography.H = result->refinement.H;  // the input H when refused
 }
 
 PairResult RegisterPair(Method& method, const Image& image0, const Image& image1, const RegistrationOptions& options) {
   RequireMatchable(image1, "image1");
   Features f1;
   const double t1 = TimeSeconds([&] { f1 = method.extractor().Extract(image1); });
-  PairResult r = RegisterFeatures(method, image0, f1, options);
+  PairResult r = RegisterFeatures(method, image0, image1, f1, options);
   r.times.extract1 = t1;
   return r;
+}
+
+double VerificationScore(const PairResult& result, const Image& image0, const Image& image1) {
+  if (!result.homography.success) return -1;
+  if (result.refined && result.refinement.score_after != 0)
+    return result.refinement.accepted ? result.refinement.score_after : result.refinement.score_before;
+  const RefineHomographyOptions o;
+  const cv::Mat f0 = StructureFeatures(image0.rgb, o.feature_sigma, o.feature_blur);
+  const cv::Mat f1 = StructureFeatures(image1.rgb, o.feature_sigma, o.feature_blur);
+  return StructureScore(f0, f1, result.homography.H);
+}
+
+EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1) {
+  Require(!members.empty(), "an ensemble needs at least one method");
+  EnsembleResult out;
+  double best_score = -2;
+  for (size_t i = 0; i < members.size(); ++i) {
+    const EnsembleMember& m = members[i];
+    Require(m.method != nullptr, "ensemble member ", i, " has no method");
+    Stopwatch watch;
+    PairResult r;
+    if (m.features1) {
+      r = RegisterFeatures(*m.method, image0, image1, *m.features1, m.options);
+    } else {
+      r = RegisterPair(*m.method, image0, image1, m.options);
+    }
+    EnsembleCandidate c;
+    c.method = m.method->name();
+    c.success = r.homography.success;
+    c.matches = static_cast<int>(r.matches.size());
+    c.inliers = r.homography.num_inliers;
+    c.rotation_deg = r.rotation_deg;
+    c.score = members.size() > 1 ? VerificationScore(r, image0, image1) : (c.success ? 0.0 : -1.0);
+    c.seconds = watch.seconds();
+    out.candidates.push_back(c);
+    if (i == 0 || (c.success && c.score > best_score)) {
+      if (c.success) best_score = c.score;
+      out.best = std::move(r);
+      out.winner = i;
+    }
+  }
+  return out;
 }
 
 }  // namespace mapglue

@@ -4,6 +4,7 @@
 
 #include <vector>
 
+#include "mapglue/align/refine_homography.h"
 #include "mapglue/geometry/estimator.h"
 #include "mapglue/io/image.h"
 #include "mapglue/pipeline/method.h"
@@ -31,6 +32,9 @@ struct PairResult {
   StageTimes times;
   double rotation_deg = 0;                    // the winning rotation of image0 (0 without a search)
   std::vector<RotationCandidate> rotations;   // every candidate tried, in order (one without a search)
+  bool refined = false;                       // structure refinement ran (RefineRegistration)
+  RefineHomographyResult refinement;          // its outcome; homography.H is its H when accepted
+  double refine_seconds = 0;
 };
 
 PairResult MatchPair(Method& method, const Image& image0, const Image& image1, const RansacOptions& ransac = {});
@@ -44,6 +48,10 @@ struct RegistrationOptions {
   // and the hypothesis with the most inliers wins (ties: the lower inlier residual). 1, 2, 4 or 8.
   int rotations = 1;
   RansacOptions ransac;
+  // Structure refinement of the winner's H (RefineRegistration on the images given), accepted
+  // only when the structure agreement of the two images rises (align/refine_homography.h).
+  bool refine = false;
+  RefineHomographyOptions refine_options;
   void Check() const;
 };
 
@@ -53,12 +61,51 @@ struct RegistrationOptions {
 Image RotateImage(const Image& image, double angle_deg, Homography* rotated_from_image);
 
 // MatchFeatures over the rotation search: image0 is extracted once per candidate, image1's
-// features are reused. The result is in image0's own pixels (the winning rotation composed into
-// H, points0 and features0).
-PairResult RegisterFeatures(Method& method, const Image& image0, const Features& features1,
+// features (extracted from `image1`) are reused; then the refinement when options.refine. The
+// result is in image0's own pixels (the winning rotation composed into H, points0 and features0).
+PairResult RegisterFeatures(Method& method, const Image& image0, const Image& image1, const Features& features1,
                             const RegistrationOptions& options);
 
 // Extracts image1 once and runs RegisterFeatures.
 PairResult RegisterPair(Method& method, const Image& image0, const Image& image1, const RegistrationOptions& options);
+
+// How well a registration is verified by the images themselves: the zero-mean NCC of the two
+// images' structure features (align/) under its H, over their overlap; the refined score when
+// the refinement ran. Comparable across methods (it ignores the matches); -1 without a
+// homography. Unrelated images score about 0, registered map/photo pairs 0.2-0.7.
+double VerificationScore(const PairResult& result, const Image& image0, const Image& image1);
+
+// One method of an ensemble ("fastmapglue+sift"), with its own registration options and, when
+// known, its features of image1 (nullptr: extracted).
+struct EnsembleMember {
+  Method* method = nullptr;
+  RegistrationOptions options;
+  const Features* features1 = nullptr;
+};
+
+struct EnsembleCandidate {
+  std::string method;
+  bool success = false;
+  int matches = 0, inliers = 0;
+  double rotation_deg = 0;
+  double score = -1;  // VerificationScore
+  double seconds = 0;
+};
+
+struct EnsembleResult {
+  PairResult best;  // the winner's registration (the first member's when none succeeded)
+  size_t winner = 0;
+  std::vector<EnsembleCandidate> candidates;  // one per member, in order
+};
+
+// Registers the pair with every member (RegisterFeatures, refinement as each member's options
+// say) and keeps the successful registration with the highest VerificationScore.
+EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1);
+
+// Refines result->homography.H (which maps `image0` pixels to `image1` pixels: when the images
+// given are other resolutions of the ones matched, convert H first) by dense structure alignment;
+// records the outcome in result->refinement. Nothing changes when there is no homography.
+void RefineRegistration(PairResult* result, const Image& image0, const Image& image1,
+                        const RefineHomographyOptions& options = {});
 
 }  // namespace mapglue
