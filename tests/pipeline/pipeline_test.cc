@@ -24,6 +24,21 @@ cv::Mat Noise(int w, int h, uint64_t seed) {
   return m;
 }
 
+// A generated scene's aerial render warped by T (image0) against its map (image1): the truth
+// is T^-1.
+struct WarpedPair {
+  Image image0, image1;
+  Homography truth;
+};
+WarpedPair MapAerialPair(uint64_t seed, const Homography& T) {
+  SceneOptions so;
+  so.seed = seed;
+  const SyntheticScene scene = GenerateScene(so);
+  cv::Mat warped;
+  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
+  return {ImageFromRgb(warped), ImageFromRgb(scene.map), Invert(T)};
+}
+
 TEST(RotateImage, QuarterTurnsArePixelPermutations) {
   const Image image = ImageFromRgb(Noise(7, 4, 1));
   for (double angle : {90.0, 180.0, 270.0}) {
@@ -80,14 +95,7 @@ TEST(RegistrationOptions, RejectsBadRotationCounts) {
 // against the map. The learned model is not rotation invariant: N = 1 misses it, N = 4 finds it.
 TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
-  SceneOptions so;
-  so.seed = 3;
-  const SyntheticScene scene = GenerateScene(so);
-  const Homography T = SimilarityAboutCentre(so.size, 183, 1.0, 4, -3);
-  cv::Mat warped;
-  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
-  const Image image0 = ImageFromRgb(warped), image1 = ImageFromRgb(scene.map);
-  const Homography truth = Invert(T);
+  const auto [image0, image1, truth] = MapAerialPair(3, SimilarityAboutCentre({640, 480}, 183, 1.0, 4, -3));
   MethodOptions mo;
   mo.max_keypoints = 1024;
   auto method = MakeMethod("fastmapglue", mo);
@@ -117,13 +125,7 @@ TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
 // wrong one, which the images do not support) and the learned model does, in either order.
 TEST(Ensemble, KeepsTheRegistrationTheImagesVerify) {
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
-  SceneOptions so;
-  so.seed = 5;
-  const SyntheticScene scene = GenerateScene(so);
-  const Homography T = SimilarityAboutCentre(so.size, 12, 1.03, 10, -6);
-  cv::Mat warped;
-  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
-  const Image image0 = ImageFromRgb(warped), image1 = ImageFromRgb(scene.map);
+  const auto [image0, image1, truth] = MapAerialPair(5, SimilarityAboutCentre({640, 480}, 12, 1.03, 10, -6));
   MethodOptions mo;
   mo.max_keypoints = 1024;
   auto learned = MakeMethod("fastmapglue", mo), sift = MakeMethod("sift", mo);
@@ -136,7 +138,7 @@ TEST(Ensemble, KeepsTheRegistrationTheImagesVerify) {
     ASSERT_EQ(e.candidates.size(), 2u);
     EXPECT_EQ(e.candidates[e.winner].method, "fastmapglue");
     ASSERT_TRUE(e.best.homography.success);
-    EXPECT_LT(MeanCornerError(e.best.homography.H, Invert(T), image0.size()), 5.0);
+    EXPECT_LT(MeanCornerError(e.best.homography.H, truth, image0.size()), 5.0);
     const EnsembleCandidate& other = e.candidates[1 - e.winner];
     EXPECT_LT(other.score, e.candidates[e.winner].score);
     EXPECT_GT(e.candidates[e.winner].score, 0.2);
