@@ -246,6 +246,29 @@ TEST(Trainer, InitWeightsStartsTheNetworksOfAnotherRun) {
   EXPECT_THROW(c.Check(), Error);
 }
 
+TEST(Trainer, TrainableLimitsWhatLearns) {
+  // The detector head alone: a step moves convPa/convPb and nothing else; a prefix that names
+  // no parameter is an error.
+  TrainConfig c = TinyConfig();
+  c.matcher_weight = 0;
+  c.trainable = {"superpoint.convPa", "superpoint.convPb"};
+  const std::string dir = test::TempDir("train_trainable");
+  fs::remove_all(dir);
+  Trainer t(c, dir, false);
+  const auto before = RunWeights(t, dir);
+  t.Step();
+  const auto after = RunWeights(t, dir);
+  EXPECT_TRUE(Changed(before, after, "superpoint.convPa"));
+  EXPECT_TRUE(Changed(before, after, "superpoint.convPb"));
+  EXPECT_FALSE(Changed(before, after, "superpoint.conv1"));
+  EXPECT_FALSE(Changed(before, after, "superpoint.convD"));
+  EXPECT_FALSE(Changed(before, after, "matcher."));
+  c.trainable = {"superpoint.convX"};
+  const std::string bad = test::TempDir("train_trainable_bad");
+  fs::remove_all(bad);
+  EXPECT_THROW(Trainer(c, bad, false), Error);
+}
+
 TEST(Trainer, Bf16ConvolutionsGiveTheFp32LossWithinRounding) {
   // The same weights (seed) and batch: SuperPoint's convolutions in bfloat16 (8 mantissa bits)
   // change the loss by rounding only, and a bad precision is a clear error.

@@ -77,6 +77,7 @@ void Fields(TrainConfig& c, F&& f) {
   f("init_weights", c.init_weights);
   f("init_matcher", c.init_matcher);
   f("freeze_conv1", c.freeze_conv1);
+  f("trainable", c.trainable);
   f("precision", c.precision);
   f("teacher", c.teacher);
   f("teacher_kind", c.teacher_kind);
@@ -559,12 +560,29 @@ Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool res
     t.teacher->to(t.device);
     for (auto& p : t.teacher->parameters()) p.set_requires_grad(false);
   }
+  // `trainable` (names as in a model file) limits what learns; every prefix must name something.
+  std::vector<int> prefix_used(t.config.trainable.size(), 0);
+  auto learns = [&](const std::string& name) {
+    if (t.config.trainable.empty()) return true;
+    bool any = false;
+    for (size_t i = 0; i < t.config.trainable.size(); ++i)
+      if (name.rfind(t.config.trainable[i], 0) == 0) any = true, ++prefix_used[i];
+    return any;
+  };
   for (auto& p : t.sp->named_parameters()) {
-    const bool frozen = t.config.freeze_conv1 && p.key().rfind("conv1", 0) == 0;
+    const bool frozen =
+        (t.config.freeze_conv1 && p.key().rfind("conv1", 0) == 0) || !learns("superpoint." + p.key());
     p.value().set_requires_grad(!frozen);
     if (!frozen) t.sp_params.push_back(p.value());
   }
-  t.matcher_params = t.matcher->parameters();
+  for (auto& p : t.matcher->named_parameters()) {
+    const bool frozen = !learns("matcher." + p.key());
+    p.value().set_requires_grad(!frozen);
+    if (!frozen) t.matcher_params.push_back(p.value());
+  }
+  for (size_t i = 0; i < prefix_used.size(); ++i)
+    Require(prefix_used[i] > 0, "train: trainable prefix '", t.config.trainable[i],
+            "' names no parameter (names look like superpoint.convPa or matcher.transformers.0)");
   std::vector<torch::optim::OptimizerParamGroup> groups;
   groups.emplace_back(t.sp_params, std::make_unique<torch::optim::AdamOptions>(t.config.lr));
   groups.emplace_back(t.matcher_params,

@@ -13,6 +13,7 @@
 #include <memory>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
+#include <vector>
 
 #include "mapglue/pipeline/model.h"
 #include "mapglue/train/data.h"
@@ -58,6 +59,10 @@ struct TrainConfig {
   std::string init_weights;
   bool init_matcher = true;
   bool freeze_conv1 = false;  // keep conv1a/conv1b at their initial weights (cheaper on a CPU)
+  // When not empty, only the parameters whose model-file names start with one of these prefixes
+  // learn (e.g. {"superpoint.convPa", "superpoint.convPb"}: the detector head alone); the rest
+  // stay as initialised or loaded.
+  std::vector<std::string> trainable;
   // SuperPoint's convolutions, forward and backward: "fp32", "bf16" (CPU autocast to bfloat16;
   // weights, optimizer state and everything after the two heads stay float32) or "auto" (bf16 on
   // CPUs with AMX or AVX512-BF16, fp32 elsewhere and on CUDA).
