@@ -20,6 +20,7 @@ struct RegistrationFlags {
   std::string sampler = "uniform";
   std::string refine = "on";
   bool draw_outliers = false;
+  VerifyOptions verify;
 
   void Add(CLI::App* sub) {
     sub->add_option("--rotations", rotations,
@@ -31,6 +32,11 @@ struct RegistrationFlags {
         ->check(CLI::IsMember({"on", "off"}))
         ->capture_default_str();
     sub->add_flag("--draw-outliers", draw_outliers, "matches.png: draw the outliers too (faint red)");
+    sub->add_option("--min-inliers", verify.min_inliers, "A success needs at least this many inliers")
+        ->capture_default_str();
+    sub->add_option("--min-verification", verify.min_score,
+                    "A success needs the images' structure NCC under H to reach this")
+        ->capture_default_str();
   }
   RegistrationOptions Resolve(const std::string& method, const RansacOptions& ransac) const {
     RegistrationOptions o;
@@ -39,6 +45,7 @@ struct RegistrationFlags {
     o.ransac.sampler = sampler;
     o.refine = refine == "on";
     o.Check();
+    verify.Check();
     return o;
   }
   // One member per '+'-joined method, each with its own defaults.

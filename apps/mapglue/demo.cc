@@ -61,7 +61,8 @@ class DemoCommand : public Command {
     const auto methods = MakeMethods(method_);
     const std::vector<EnsembleMember> members = flags_.Members(methods, RansacOptions{});
     const EnsembleResult ensemble = RegisterEnsemble(members, image0, image1);
-    const PairResult& r = ensemble.best;
+    PairResult r = ensemble.best;
+    const double verification = VerifyRegistration(&r, image0, image1, flags_.verify);
     const double error = r.homography.success ? MeanCornerError(r.homography.H, truth, image0.size())
                                               : std::numeric_limits<double>::infinity();
 
@@ -82,6 +83,7 @@ class DemoCommand : public Command {
         {"keypoints", {r.features0.size(), r.features1.size()}},
         {"matches", r.matches.size()},
         {"inliers", r.homography.num_inliers},
+        {"verification_score", verification},
         {"rotation", RotationJson(r)},
         {"rotations", members.front().options.rotations},
         {"refinement", RefinementJson(r)},

@@ -88,12 +88,16 @@ class MatchCommand : public Command {
       csv << p0.x << "," << p0.y << "," << p1.x << "," << p1.y << "," << r.matches.scores[i] << ","
           << (r.homography.inliers.empty() ? 0 : int(r.homography.inliers[i])) << "\n";
     }
+    const double verification = VerifyRegistration(&r, image0, image1, flags_.verify);
     const std::filesystem::path dir(out_);
     WriteTextAtomically((dir / "matches.csv").string(), csv.str());
     SaveImage((dir / "matches.png").string(),
               DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers, flags_.draw_outliers));
-    if (r.homography.success)
+    if (r.homography.success) {
       SaveImage((dir / "overlay.png").string(), CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.H));
+    } else {
+      std::filesystem::remove(dir / "overlay.png");  // an earlier run's, which this result does not back
+    }
 
     nlohmann::json result = {
         {"image0", path0_},
@@ -105,6 +109,7 @@ class MatchCommand : public Command {
         {"matches", r.matches.size()},
         {"inliers", r.homography.num_inliers},
         {"residual_px", r.homography.residual_px},
+        {"verification_score", verification},
         {"rotation", RotationJson(r)},
         {"refinement", RefinementJson(r)},
         {"ensemble", EnsembleJson(ensemble)},

@@ -162,6 +162,36 @@ TEST(Ensemble, VerificationScoreSeparatesRightFromWrong) {
   EXPECT_EQ(VerificationScore(r, aerial, map), -1);
 }
 
+TEST(Verify, EmptyAndUnrelatedPairsCannotReportASuccess) {
+  // Whatever RANSAC returns for them, black against black, black against a scene and two
+  // unrelated scenes fail verification with a reason; the registered pair passes.
+  const auto [warped, map, truth] = MapAerialPair(8, SimilarityAboutCentre({640, 480}, 10, 1.0, 5, 5));
+  SceneOptions other;
+  other.seed = 9;
+  const Image unrelated = ImageFromRgb(GenerateScene(other).map);
+  const Image black = ImageFromRgb(cv::Mat(480, 640, CV_8UC3, cv::Scalar::all(0)));
+  auto fake = [](const Homography& h, int inliers) {
+    PairResult r;
+    r.homography.success = true;
+    r.homography.H = h;
+    r.homography.num_inliers = inliers;
+    return r;
+  };
+  for (const auto& [a, b] : {std::make_pair(&black, &black), std::make_pair(&black, &map),
+                             std::make_pair(&unrelated, &map)}) {
+    PairResult r = fake(truth, 40);
+    VerifyRegistration(&r, *a, *b);
+    EXPECT_FALSE(r.homography.success);
+    EXPECT_NE(r.homography.failure.find("not verified"), std::string::npos) << r.homography.failure;
+  }
+  PairResult few = fake(truth, 7);
+  VerifyRegistration(&few, warped, map);
+  EXPECT_FALSE(few.homography.success);
+  PairResult good = fake(truth, 40);
+  EXPECT_GT(VerifyRegistration(&good, warped, map), 0.2);
+  EXPECT_TRUE(good.homography.success) << good.homography.failure;
+}
+
 TEST(Refinement, RegisterPairRefinesAndReportsIt) {
   // SIFT on a same-modality pair (the aerial render against another exposure of itself), with the
   // refinement on: it runs, keeps the estimate within a pixel of the truth, and says what it did.

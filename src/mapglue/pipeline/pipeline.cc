@@ -172,6 +172,28 @@ double VerificationScore(const PairResult& result, const Image& image0, const Im
   return StructureScore(f0, f1, result.homography.H);
 }
 
+void VerifyOptions::Check() const {
+  Require(min_inliers >= 4, "min inliers must be >= 4, got ", min_inliers);
+  Require(min_score > -1 && min_score < 1, "min verification score must be in (-1, 1), got ", min_score);
+}
+
+double VerifyRegistration(PairResult* result, const Image& image0, const Image& image1, const VerifyOptions& options) {
+  options.Check();
+  HomographyResult& h = result->homography;
+  if (!h.success) return -1;
+  const double score = VerificationScore(*result, image0, image1);
+  if (h.num_inliers < options.min_inliers) {
+    h.success = false;
+    h.failure = "not verified: " + std::to_string(h.num_inliers) + " inliers (need " +
+                std::to_string(options.min_inliers) + ")";
+  } else if (score < options.min_score) {
+    h.success = false;
+    h.failure = "not verified: the images do not agree under H (structure NCC " + std::to_string(score) +
+                ", need " + std::to_string(options.min_score) + ")";
+  }
+  return score;
+}
+
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1) {
   Require(!members.empty(), "an ensemble needs at least one method");
   EnsembleResult out;

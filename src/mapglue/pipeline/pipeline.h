@@ -75,6 +75,19 @@ PairResult RegisterPair(Method& method, const Image& image0, const Image& image1
 // homography. Unrelated images score about 0, registered map/photo pairs 0.2-0.7.
 double VerificationScore(const PairResult& result, const Image& image0, const Image& image1);
 
+// What a reported success must show, beyond RANSAC finding a model: enough inliers, and images
+// that agree under H (VerificationScore; two empty images, or unrelated ones, score about 0).
+struct VerifyOptions {
+  int min_inliers = 10;
+  double min_score = 0.05;
+  void Check() const;
+};
+
+// Turns result->homography into a failure (success false, `failure` giving the reason, H kept for
+// inspection) when it does not pass `options`; returns its VerificationScore (-1 without H).
+double VerifyRegistration(PairResult* result, const Image& image0, const Image& image1,
+                          const VerifyOptions& options = {});
+
 // One method of an ensemble ("fastmapglue+sift"), with its own registration options and, when
 // known, its features of image1 (nullptr: extracted).
 struct EnsembleMember {
