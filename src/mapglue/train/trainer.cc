@@ -408,7 +408,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const GroundTruthOptions gto{c.positive_threshold, c.negative_threshold};
   const LossOptions lo{c.match_threshold};
   torch::Tensor match_loss = torch::zeros({}, image.options());
-  std::vector<torch::Tensor> det_logits[2], det_targets[2];  // [0]: keypoints with a match, [1]: without
+  std::vector<torch::Tensor> det_logits[2], det_targets[2];  // [0]: projected keypoints, [1]: unmatched ones
   // Detector targets of view k: the cells holding `targets` ([P, 2] float pixels) are pushed to the
   // channel of the target pixel; the keypoints of `negative_mask` to the dustbin.
   auto detector_rows = [&](int64_t k, const torch::Tensor& targets, const torch::Tensor& negative_mask) {
@@ -479,19 +479,21 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
       match_loss = match_loss + c.teacher_descriptor_weight * kd;
       acc->teacher_descriptor += kd.item<double>();
     }
-    // Detector (repeatability): where a keypoint has a GT match, the cell of its partner's
-    // projection is pushed to the channel of that projection, so a view's detector learns to fire
-    // where the other view's fires on the same ground. (Pushing each keypoint's own channel, as
-    // before, rewards whatever bin the detector already picks: the shipped detector collapsed to
-    // pixel (5, 7) of every cell that way.) Covisible keypoints without any candidate within
-    // th_neg are pushed to the dustbin.
+    // Detector (repeatability): every keypoint of the other view, projected into this one, pushes
+    // the cell it lands in towards the channel of the projected pixel, so each view's detector
+    // learns to fire where the other's fires on the same ground. Covisible keypoints with no
+    // keypoint of the other view within th_neg are pushed to the dustbin.
+    // Not the matched keypoints' own channels: that rewards whatever bin the detector already
+    // picks (the shipped detector collapsed to pixel (5, 7) of every cell that way). Not the
+    // projections of matched keypoints only either: a match needs a keypoint of this view within
+    // 3 px, so those projections cluster around the bins already in use.
     const Homography& h = batch[begin + i].H_1_from_0;
-    detector_rows(i, projected(b + i, positives.select(1, 1), Invert(h)), (gt.unmatched0 & gt.covisible0).to(device));
-    detector_rows(b + i, projected(i, positives.select(1, 0), h), (gt.unmatched1 & gt.covisible1).to(device));
+    const auto all = [&](int64_t k) { return torch::arange(kps[k].size(0), torch::TensorOptions().dtype(torch::kLong)); };
+    detector_rows(i, projected(b + i, all(b + i), Invert(h)), (gt.unmatched0 & gt.covisible0).to(device));
+    detector_rows(b + i, projected(i, all(i), h), (gt.unmatched1 & gt.covisible1).to(device));
   }
-  // Balanced: the mean cross-entropy of the matched keypoints and that of the unmatched ones weigh
-  // the same (unmatched keypoints far outnumber matched ones; unbalanced, the detector collapses
-  // to the dustbin everywhere).
+  // Balanced: the mean cross-entropy of the projected keypoints and that of the unmatched ones
+  // weigh the same (unbalanced, the detector collapses to the dustbin everywhere).
   torch::Tensor det_loss = torch::zeros({}, image.options());
   for (int side = 0; side < 2; ++side) {
     const torch::Tensor logits = torch::cat(det_logits[side], 0);
