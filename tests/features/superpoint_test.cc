@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
+
 #include <opencv2/imgproc.hpp>
 
 #include "mapglue/core/error.h"
@@ -182,6 +184,14 @@ TEST(SuperPointLoading, StrictAndNamesTheTensor) {
   SafeTensors shape = weights;
   shape.tensors["conv1a.weight"] = TensorData::FromFloat(std::vector<float>(64 * 9 * 3), {64, 3, 3, 3});
   expect_error(shape, "conv1a.weight");
+  SafeTensors nan = weights;
+  std::vector<float> bias(65, 0.1f);
+  bias[7] = std::numeric_limits<float>::quiet_NaN();
+  nan.tensors["convPb.bias"] = TensorData::FromFloat(bias, {65});
+  expect_error(nan, "NaN or infinite");
+  bias[7] = std::numeric_limits<float>::infinity();
+  nan.tensors["convPb.bias"] = TensorData::FromFloat(bias, {65});
+  expect_error(nan, "convPb.bias");
   SuperPointOptions o;
   o.weights = dir + "/absent.safetensors";
   EXPECT_THROW(SuperPointExtractor{o}, Error);

@@ -79,6 +79,9 @@ void LoadStateDict(torch::nn::Module& module, const SafeTensors& file, const std
     const torch::Tensor source = ToTorch(file.at(key));
     Require(source.sizes() == target.sizes(), file.source, ": tensor '", key, "' has shape ",
             ShapeString(source.sizes()), ", the model expects ", ShapeString(target.sizes()));
+    if (source.is_floating_point())
+      Require(torch::isfinite(source).all().item<bool>(), file.source, ": tensor '", key,
+              "' holds NaN or infinite values (a corrupt or diverged model)");
     target.copy_(source.to(target.scalar_type()));
     used.insert(key);
   };
