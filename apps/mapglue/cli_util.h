@@ -2,6 +2,7 @@
 #pragma once
 
 #include <CLI/CLI.hpp>
+#include <filesystem>
 #include <nlohmann/json.hpp>
 #include <memory>
 #include <string>
@@ -56,6 +57,15 @@ struct RegistrationFlags {
     return members;
   }
 };
+
+// Starts an output set in `dir`: removes an earlier run's result.json and overlay.png first, so
+// that, with result.json written last, a reader never sees one run's result beside another's
+// pictures (result.json present = the set is whole).
+inline void BeginOutputSet(const std::filesystem::path& dir) {
+  std::filesystem::create_directories(dir);
+  std::filesystem::remove(dir / "result.json");
+  std::filesystem::remove(dir / "overlay.png");
+}
 
 // The refinement of a result (null when it did not run).
 inline nlohmann::json RefinementJson(const PairResult& r) {

@@ -67,10 +67,11 @@ class DemoCommand : public Command {
                                               : std::numeric_limits<double>::infinity();
 
     const std::filesystem::path dir(out_);
+    BeginOutputSet(dir);
     SaveImage((dir / "matches.png").string(),
               DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers, flags_.draw_outliers));
-    SaveImage((dir / "overlay.png").string(),
-              CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.success ? r.homography.H : truth));
+    if (r.homography.success)  // a failure gets no overlay (drawn with the true H it would look registered)
+      SaveImage((dir / "overlay.png").string(), CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.H));
     nlohmann::json result = {
         {"method", method_},
         {"seed", seed_},
@@ -105,7 +106,8 @@ class DemoCommand : public Command {
               << "  matches " << r.matches.size() << ", inliers " << r.homography.num_inliers << ", corner error "
               << (std::isfinite(error) ? std::to_string(error) + " px" : std::string("failed")) << ", "
               << r.times.total() + r.refine_seconds << " s\n"
-              << "  wrote " << (dir / "matches.png").string() << ", " << (dir / "overlay.png").string() << ", "
+              << "  wrote " << (dir / "matches.png").string() << ", "
+              << (r.homography.success ? (dir / "overlay.png").string() + ", " : std::string())
               << (dir / "result.json").string() << "\n";
     const bool classical = method_ == "sift" || method_ == "orb" || method_ == "akaze";
     if (error > 10 && reference_ == "map" && classical)

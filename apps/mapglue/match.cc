@@ -90,14 +90,12 @@ class MatchCommand : public Command {
     }
     const double verification = VerifyRegistration(&r, image0, image1, flags_.verify);
     const std::filesystem::path dir(out_);
+    BeginOutputSet(dir);
     WriteTextAtomically((dir / "matches.csv").string(), csv.str());
     SaveImage((dir / "matches.png").string(),
               DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers, flags_.draw_outliers));
-    if (r.homography.success) {
+    if (r.homography.success)
       SaveImage((dir / "overlay.png").string(), CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.H));
-    } else {
-      std::filesystem::remove(dir / "overlay.png");  // an earlier run's, which this result does not back
-    }
 
     nlohmann::json result = {
         {"image0", path0_},

@@ -96,6 +96,31 @@ TEST(Cli, UsageErrorsAndTinyImagesExitOne) {
   }
 }
 
+TEST(Cli, AFailedMatchLeavesNoPictureOfAnEarlierSuccess) {
+  // A registered pair, then two black images into the same folder: the second result is a
+  // failure ("not verified" or no homography), and the first run's overlay is gone.
+  const std::string dir = test::TempDir("cli-stale");
+  SceneOptions scene;
+  scene.size = {320, 240};
+  const SyntheticScene s = GenerateScene(scene);
+  cv::Mat shifted;
+  cv::warpAffine(s.aerial, shifted, cv::Mat(cv::Matx23d(1, 0, 6, 0, 1, 4)), s.aerial.size());
+  SaveImage(dir + "/a.png", s.aerial);
+  SaveImage(dir + "/b.png", shifted);
+  SaveImage(dir + "/black.png", cv::Mat(240, 320, CV_8UC3, cv::Scalar::all(0)));
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method sift --out " + dir + "/o"), &out),
+            0)
+      << out;
+  ASSERT_TRUE(fs::exists(dir + "/o/overlay.png"));
+  ASSERT_EQ(
+      test::RunCommand(Cli("match " + dir + "/black.png " + dir + "/black.png --method sift --out " + dir + "/o"), &out),
+      0)
+      << out;
+  EXPECT_FALSE(ReadJson(dir + "/o/result.json")["success"].get<bool>());
+  EXPECT_FALSE(fs::exists(dir + "/o/overlay.png"));
+}
+
 TEST(Cli, SynthWritesAlignedPairsOfTheGenerator) {
   const std::string dir = test::TempDir("cli-synth");
   fs::remove_all(dir);
