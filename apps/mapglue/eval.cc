@@ -1,4 +1,5 @@
 // `mapglue eval`: the paper's benchmark (section V.A) of one or more methods on one dataset.
+#include <filesystem>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -68,11 +69,16 @@ class EvalCommand : public Command {
     if (!pairs_.empty()) dataset = SelectPairs(dataset, pairs_);
     const auto methods = SplitCommas(methods_);
     if (methods.empty()) throw Error("--method: no method given");
+    // Every method and the output path are checked before the first pair, so a bad one at the
+    // end of the list does not cost the runs before it.
+    Require(out_.empty() || !std::filesystem::is_directory(out_), "--out ", out_,
+            " is a folder; give the JSON file to write");
+    std::vector<std::vector<std::unique_ptr<Method>>> built;
+    for (const auto& name : methods) built.push_back(MakeMethods(name, method_options_));
     std::vector<EvalReport> reports;
     std::vector<nlohmann::json> method_json;
-    for (const auto& name : methods) {
+    for (const auto& members : built) {
       // "a+b": an ensemble, each cell keeping the best verified registration of its members.
-      const auto members = MakeMethods(name, method_options_);
       std::vector<Method*> pointers;
       std::string extractors, matchers;
       for (const auto& m : members) {

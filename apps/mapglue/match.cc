@@ -8,6 +8,7 @@
 
 #include "cli_util.h"
 #include "commands.h"
+#include "mapglue/core/error.h"
 #include "mapglue/core/files.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/io/image.h"
@@ -49,6 +50,7 @@ class MatchCommand : public Command {
 
   int Run() override {
     Stopwatch total;
+    Require(!out_.empty(), "--out: an output folder is required (\"\" would write into the current folder)");
     const auto methods = MakeMethods(method_, options_);
     const std::vector<EnsembleMember> members = flags_.Members(methods, ransac_);
     const RegistrationOptions& registration = members.front().options;

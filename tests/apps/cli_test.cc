@@ -78,6 +78,15 @@ TEST(Cli, UsageErrorsAndTinyImagesExitOne) {
   EXPECT_EQ(test::RunCommand(Cli("no-such-command"), &out), 1) << out;
   EXPECT_EQ(test::RunCommand(Cli("demo --reference foo"), &out), 1) << out;
   EXPECT_EQ(test::RunCommand(Cli("--help"), &out), 0) << out;
+  EXPECT_EQ(test::RunCommand(Cli("match a.png b.png --out \"\""), &out), 1) << out;
+  // eval checks every method and the output path before the first pair.
+  ASSERT_EQ(test::RunCommand(Cli("synth --out " + dir + "/set --count 1 --width 96 --height 64"), &out), 0) << out;
+  const std::string set = " --dataset aligned:" + dir + "/set/map," + dir + "/set/aerial --quiet";
+  EXPECT_EQ(test::RunCommand(Cli("eval" + set + " --method sift,foo --out " + dir + "/r.json"), &out), 1) << out;
+  EXPECT_NE(out.find("unknown method 'foo'"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(dir + "/r.json"));
+  EXPECT_EQ(test::RunCommand(Cli("eval" + set + " --method sift --out " + dir), &out), 1) << out;
+  EXPECT_NE(out.find("is a folder"), std::string::npos) << out;
   // 1 x 1, 2 x 2 and 1 x 300 images with the classical methods: an input error naming the file.
   const cv::Mat big(200, 240, CV_8UC3, cv::Scalar(90, 120, 30));
   SaveImage(dir + "/big.png", big);

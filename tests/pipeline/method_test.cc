@@ -23,7 +23,7 @@ TEST(Method, RegistryKnowsTheBaselinesAndNamesTheUnknown) {
     MakeMethod("ses-mnn");
     FAIL() << "no error";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("--weights"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("needs a weights file"), std::string::npos) << e.what();
   }
   try {
     MakeMethod("superglue");
