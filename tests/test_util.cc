@@ -6,8 +6,11 @@
 
 #include <array>
 #include <cstdio>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <opencv2/imgproc.hpp>
+#include <vector>
 
 namespace fs = std::filesystem;
 
@@ -44,6 +47,18 @@ int RunCommand(const std::string& command, std::string* output) {
   const int status = pclose(pipe);
   if (output) *output = text;
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+Homography PerturbCorners(const Homography& h, const cv::Size& size, double px, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> angle(0, 2 * CV_PI);
+  std::vector<cv::Point2f> a, b;
+  for (const auto& c : Corners(size)) {
+    const cv::Point2d q = Project(h, c);
+    const double t = angle(rng);
+    a.emplace_back(static_cast<float>(c.x), static_cast<float>(c.y));
+    b.emplace_back(static_cast<float>(q.x + px * std::cos(t)), static_cast<float>(q.y + px * std::sin(t)));
+  }
+  return Homography(cv::getPerspectiveTransform(a, b).ptr<double>());
 }
 
 }  // namespace mapglue::test

@@ -3,7 +3,10 @@
 
 #include <gtest/gtest.h>
 
+#include <random>
 #include <string>
+
+#include "mapglue/geometry/homography.h"
 
 namespace mapglue::test {
 
@@ -15,6 +18,10 @@ std::string SharedData(const std::string& relative);
 std::string TempDir(const std::string& name);
 // Runs a shell command, returns its exit status; stdout+stderr go to *output when non-null.
 int RunCommand(const std::string& command, std::string* output = nullptr);
+
+// h moved by displacing the four corners of an image of `size` (their images under h) by exactly
+// `px` in directions drawn from `rng`.
+Homography PerturbCorners(const Homography& h, const cv::Size& size, double px, std::mt19937_64& rng);
 
 }  // namespace mapglue::test
 

@@ -73,15 +73,7 @@ const SyntheticPair& Pair(uint64_t seed) {
 // H moved by displacing image0's four corners (in image1) by exactly `px` in random directions.
 Homography Perturb(const Homography& h, const cv::Size& size, double px, uint64_t seed) {
   std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> angle(0, 2 * CV_PI);
-  std::vector<cv::Point2f> a, b;
-  for (const auto& c : Corners(size)) {
-    const cv::Point2d q = Project(h, c);
-    const double t = angle(rng);
-    a.emplace_back(static_cast<float>(c.x), static_cast<float>(c.y));
-    b.emplace_back(static_cast<float>(q.x + px * std::cos(t)), static_cast<float>(q.y + px * std::sin(t)));
-  }
-  return Normalize(Homography(cv::getPerspectiveTransform(a, b).ptr<double>()));
+  return Normalize(test::PerturbCorners(h, size, px, rng));
 }
 
 bool SameMatrix(const Homography& a, const Homography& b) {

@@ -85,19 +85,6 @@ std::vector<ControlPoint> NoisyPoints(const Fixture& f, int n, double sigma, int
   return pts;
 }
 
-// H moved by displacing the tile corners by `px` in random directions.
-Homography Perturb(const Homography& h, const cv::Size& size, double px, std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> angle(0, 2 * CV_PI);
-  std::vector<cv::Point2f> a, b;
-  for (const auto& c : Corners(size)) {
-    const cv::Point2d q = Project(h, c);
-    const double t = angle(rng);
-    a.emplace_back(static_cast<float>(c.x), static_cast<float>(c.y));
-    b.emplace_back(static_cast<float>(q.x + px * std::cos(t)), static_cast<float>(q.y + px * std::sin(t)));
-  }
-  return Homography(cv::getPerspectiveTransform(a, b).ptr<double>());
-}
-
 std::vector<TilePlan> InsidePlans(const Fixture& f) {
   std::vector<TilePlan> out;
   for (const auto& p : PlanTiles(f.size, f.size, f.H))
@@ -203,7 +190,7 @@ TEST(AnnotateRefine, BringsPerturbedTilesWithinOnePixel) {
   int n = 0;
   for (const auto& p : InsidePlans(f)) {
     const cv::Mat L = f.src(p.src_rect), R = f.ref(p.ref_rect);
-    const Homography start = Perturb(p.H_tile, L.size(), amount(rng), rng);
+    const Homography start = test::PerturbCorners(p.H_tile, L.size(), amount(rng), rng);
     const double before = MeanCornerError(start, p.H_tile, L.size());
     const RefineResult r = RefineTile(L, R, start);
     ASSERT_TRUE(r.success) << "tile " << p.index << ": " << r.failure;

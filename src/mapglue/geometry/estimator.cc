@@ -42,52 +42,7 @@ cv::UsacParams MakeUsacParams(const RansacOptions& options) {
   return p;
 }
 
-}  // namespace
-
-double InlierResidual(const Homography& H, const std::vector<cv::Point2f>& points0,
-                      const std::vector<cv::Point2f>& points1, const std::vector<bool>& inliers) {
-  double sum = 0;
-  int count = 0;
-  for (size_t i = 0; i < points0.size() && i < inliers.size(); ++i) {
-    if (!inliers[i]) continue;
-    const cv::Point2d d = Project(H, cv::Point2d(points0[i])) - cv::Point2d(points1[i]);
-    sum += d.dot(d), ++count;
-  }
-  return count ? std::sqrt(sum / count) : 0.0;
-}
-
-namespace {
-
 // The estimate over the matches in the order given (PROSAC reads them first to last).
-HomographyResult EstimateInOrder(const std::vector<cv::Point2f>& points0, const std::vector<cv::Point2f>& points1,
-                                 const RansacOptions& options);
-
-}  // namespace
-
-HomographyResult EstimateHomography(const std::vector<cv::Point2f>& points0, const std::vector<cv::Point2f>& points1,
-                                    const RansacOptions& options, const std::vector<float>& scores) {
-  options.Check();
-  Require(points0.size() == points1.size(), "EstimateHomography: ", points0.size(), " points0 but ", points1.size(),
-          " points1");
-  Require(options.sampler != "prosac" || scores.size() == points0.size(), "EstimateHomography: the prosac sampler ",
-          "needs one score per match (", scores.size(), " scores for ", points0.size(), " matches)");
-  if (options.sampler != "prosac") return EstimateInOrder(points0, points1, options);
-  // Most confident first; the inlier flags go back in the caller's order.
-  const size_t n = points0.size();
-  std::vector<size_t> order(n);
-  for (size_t i = 0; i < n; ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return scores[a] > scores[b]; });
-  std::vector<cv::Point2f> s0(n), s1(n);
-  for (size_t i = 0; i < n; ++i) s0[i] = points0[order[i]], s1[i] = points1[order[i]];
-  HomographyResult r = EstimateInOrder(s0, s1, options);
-  std::vector<bool> flags(n, false);
-  for (size_t i = 0; i < n; ++i) flags[order[i]] = r.inliers[i];
-  r.inliers = std::move(flags);
-  return r;
-}
-
-namespace {
-
 HomographyResult EstimateInOrder(const std::vector<cv::Point2f>& points0, const std::vector<cv::Point2f>& points1,
                                  const RansacOptions& options) {
   const size_t n = points0.size();
@@ -120,5 +75,39 @@ HomographyResult EstimateInOrder(const std::vector<cv::Point2f>& points0, const 
 }
 
 }  // namespace
+
+double InlierResidual(const Homography& H, const std::vector<cv::Point2f>& points0,
+                      const std::vector<cv::Point2f>& points1, const std::vector<bool>& inliers) {
+  double sum = 0;
+  int count = 0;
+  for (size_t i = 0; i < points0.size() && i < inliers.size(); ++i) {
+    if (!inliers[i]) continue;
+    const cv::Point2d d = Project(H, cv::Point2d(points0[i])) - cv::Point2d(points1[i]);
+    sum += d.dot(d), ++count;
+  }
+  return count ? std::sqrt(sum / count) : 0.0;
+}
+
+HomographyResult EstimateHomography(const std::vector<cv::Point2f>& points0, const std::vector<cv::Point2f>& points1,
+                                    const RansacOptions& options, const std::vector<float>& scores) {
+  options.Check();
+  Require(points0.size() == points1.size(), "EstimateHomography: ", points0.size(), " points0 but ", points1.size(),
+          " points1");
+  Require(options.sampler != "prosac" || scores.size() == points0.size(), "EstimateHomography: the prosac sampler ",
+          "needs one score per match (", scores.size(), " scores for ", points0.size(), " matches)");
+  if (options.sampler != "prosac") return EstimateInOrder(points0, points1, options);
+  // Most confident first; the inlier flags go back in the caller's order.
+  const size_t n = points0.size();
+  std::vector<size_t> order(n);
+  for (size_t i = 0; i < n; ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return scores[a] > scores[b]; });
+  std::vector<cv::Point2f> s0(n), s1(n);
+  for (size_t i = 0; i < n; ++i) s0[i] = points0[order[i]], s1[i] = points1[order[i]];
+  HomographyResult r = EstimateInOrder(s0, s1, options);
+  std::vector<bool> flags(n, false);
+  for (size_t i = 0; i < n; ++i) flags[order[i]] = r.inliers[i];
+  r.inliers = std::move(flags);
+  return r;
+}
 
 }  // namespace mapglue

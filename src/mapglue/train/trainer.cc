@@ -425,10 +425,10 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
     det_logits[1].push_back(cell_rows(neg));
     det_targets[1].push_back(torch::full({neg.size(0)}, 64, neg.options()));
   };
-  // The partner keypoints of `idx` in view `from`, projected into the other view by h; those that
-  // land outside the views' (8-aligned) area are dropped.
-  auto projected = [&](int64_t from, const torch::Tensor& idx, const Homography& h) {
-    const torch::Tensor q = ProjectPoints(kps[from].cpu().index_select(0, idx.cpu()), h).round();
+  // The keypoints of view `from`, projected into the other view by h; those that land outside the
+  // views' (8-aligned) area are dropped.
+  auto projected = [&](int64_t from, const Homography& h) {
+    const torch::Tensor q = ProjectPoints(kps[from].cpu(), h).round();
     const torch::Tensor inside = (q.select(1, 0) >= 0) & (q.select(1, 0) <= (W / 8) * 8 - 1) &
                                  (q.select(1, 1) >= 0) & (q.select(1, 1) <= (S / 8) * 8 - 1);
     return q.index_select(0, inside.nonzero().squeeze(1)).to(device);
@@ -488,9 +488,8 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
     // projections of matched keypoints only either: a match needs a keypoint of this view within
     // 3 px, so those projections cluster around the bins already in use.
     const Homography& h = batch[begin + i].H_1_from_0;
-    const auto all = [&](int64_t k) { return torch::arange(kps[k].size(0), torch::TensorOptions().dtype(torch::kLong)); };
-    detector_rows(i, projected(b + i, all(b + i), Invert(h)), (gt.unmatched0 & gt.covisible0).to(device));
-    detector_rows(b + i, projected(i, all(i), h), (gt.unmatched1 & gt.covisible1).to(device));
+    detector_rows(i, projected(b + i, Invert(h)), (gt.unmatched0 & gt.covisible0).to(device));
+    detector_rows(b + i, projected(i, h), (gt.unmatched1 & gt.covisible1).to(device));
   }
   // Balanced: the mean cross-entropy of the projected keypoints and that of the unmatched ones
   // weigh the same (unbalanced, the detector collapses to the dustbin everywhere).
