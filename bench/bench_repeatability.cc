@@ -27,6 +27,7 @@
 #include "mapglue/io/image.h"
 #include "mapglue/pipeline/model.h"
 #include "mapglue/train/alike.h"
+#include "bench_main.h"
 
 namespace mapglue {
 namespace {
@@ -158,11 +159,4 @@ int Run(int argc, char** argv) {
 }  // namespace
 }  // namespace mapglue
 
-int main(int argc, char** argv) {
-  try {
-    return mapglue::Run(argc, argv);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "bench_repeatability: %s\n", e.what());
-    return 1;
-  }
-}
+int main(int argc, char** argv) { return mapglue::bench::RunMain("bench_repeatability", mapglue::Run, argc, argv); }

@@ -19,6 +19,7 @@ namespace mapglue::cli {
 struct RegistrationFlags {
   int rotations = -1;  // -1: 4 for learned methods, 1 for classical ones
   std::string sampler = "uniform";
+  double refit = 0;  // RansacOptions::refit_scale
   std::string refine = "on";
   bool draw_outliers = false;
   VerifyOptions verify;
@@ -28,6 +29,9 @@ struct RegistrationFlags {
                     "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); default 4 for learned "
                     "methods, 1 for classical ones");
     sub->add_option("--ransac-sampler", sampler, "uniform, or prosac (most confident matches sampled first)")
+        ->capture_default_str();
+    sub->add_option("--ransac-refit", refit,
+                    "Robust refit of the consensus homography over all matches within this many px (0 = off)")
         ->capture_default_str();
     sub->add_option("--refine", refine, "Structure refinement of the homography: on or off")
         ->check(CLI::IsMember({"on", "off"}))
@@ -44,6 +48,7 @@ struct RegistrationFlags {
     o.rotations = rotations != -1 ? rotations : (IsLearnedMethod(method) ? 4 : 1);
     o.ransac = ransac;
     o.ransac.sampler = sampler;
+    o.ransac.refit_scale = refit;
     o.refine = refine == "on";
     o.Check();
     verify.Check();

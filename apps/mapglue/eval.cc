@@ -40,6 +40,10 @@ class EvalCommand : public Command {
     sub->add_option("--ransac-threshold", options_.ransac.threshold, "Inlier threshold (px)")->capture_default_str();
     sub->add_option("--ransac-iterations", options_.ransac.max_iterations)->capture_default_str();
     sub->add_option("--ransac-confidence", options_.ransac.confidence)->capture_default_str();
+    sub->add_option("--ransac-refit", options_.ransac.refit_scale,
+                    "Robust refit of the consensus homography over all matches within this many px (0 = off, "
+                    "the paper's protocol)")
+        ->capture_default_str();
     sub->add_option("--ransac-sampler", options_.ransac.sampler,
                     "uniform, or prosac (most confident matches sampled first)")
         ->capture_default_str();
@@ -54,6 +58,8 @@ class EvalCommand : public Command {
     sub->add_option("--device", method_options_.device, "cpu or cuda (learned methods)")->capture_default_str();
     sub->add_option("--precision", method_options_.precision, "Matcher arithmetic: auto, fp32 or bf16")
         ->capture_default_str();
+    sub->add_option("--save-matches", options_.matches_dir,
+                    "Write every cell's matches, true and estimated H as JSON into this folder");
     sub->add_option("--out", out_, "Write the options, summary and every per-pair number as JSON");
     sub->add_flag("--quiet", quiet_, "No progress bar");
     return sub;

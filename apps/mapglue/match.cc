@@ -136,7 +136,8 @@ class MatchCommand : public Command {
            {{"threshold", ransac_.threshold},
             {"max_iterations", ransac_.max_iterations},
             {"confidence", ransac_.confidence},
-            {"sampler", registration.ransac.sampler}}},
+            {"sampler", registration.ransac.sampler},
+            {"refit_scale", registration.ransac.refit_scale}}},
           {"rotations", registration.rotations},
           {"refine", registration.refine},
           {"refine_max_side", refine_max_side_}}}};

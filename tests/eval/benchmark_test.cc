@@ -2,12 +2,15 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/files.h"
 #include "mapglue/data/synthetic.h"
+#include "mapglue/geometry/metrics.h"
 #include "mapglue/io/image.h"
 #include "test_util.h"
 
@@ -82,6 +85,42 @@ TEST(Benchmark, SiftRecoversKnownTransformsOnSyntheticPairs) {
   EXPECT_TRUE(j["summary"]["hard"].contains("correct@5"));
   EXPECT_EQ(j["options"]["ransac"]["max_iterations"], 10000);
   EXPECT_NE(FormatTables({r}).find("easy@3"), std::string::npos);
+}
+
+// The saved matches re-estimate to the error the benchmark scored (same RANSAC seed), and a broken
+// cell file is refused naming the file.
+TEST(Benchmark, SavedMatchesReproduceTheCellsError) {
+  const std::string dir = test::TempDir("bench-saved");
+  const Dataset d = SyntheticDataset(dir + "/images", 1);
+  auto sift = MakeMethod("sift");
+  EvalOptions o = Quick();
+  o.repeats = 1;
+  o.matches_dir = dir + "/matches";
+  const EvalReport r = RunBenchmark(d, "test:synthetic", *sift, o);
+  ASSERT_EQ(r.cells.size(), 2u);
+  for (const CellRecord& cell : r.cells) {
+    const std::string file = o.matches_dir + "/synthetic_0_" + DifficultyName(cell.difficulty) + "_0.json";
+    const CellMatches c = ReadCellMatches(file);
+    EXPECT_EQ(c.pair, cell.pair);
+    EXPECT_EQ(c.difficulty, cell.difficulty);
+    EXPECT_EQ(static_cast<int>(c.points0.size()), cell.matches);
+    EXPECT_EQ(static_cast<int>(std::count(c.inliers.begin(), c.inliers.end(), true)), cell.inliers);
+    ASSERT_TRUE(c.success);
+    EXPECT_NEAR(MeanCornerError(c.estimate, c.truth, c.size), cell.error, 1e-3);
+    RansacOptions ransac = o.ransac;
+    ransac.seed = static_cast<int>(cell.seed & 0x7fffffff);
+    const HomographyResult again = EstimateHomography(c.points0, c.points1, ransac, c.scores);
+    EXPECT_EQ(again.num_inliers, cell.inliers);
+    EXPECT_NEAR(MeanCornerError(again.H, c.truth, c.size), cell.error, 1e-3);
+  }
+  const std::string broken = dir + "/broken.json";
+  WriteTextAtomically(broken, "{\"pair\": \"x\"}");
+  try {
+    ReadCellMatches(broken);
+    FAIL() << "a broken cell file was read";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("broken.json"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Benchmark, WrongGroundTruthScoresZero) {

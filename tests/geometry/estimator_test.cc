@@ -114,6 +114,54 @@ TEST(Estimator, OptionsAreChecked) {
   o = {};
   o.threshold = 0;
   EXPECT_THROW(o.Check(), Error);
+  o = {};
+  o.refit_scale = -1;
+  EXPECT_THROW(o.Check(), Error);
+}
+
+// Matches between keypoints on an 8 px lattice in both images (the shipped detector's): every
+// correct match is up to 4 px off per axis. MAGSAC++ at 1.5 px fits the few that happen to land
+// close; the refit averages all of them and lands closer to the truth (mean over eight scenes).
+TEST(Estimator, RefitAveragesLatticeNoiseThatTheConsensusFitsToASubset) {
+  const Homography truth = SimilarityAboutCentre({640, 480}, 17, 0.95, 12, -7);
+  const cv::Size size(640, 480);
+  auto snap = [](double v) { return std::floor(v / 8) * 8 + 4; };
+  double before = 0, after = 0;
+  for (int seed = 1; seed <= 8; ++seed) {
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> ux(0, 640), uy(0, 480);
+    std::vector<cv::Point2f> p0, p1;
+    for (int i = 0; i < 600; ++i) {
+      const cv::Point2d a(snap(ux(rng)), snap(uy(rng)));
+      const cv::Point2d b = i < 200 ? cv::Point2d(ux(rng), uy(rng)) : Project(truth, a);  // a third outliers
+      p0.emplace_back(a);
+      p1.emplace_back(static_cast<float>(snap(b.x)), static_cast<float>(snap(b.y)));
+    }
+    RansacOptions plain;
+    plain.seed = seed;
+    const HomographyResult consensus = EstimateHomography(p0, p1, plain);
+    ASSERT_TRUE(consensus.success);
+    RansacOptions refit = plain;
+    refit.refit_scale = 8;
+    const HomographyResult refined = EstimateHomography(p0, p1, refit);
+    ASSERT_TRUE(refined.success);
+    EXPECT_EQ(static_cast<int>(refined.inliers.size()), 600);
+    before += MeanCornerError(consensus.H, truth, size) / 8;
+    after += MeanCornerError(refined.H, truth, size) / 8;
+  }
+  EXPECT_LT(after, 0.8);
+  EXPECT_LT(after, 0.75 * before) << "consensus " << before << " px";
+}
+
+// With exact matches the refit converges to the truth from a start 2 px off.
+TEST(Estimator, RefitConvergesToExactMatches) {
+  const Homography truth = SimilarityAboutCentre({640, 480}, -25, 1.1, -5, 9);
+  const cv::Size size(640, 480);
+  const Scene s = MakeScene(truth, 300, 0.0, 0.0, 4);
+  const Homography start = truth * SimilarityAboutCentre(size, 0.3, 1.0, 2, -1);
+  ASSERT_GT(MeanCornerError(start, truth, size), 1.0);
+  EXPECT_LT(MeanCornerError(RefitHomography(start, s.p0, s.p1, 8), truth, size), 1e-3);
+  EXPECT_THROW(RefitHomography(start, s.p0, s.p1, 0), Error);
 }
 
 }  // namespace

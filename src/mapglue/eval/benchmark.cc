@@ -1,6 +1,8 @@
 #include "mapglue/eval/benchmark.h"
 
+#include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <iomanip>
 #include <limits>
 #include <optional>
@@ -9,6 +11,7 @@
 #include <sstream>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/files.h"
 #include "mapglue/core/json_util.h"
 #include "mapglue/core/progress.h"
 #include "mapglue/core/timer.h"
@@ -30,6 +33,34 @@ void EvalOptions::Check() const {
 }
 
 namespace {
+
+std::string CellFileName(const CellRecord& c) {
+  std::string name = c.pair;
+  std::replace_if(name.begin(), name.end(), [](char ch) { return ch == '/' || ch == '\\' || ch == ' '; }, '_');
+  return name + "_" + DifficultyName(c.difficulty) + "_" + std::to_string(c.repeat) + ".json";
+}
+
+void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Size& size, const Homography& truth,
+                      const PairResult& r) {
+  nlohmann::json points0 = nlohmann::json::array(), points1 = nlohmann::json::array();
+  for (size_t i = 0; i < r.points0.size(); ++i) {
+    points0.push_back({r.points0[i].x, r.points0[i].y});
+    points1.push_back({r.points1[i].x, r.points1[i].y});
+  }
+  std::vector<int> inliers(r.homography.inliers.begin(), r.homography.inliers.end());
+  const nlohmann::json j = {{"pair", c.pair},
+                            {"difficulty", DifficultyName(c.difficulty)},
+                            {"repeat", c.repeat},
+                            {"size", {size.width, size.height}},
+                            {"truth", HomographyJson(truth)},
+                            {"success", r.homography.success},
+                            {"estimate", HomographyJson(r.homography.H)},
+                            {"points0", points0},
+                            {"points1", points1},
+                            {"scores", r.matches.scores},
+                            {"inliers", inliers}};
+  WriteTextAtomically((std::filesystem::path(dir) / CellFileName(c)).string(), j.dump() + "\n");
+}
 
 // One cell: warp the source, register it against the reference with every method (features of
 // the reference cached per method), score the verified best.
@@ -79,6 +110,7 @@ CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, con
   c.failure = r.homography.failure;
   c.error = c.success ? MeanCornerError(r.homography.H, truth, source.size()) : std::numeric_limits<double>::infinity();
   c.seconds = register_seconds + extract1_seconds;
+  if (!options.matches_dir.empty()) WriteCellMatches(options.matches_dir, c, source.size(), truth, r);
   return c;
 }
 
@@ -164,6 +196,50 @@ EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec,
   return report;
 }
 
+CellMatches ReadCellMatches(const std::string& path) {
+  const std::vector<char> bytes = ReadFileBytes(path);
+  const nlohmann::json j = nlohmann::json::parse(bytes.begin(), bytes.end(), nullptr, false);
+  Require(!j.is_discarded() && j.is_object(), path, ": not a JSON object");
+  auto matrix = [&](const char* key) {
+    Require(j.contains(key) && j[key].is_array() && j[key].size() == 3, path, ": '", key, "' must be 3 rows");
+    Homography h;
+    for (int r = 0; r < 3; ++r) {
+      Require(j[key][r].is_array() && j[key][r].size() == 3, path, ": '", key, "' must be 3 x 3");
+      for (int k = 0; k < 3; ++k) h(r, k) = j[key][r][k].get<double>();
+    }
+    return h;
+  };
+  auto points = [&](const char* key) {
+    Require(j.contains(key) && j[key].is_array(), path, ": '", key, "' must be a list of [x, y]");
+    std::vector<cv::Point2f> p;
+    for (const auto& xy : j[key]) {
+      Require(xy.is_array() && xy.size() == 2, path, ": '", key, "' must be a list of [x, y]");
+      p.emplace_back(xy[0].get<float>(), xy[1].get<float>());
+    }
+    return p;
+  };
+  CellMatches c;
+  try {
+    c.pair = j.at("pair").get<std::string>();
+    c.difficulty = ParseDifficulty(j.at("difficulty").get<std::string>());
+    c.repeat = j.at("repeat").get<int>();
+    c.size = cv::Size(j.at("size").at(0).get<int>(), j.at("size").at(1).get<int>());
+    c.success = j.at("success").get<bool>();
+    c.scores = j.at("scores").get<std::vector<float>>();
+    for (int b : j.at("inliers").get<std::vector<int>>()) c.inliers.push_back(b != 0);
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(path + ": " + e.what());
+  }
+  c.truth = matrix("truth");
+  c.estimate = matrix("estimate");
+  c.points0 = points("points0");
+  c.points1 = points("points1");
+  Require(c.points1.size() == c.points0.size() && c.scores.size() == c.points0.size() &&
+              c.inliers.size() == c.points0.size(),
+          path, ": points0, points1, scores and inliers must have the same length");
+  return c;
+}
+
 std::string FormatTables(const std::vector<EvalReport>& reports) {
   std::ostringstream os;
   if (reports.empty()) return "";
@@ -220,7 +296,8 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                     {"threshold", o.ransac.threshold},
                     {"max_iterations", o.ransac.max_iterations},
                     {"confidence", o.ransac.confidence},
-                    {"sampler", o.ransac.sampler}}},
+                    {"sampler", o.ransac.sampler},
+                    {"refit_scale", o.ransac.refit_scale}}},
                   {"rotations", o.rotations},
                   {"refine", o.refine}};
   json summary = json::object();

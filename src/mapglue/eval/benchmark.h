@@ -27,6 +27,10 @@ struct EvalOptions {
   std::vector<double> auc_thresholds{3, 5, 10};
   std::vector<double> correct_thresholds{3, 5, 10};
   bool progress = true;     // progress bar on stderr
+  // When set, every cell's matches are written there as `<pair>_<difficulty>_<repeat>.json`
+  // (image size, true and estimated homography, points, scores, inlier flags), so estimators can
+  // be compared offline on identical matches (bench/bench_estimator).
+  std::string matches_dir;
   void Check() const;
 };
 
@@ -74,6 +78,21 @@ EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec,
 // with the best verification score (pipeline.h RegisterEnsemble).
 EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec, const std::vector<Method*>& methods,
                         const EvalOptions& options);
+
+// Reads one cell file written through EvalOptions::matches_dir. Throws Error naming the file when it
+// is unreadable or malformed.
+struct CellMatches {
+  std::string pair;
+  Difficulty difficulty = Difficulty::kEasy;
+  int repeat = 0;
+  cv::Size size;                   // the warped source image (image0 of the cell)
+  Homography truth, estimate;      // image1 from the warped image0; estimate: identity on failure
+  bool success = false;
+  std::vector<cv::Point2f> points0, points1;
+  std::vector<float> scores;
+  std::vector<bool> inliers;
+};
+CellMatches ReadCellMatches(const std::string& path);
 
 // Table II-style text: one row per report, AUC@thresholds per difficulty; then correct matches,
 // matches, inliers and seconds per pair.

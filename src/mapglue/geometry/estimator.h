@@ -17,6 +17,12 @@ struct RansacOptions {
   // "uniform": minimal samples drawn uniformly; "prosac": drawn from the most confident matches
   // first (PROSAC; needs the matches' scores, higher = more confident).
   std::string sampler = "uniform";
+  // Final robust refit (0 = off): the consensus model is polished by iteratively reweighted
+  // least squares over ALL matches, Tukey's biweight on the reprojection error with this scale in
+  // px (matches beyond it get weight 0). MAGSAC++ at 1.5 px fits a small subset when the matches
+  // carry a few px of noise (keypoints on a lattice, cross-modal offsets); the refit averages
+  // every match that agrees within the scale. Inliers are then counted under the refit H.
+  double refit_scale = 0;
   void Check() const;
 };
 
@@ -28,7 +34,13 @@ struct HomographyResult {
   std::vector<bool> inliers;         // [M], one flag per input match
   int num_matches = 0;
   int num_inliers = 0;
-  double residual_px = 0;  // RMS of |H p0 - p1| over the inliers (0 on failure)
+  double residual_px = 0;  // The refit alone: IRLS from `start` over all matches, Tukey weights of scale `scale` px, on the
+// 8 parameters of H with coordinates normalised per image. Returns `start` when fewer than 8
+// matches get a weight or the normal equations are singular.
+Homography RefitHomography(const Homography& start, const std::vector<cv::Point2f>& points0,
+                           const std::vector<cv::Point2f>& points1, double scale, int iterations = 20);
+
+// RMS of |H p0 - p1| over the inliers (0 on failure)
   std::string failure;
 };
 
@@ -37,6 +49,12 @@ struct HomographyResult {
 // `scores` (one per match, or empty) orders the matches for the PROSAC sampler.
 HomographyResult EstimateHomography(const std::vector<cv::Point2f>& points0, const std::vector<cv::Point2f>& points1,
                                     const RansacOptions& options = {}, const std::vector<float>& scores = {});
+
+// The refit alone: IRLS from `start` over all matches, Tukey weights of scale `scale` px, on the
+// 8 parameters of H with coordinates normalised per image. Returns `start` when fewer than 8
+// matches get a weight or the normal equations are singular.
+Homography RefitHomography(const Homography& start, const std::vector<cv::Point2f>& points0,
+                           const std::vector<cv::Point2f>& points1, double scale, int iterations = 20);
 
 // RMS of |H p0 - p1| over the flagged matches (0 when none is flagged).
 double InlierResidual(const Homography& H, const std::vector<cv::Point2f>& points0,

@@ -1,0 +1,106 @@
+// The estimator, measured on identical matches (issue: registration that lands). `mapglue eval
+// --save-matches DIR` writes every cell's matches and true homography; this program re-estimates
+// each cell with several estimator settings and prints the paper's AUC of the mean corner error per
+// setting and difficulty, so estimators compare without the matching's cost or randomness.
+//
+// ./build/bench/bench_estimator DIR [DIR...]
+// Settings: MAGSAC++ at 1.5 (the paper), 3 and 5 px, each with and without the final robust refit
+// (RansacOptions::refit_scale) at several scales; "as run" is the estimate stored by eval.
+#include <algorithm>
+#include <cstdio>
+#include <filesystem>
+#include <limits>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "mapglue/core/error.h"
+#include "mapglue/eval/benchmark.h"
+#include "mapglue/geometry/estimator.h"
+#include "mapglue/geometry/metrics.h"
+#include "bench_main.h"
+
+namespace mapglue {
+namespace {
+
+struct Setting {
+  std::string name;
+  RansacOptions ransac;
+  bool as_run = false;
+};
+
+std::vector<Setting> Settings() {
+  std::vector<Setting> s;
+  s.push_back({"as run", {}, true});
+  for (double threshold : {1.5, 3.0, 5.0}) {
+    for (double refit : {0.0, 3.0, 5.0, 8.0}) {
+      if (refit > 0 && refit < threshold) continue;
+      Setting x;
+      x.ransac.threshold = threshold;
+      x.ransac.refit_scale = refit;
+      char name[64];
+      std::snprintf(name, sizeof name, "magsac %.1f refit %s", threshold,
+                    refit > 0 ? std::to_string(static_cast<int>(refit)).c_str() : "off");
+      x.name = name;
+      s.push_back(x);
+    }
+  }
+  return s;
+}
+
+int Run(int argc, char** argv) {
+  if (argc < 2) {
+    std::fprintf(stderr, "usage: %s DIR [DIR...]   (folders written by mapglue eval --save-matches)\n", argv[0]);
+    return 1;
+  }
+  std::vector<CellMatches> cells;
+  for (int a = 1; a < argc; ++a) {
+    Require(std::filesystem::is_directory(argv[a]), argv[a], ": not a folder");
+    std::vector<std::string> files;
+    for (const auto& e : std::filesystem::directory_iterator(argv[a]))
+      if (e.path().extension() == ".json") files.push_back(e.path().string());
+    std::sort(files.begin(), files.end());
+    for (const auto& f : files) cells.push_back(ReadCellMatches(f));
+  }
+  Require(!cells.empty(), "no cell files found");
+  std::printf("%zu cells\n", cells.size());
+  const std::vector<double> thresholds{3, 5, 10};
+  const Difficulty levels[] = {Difficulty::kEasy, Difficulty::kNormal, Difficulty::kHard};
+  std::printf("| setting | Easy AUC@3/5/10 | Normal | Hard | median err px | inliers |\n|---|---|---|---|---|---|\n");
+  for (const Setting& setting : Settings()) {
+    std::map<Difficulty, std::vector<double>> errors;
+    std::vector<double> all;
+    double inliers = 0;
+    for (const CellMatches& c : cells) {
+      double error = std::numeric_limits<double>::infinity();
+      if (setting.as_run) {
+        if (c.success) error = MeanCornerError(c.estimate, c.truth, c.size);
+        inliers += std::count(c.inliers.begin(), c.inliers.end(), true);
+      } else {
+        const HomographyResult r = EstimateHomography(c.points0, c.points1, setting.ransac, c.scores);
+        if (r.success) error = MeanCornerError(r.H, c.truth, c.size);
+        inliers += r.num_inliers;
+      }
+      errors[c.difficulty].push_back(error);
+      all.push_back(error);
+    }
+    std::printf("| %s |", setting.name.c_str());
+    for (Difficulty d : levels) {
+      if (errors[d].empty()) {
+        std::printf(" - |");
+        continue;
+      }
+      const auto auc = PoseAuc(errors[d], thresholds);
+      std::printf(" %.1f / %.1f / %.1f |", 100 * auc[0], 100 * auc[1], 100 * auc[2]);
+    }
+    std::nth_element(all.begin(), all.begin() + all.size() / 2, all.end());
+    std::printf(" %.2f | %.0f |\n", all[all.size() / 2], inliers / cells.size());
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace mapglue
+
+int main(int argc, char** argv) { return mapglue::bench::RunMain("bench_estimator", mapglue::Run, argc, argv); }
