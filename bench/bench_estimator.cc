@@ -4,8 +4,9 @@
 // setting and difficulty, so estimators compare without the matching's cost or randomness.
 //
 // ./build/bench/bench_estimator DIR [DIR...]
-// Settings: MAGSAC++ at 1.5 (the paper), 3 and 5 px, each with and without the final robust refit
-// (RansacOptions::refit_scale) at several scales; "as run" is the estimate stored by eval.
+// Settings: MAGSAC++ at 1.5 (the paper), 3 and 5 px, homography and affine models, each with and
+// without the final robust refit (RansacOptions::refit_scale) at several scales; "as run" is the estimate stored by eval; "oracle
+// refit S" starts the refit from the true H: how precise the matches can be at best, not a method.
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
@@ -27,11 +28,13 @@ struct Setting {
   std::string name;
   RansacOptions ransac;
   bool as_run = false;
+  double oracle_scale = 0;  // > 0: no estimator, the refit started from the truth (a bound, not a method)
 };
 
 std::vector<Setting> Settings() {
   std::vector<Setting> s;
   s.push_back({"as run", {}, true});
+  for (double scale : {3.0, 5.0, 8.0}) s.push_back({"oracle refit " + std::to_string(static_cast<int>(scale)), {}, false, scale});
   for (double threshold : {1.5, 3.0, 5.0}) {
     for (double refit : {0.0, 3.0, 5.0, 8.0}) {
       if (refit > 0 && refit < threshold) continue;
@@ -42,6 +45,9 @@ std::vector<Setting> Settings() {
       std::snprintf(name, sizeof name, "magsac %.1f refit %s", threshold,
                     refit > 0 ? std::to_string(static_cast<int>(refit)).c_str() : "off");
       x.name = name;
+      s.push_back(x);
+      x.ransac.model = "affine";
+      x.name = "affine " + x.name.substr(7);
       s.push_back(x);
     }
   }
@@ -73,7 +79,13 @@ int Run(int argc, char** argv) {
     double inliers = 0;
     for (const CellMatches& c : cells) {
       double error = std::numeric_limits<double>::infinity();
-      if (setting.as_run) {
+      if (setting.oracle_scale > 0) {
+        int near = 0;
+        for (size_t i = 0; i < c.points0.size(); ++i)
+          near += cv::norm(Project(c.truth, cv::Point2d(c.points0[i])) - cv::Point2d(c.points1[i])) < setting.oracle_scale;
+        if (near >= 8)
+          error = MeanCornerError(RefitHomography(c.truth, c.points0, c.points1, setting.oracle_scale), c.truth, c.size);
+      } else if (setting.as_run) {
         if (c.success) error = MeanCornerError(c.estimate, c.truth, c.size);
         inliers += std::count(c.inliers.begin(), c.inliers.end(), true);
       } else {

@@ -15,11 +15,15 @@
 
 namespace mapglue::cli {
 
-// The registration stages' options of `match` and `demo`.
+// The registration stages' options of `match` and `demo`. Their estimator defaults differ from the
+// paper's protocol (homography, 1.5 px, which `eval` keeps): on the validation pairs (SRIF
+// Optical-Map 121-150, NIR-VIS-RS 58-72; bench_estimator on identical matches) an affine model at
+// 5 px with the robust refit at 8 px doubles or triples AUC@5 for the shipped model and SIFT alike.
 struct RegistrationFlags {
   int rotations = -1;  // -1: 4 for learned methods, 1 for classical ones
   std::string sampler = "uniform";
-  double refit = 0;  // RansacOptions::refit_scale
+  double refit = 8;  // RansacOptions::refit_scale
+  std::string model = "affine";
   std::string refine = "on";
   bool draw_outliers = false;
   VerifyOptions verify;
@@ -33,6 +37,10 @@ struct RegistrationFlags {
     sub->add_option("--ransac-refit", refit,
                     "Robust refit of the consensus homography over all matches within this many px (0 = off)")
         ->capture_default_str();
+    sub->add_option("--ransac-model", model, "affine (6 parameters: orthorectified imagery, maps, satellite scenes), or homography "
+                    "(8: oblique views)")
+        ->check(CLI::IsMember({"homography", "affine"}))
+        ->capture_default_str();
     sub->add_option("--refine", refine, "Structure refinement of the homography: on or off")
         ->check(CLI::IsMember({"on", "off"}))
         ->capture_default_str();
@@ -43,12 +51,19 @@ struct RegistrationFlags {
                     "A success needs the images' structure NCC under H to reach this")
         ->capture_default_str();
   }
+  // The estimator settings the flags start from (--ransac-threshold etc. override them).
+  static RansacOptions DefaultRansac() {
+    RansacOptions r;
+    r.threshold = 5;
+    return r;
+  }
   RegistrationOptions Resolve(const std::string& method, const RansacOptions& ransac) const {
     RegistrationOptions o;
     o.rotations = rotations != -1 ? rotations : (IsLearnedMethod(method) ? 4 : 1);
     o.ransac = ransac;
     o.ransac.sampler = sampler;
     o.ransac.refit_scale = refit;
+    o.ransac.model = model;
     o.refine = refine == "on";
     o.Check();
     verify.Check();

@@ -59,7 +59,7 @@ class DemoCommand : public Command {
 
     if (method_.empty()) method_ = DefaultModelPath("fastmapglue").empty() ? "sift" : "fastmapglue";
     const auto methods = MakeMethods(method_);
-    const std::vector<EnsembleMember> members = flags_.Members(methods, RansacOptions{});
+    const std::vector<EnsembleMember> members = flags_.Members(methods, RegistrationFlags::DefaultRansac());
     const EnsembleResult ensemble = RegisterEnsemble(members, image0, image1);
     PairResult r = ensemble.best;
     const double verification = VerifyRegistration(&r, image0, image1, flags_.verify);

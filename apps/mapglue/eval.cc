@@ -44,6 +44,10 @@ class EvalCommand : public Command {
                     "Robust refit of the consensus homography over all matches within this many px (0 = off, "
                     "the paper's protocol)")
         ->capture_default_str();
+    sub->add_option("--ransac-model", options_.ransac.model,
+                    "homography (the paper's protocol), or affine (6 parameters)")
+        ->check(CLI::IsMember({"homography", "affine"}))
+        ->capture_default_str();
     sub->add_option("--ransac-sampler", options_.ransac.sampler,
                     "uniform, or prosac (most confident matches sampled first)")
         ->capture_default_str();

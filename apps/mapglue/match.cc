@@ -76,7 +76,7 @@ class MatchCommand : public Command {
       const Homography f0 = full0.from_original, f1 = full1.from_original;
       PairResult at_full = r;
       at_full.homography.H = Normalize(f1 * h_full * Invert(f0));
-      RefineRegistration(&at_full, full0, full1, registration.refine_options);
+      RefineRegistration(&at_full, full0, full1, registration.Refinement());
       r.refinement = at_full.refinement;
       r.refine_seconds += at_full.refine_seconds;
       h_full = Normalize(Invert(f1) * at_full.homography.H * f0);
@@ -137,7 +137,8 @@ class MatchCommand : public Command {
             {"max_iterations", ransac_.max_iterations},
             {"confidence", ransac_.confidence},
             {"sampler", registration.ransac.sampler},
-            {"refit_scale", registration.ransac.refit_scale}}},
+            {"refit_scale", registration.ransac.refit_scale},
+            {"model", registration.ransac.model}}},
           {"rotations", registration.rotations},
           {"refine", registration.refine},
           {"refine_max_side", refine_max_side_}}}};
@@ -156,7 +157,7 @@ class MatchCommand : public Command {
   std::string path0_, path1_, method_ = "fastmapglue", out_;
   int max_side_ = 1024, refine_max_side_ = 4096;
   MethodOptions options_;
-  RansacOptions ransac_;
+  RansacOptions ransac_ = RegistrationFlags::DefaultRansac();
   RegistrationFlags flags_;
 };
 

@@ -131,6 +131,30 @@ TEST(AlignRefine, ThreePixelsOffConvergeToTheStructureOptimum) {
   }
 }
 
+// The affine mode refines 6 parameters: from an affine start 3 px off, the result stays affine
+// (last row exactly 0 0 1) and, on a same-modality pair (the map warped by an affine map against
+// the map, optimum at the truth), converges to the truth.
+TEST(AlignRefine, AffineModeKeepsTheModelAffine) {
+  SceneOptions o;
+  o.seed = 5;
+  const cv::Mat map = GenerateScene(o).map;
+  const cv::Size size = map.size();
+  const Homography A = SimilarityAboutCentre(size, -12, 0.97, 6, 4) * Homography{1, 0.04, 0, -0.02, 1, 0, 0, 0, 1};
+  cv::Mat image0;
+  cv::warpPerspective(map, image0, cv::Mat(A), size, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+  const Homography truth = Invert(A);
+  const Homography start = truth * SimilarityAboutCentre(size, 0.4, 1.005, 1.5, -1.0);
+  ASSERT_GT(MeanCornerError(start, truth, size), 2.0);
+  RefineHomographyOptions affine;
+  affine.affine = true;
+  const RefineHomographyResult r = RefineHomography(image0, map, start, affine);
+  ASSERT_TRUE(r.accepted) << r.reason;
+  EXPECT_EQ(r.H(2, 0), 0.0);
+  EXPECT_EQ(r.H(2, 1), 0.0);
+  EXPECT_EQ(r.H(2, 2), 1.0);
+  EXPECT_LT(MeanCornerError(r.H, truth, size), 0.1);
+}
+
 TEST(AlignRefine, TheTruthStaysPut) {
   // Same modality (the map warped against the map): the optimum is the truth.
   for (uint64_t seed : {1, 2, 3, 4}) {

@@ -62,7 +62,9 @@ TEST(Cli, RegistrationOptionsAreChecked) {
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"--rotations 3", "rotations must be 1, 2, 4 or 8"},
       {"--rotations 0", "rotations must be 1, 2, 4 or 8"},
-      {"--ransac-sampler lo", "sampler must be uniform or prosac"}};
+      {"--ransac-sampler lo", "sampler must be uniform or prosac"},
+      {"--ransac-refit -2", "refit scale must be >= 0"},
+      {"--ransac-model similarity", "--ransac-model"}};
   for (const auto& [bad, message] : cases) {
     std::string out;
     EXPECT_EQ(test::RunCommand(Cli("demo --method sift " + bad + " --out " + dir), &out), 1) << bad << ": " << out;
@@ -256,9 +258,11 @@ TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
   SaveImage(dir + "/b.png", shifted);
 
   std::string out;
-  // A classical method: the translation must come back, in the input images' pixels.
-  ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method sift --max-side 160 --out " +
-                                 dir + "/sift"),
+  // A classical method: the translation must come back, in the input images' pixels. First with
+  // the paper's estimator (homography at 1.5 px, no refit), whose estimate the refinement improves.
+  ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method sift --max-side 160 " +
+                                 "--ransac-model homography --ransac-threshold 1.5 --ransac-refit 0 --out " + dir +
+                                 "/sift"),
                              &out),
             0)
       << out;
@@ -275,6 +279,21 @@ TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
   EXPECT_EQ(result["rotation"]["candidates"].size(), 1u);  // classical: no rotation search by default
   for (const char* file : {"matches.csv", "matches.png", "overlay.png", "result.json"})
     EXPECT_TRUE(fs::exists(dir + "/sift/" + file)) << file;
+  EXPECT_EQ(result["options"]["ransac"]["model"], "homography");
+  // The default estimator (affine at 5 px, refit at 8 px) is as precise before any refinement.
+  ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method sift --max-side 160 --refine off " +
+                                 "--out " + dir + "/sift-affine"),
+                             &out),
+            0)
+      << out;
+  const auto affine = ReadJson(dir + "/sift-affine/result.json");
+  ASSERT_TRUE(affine["success"].get<bool>()) << out;
+  EXPECT_EQ(affine["options"]["ransac"]["model"], "affine");
+  EXPECT_EQ(affine["options"]["ransac"]["threshold"], 5.0);
+  EXPECT_EQ(affine["H_1_from_0"][2][0].get<double>(), 0.0);
+  EXPECT_EQ(affine["H_1_from_0"][2][1].get<double>(), 0.0);
+  EXPECT_NEAR(affine["H_1_from_0"][0][2].get<double>(), 12.0, 0.3);
+  EXPECT_NEAR(affine["H_1_from_0"][1][2].get<double>(), -7.0, 0.3);
   // An ensemble names its winner and every candidate.
   ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method orb+sift --max-side 160 --out " +
                                  dir + "/both"),

@@ -153,6 +153,52 @@ TEST(Estimator, RefitAveragesLatticeNoiseThatTheConsensusFitsToASubset) {
   EXPECT_LT(after, 0.75 * before) << "consensus " << before << " px";
 }
 
+// The affine model: an affine truth with outliers is recovered with a 6-parameter model (last row
+// exactly 0 0 1). With lattice-noisy matches that cover only part of the image (as real
+// cross-modal matches do: where the map has content) it lands far closer to the truth at the
+// corners than the 8-parameter homography, whose two extra parameters fit the noise and
+// extrapolate it (mean over eight scenes).
+TEST(Estimator, AffineModelFitsAffineTruthAndResistsLatticeNoise) {
+  const cv::Size size(640, 480);
+  const Homography truth = SimilarityAboutCentre(size, -33, 1.08, -20, 14) * Homography{1, 0.03, 0, 0.01, 1, 0, 0, 0, 1};
+  RansacOptions affine;
+  affine.model = "affine";
+  const Scene exact = MakeScene(truth, 400, 0.5, 0.3, 7);
+  const HomographyResult r = EstimateHomography(exact.p0, exact.p1, affine);
+  ASSERT_TRUE(r.success) << r.failure;
+  EXPECT_EQ(r.H(2, 0), 0.0);
+  EXPECT_EQ(r.H(2, 1), 0.0);
+  EXPECT_LT(MeanCornerError(r.H, truth, size), 0.3);
+  for (size_t i = 0; i < exact.p0.size(); ++i)
+    if (r.inliers[i]) EXPECT_TRUE(exact.is_inlier[i]) << i;
+
+  auto snap = [](double v) { return std::floor(v / 8) * 8 + 4; };
+  double homography_error = 0, affine_error = 0;
+  for (int seed = 1; seed <= 8; ++seed) {
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> ux(0, 640), uy(0, 480), part_x(120, 360), part_y(140, 340);
+    std::vector<cv::Point2f> p0, p1;
+    for (int i = 0; i < 600; ++i) {
+      const bool outlier = i < 200;
+      const cv::Point2d a(snap(outlier ? ux(rng) : part_x(rng)), snap(outlier ? uy(rng) : part_y(rng)));
+      const cv::Point2d b = outlier ? cv::Point2d(ux(rng), uy(rng)) : Project(truth, a);
+      p0.emplace_back(a);
+      p1.emplace_back(static_cast<float>(snap(b.x)), static_cast<float>(snap(b.y)));
+    }
+    RansacOptions h, a = affine;
+    h.threshold = a.threshold = 5;
+    h.seed = a.seed = seed;
+    const HomographyResult rh = EstimateHomography(p0, p1, h), ra = EstimateHomography(p0, p1, a);
+    ASSERT_TRUE(rh.success && ra.success);
+    homography_error += MeanCornerError(rh.H, truth, size) / 8;
+    affine_error += MeanCornerError(ra.H, truth, size) / 8;
+  }
+  EXPECT_LT(affine_error, 0.5 * homography_error) << "homography " << homography_error << " affine " << affine_error;
+  RansacOptions bad;
+  bad.model = "similarity";
+  EXPECT_THROW(bad.Check(), Error);
+}
+
 // With exact matches the refit converges to the truth from a start 2 px off.
 TEST(Estimator, RefitConvergesToExactMatches) {
   const Homography truth = SimilarityAboutCentre({640, 480}, -25, 1.1, -5, 9);

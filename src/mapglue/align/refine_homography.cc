@@ -238,17 +238,18 @@ Homography Update(const Level& l, const Homography& h, const Vec8& d) {
 // give ~0.2, a single disc ~0.01.
 constexpr double kMinConditioning = 1e-4;
 
-// Smallest over largest eigenvalue of the Jacobi-scaled normal matrix (1: perfectly conditioned).
-double Conditioning(const Mat8& a) {
-  Mat8 s;
-  for (int i = 0; i < 8; ++i)
-    for (int j = 0; j < 8; ++j) {
+// Smallest over largest eigenvalue of the Jacobi-scaled normal matrix (1: perfectly conditioned),
+// over its first n parameters (8; 6 for an affine map).
+double Conditioning(const Mat8& a, int n) {
+  cv::Mat s(n, n, CV_64F);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) {
       const double d = std::sqrt(a(i, i) * a(j, j));
-      s(i, j) = d > 0 ? a(i, j) / d : 0.0;
+      s.at<double>(i, j) = d > 0 ? a(i, j) / d : 0.0;
     }
   cv::Mat values;
-  cv::eigen(cv::Mat(s), values);
-  const double hi = values.at<double>(0), lo = values.at<double>(7);
+  cv::eigen(s, values);
+  const double hi = values.at<double>(0), lo = values.at<double>(n - 1);
   return hi > 0 && std::isfinite(lo) ? std::max(lo, 0.0) / hi : 0.0;
 }
 
@@ -384,15 +385,22 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
       return refuse(
           detail::Concat("too little structure: ", ev.valid, " usable samples (need ", options.min_samples, ")"));
     }
-    if (Conditioning(ev.A) < kMinConditioning)
+    if (Conditioning(ev.A, options.affine ? 6 : 8) < kMinConditioning)
       return refuse("degenerate: the structure does not constrain every parameter of the homography");
     double lambda = 1e-3;
     for (int it = 0; it < options.max_iterations; ++it) {
       ++res.iterations;
       Mat8 damped = ev.A;
       for (int a = 0; a < 8; ++a) damped(a, a) += lambda * ev.A(a, a) + 1e-12;
+      Vec8 rhs = -ev.b;
+      if (options.affine) {  // the perspective parameters of the update stay 0
+        for (int a = 6; a < 8; ++a) {
+          for (int k = 0; k < 8; ++k) damped(a, k) = damped(k, a) = 0;
+          damped(a, a) = 1, rhs[a] = 0;
+        }
+      }
       Vec8 d;
-      if (!cv::solve(damped, -ev.b, d, cv::DECOMP_CHOLESKY) || !AllFinite(d)) {
+      if (!cv::solve(damped, rhs, d, cv::DECOMP_CHOLESKY) || !AllFinite(d)) {
         return refuse("degenerate: the normal equations cannot be solved");
       }
       const Homography candidate = Update(l, hl, d);

@@ -35,6 +35,8 @@ struct RefineHomographyOptions {
   double min_score = 0.05;     // ... and be at least this (unrelated images score ~0)
   double max_update_px = 8.0;  // larger mean corner moves are refused
   double min_overlap = 0.25;   // overlap fraction (of the better covered image) needed
+  // Refine only the 6 parameters of an affine map (the input must be affine; the result is).
+  bool affine = false;
   void Check() const;
 };
 

@@ -297,7 +297,8 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                     {"max_iterations", o.ransac.max_iterations},
                     {"confidence", o.ransac.confidence},
                     {"sampler", o.ransac.sampler},
-                    {"refit_scale", o.ransac.refit_scale}}},
+                    {"refit_scale", o.ransac.refit_scale},
+                    {"model", o.ransac.model}}},
                   {"rotations", o.rotations},
                   {"refine", o.refine}};
   json summary = json::object();

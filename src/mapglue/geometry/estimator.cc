@@ -14,6 +14,8 @@ void RansacOptions::Check() const {
   Require(confidence > 0 && confidence < 1, "RANSAC confidence must be in (0, 1), got ", confidence);
   Require(sampler == "uniform" || sampler == "prosac", "RANSAC sampler must be uniform or prosac, got '", sampler,
           "'");
+  Require(model == "homography" || model == "affine", "RANSAC model must be homography or affine, got '", model,
+          "'");
   Require(refit_scale >= 0 && std::isfinite(refit_scale), "RANSAC refit scale must be >= 0 px (0 = off), got ",
           refit_scale);
 }
@@ -54,16 +56,23 @@ HomographyResult EstimateInOrder(const std::vector<cv::Point2f>& points0, const 
         !std::isfinite(points1[i].y))
       return Failed(n, "non-finite match coordinates");
 
+  const bool affine = options.model == "affine";
   cv::Mat mask, h;
   try {
-    h = cv::findHomography(points0, points1, mask, MakeUsacParams(options));
+    h = affine ? cv::estimateAffine2D(points0, points1, mask, MakeUsacParams(options))
+               : cv::findHomography(points0, points1, mask, MakeUsacParams(options));
   } catch (const cv::Exception& e) {
     return Failed(n, std::string("OpenCV failed: ") + e.what());
   }
-  if (h.empty()) return Failed(n, "no homography found");
+  if (h.empty()) return Failed(n, affine ? "no affine map found" : "no homography found");
   HomographyResult r;
   h.convertTo(h, CV_64F);
-  r.H = Normalize(Homography(h.ptr<double>()));
+  if (affine) {
+    const double* a = h.ptr<double>();
+    r.H = Homography(a[0], a[1], a[2], a[3], a[4], a[5], 0, 0, 1);
+  } else {
+    r.H = Normalize(Homography(h.ptr<double>()));
+  }
   const double det = cv::determinant(r.H);
   if (!IsFinite(r.H) || std::abs(det) < 1e-8 || std::abs(det) > 1e8) return Failed(n, "degenerate homography");
   r.num_matches = static_cast<int>(n);
@@ -116,7 +125,7 @@ HomographyResult EstimateByScore(const std::vector<cv::Point2f>& points0, const 
 }  // namespace
 
 Homography RefitHomography(const Homography& start, const std::vector<cv::Point2f>& points0,
-                           const std::vector<cv::Point2f>& points1, double scale, int iterations) {
+                           const std::vector<cv::Point2f>& points1, double scale, int iterations, bool affine) {
   Require(points0.size() == points1.size(), "RefitHomography: ", points0.size(), " points0 but ", points1.size(),
           " points1");
   Require(scale > 0, "RefitHomography: scale must be > 0 px, got ", scale);
@@ -153,6 +162,12 @@ Homography RefitHomography(const Homography& start, const std::vector<cv::Point2
       }
     }
     if (used < 8) return start;
+    if (affine) {  // the perspective parameters stay 0
+      for (int r = 6; r < 8; ++r) {
+        for (int k = 0; k < 8; ++k) A(r, k) = A(k, r) = 0;
+        A(r, r) = 1, b(r) = 0;
+      }
+    }
     cv::Matx<double, 8, 1> delta;
     if (!cv::solve(A, b, delta, cv::DECOMP_CHOLESKY)) return start;
     Homography next = Hn;
@@ -189,7 +204,8 @@ HomographyResult EstimateHomography(const std::vector<cv::Point2f>& points0, con
   HomographyResult r = options.sampler == "prosac" ? EstimateByScore(points0, points1, options, scores)
                                                    : EstimateInOrder(points0, points1, options);
   if (!r.success || options.refit_scale <= 0) return r;
-  const Homography refit = RefitHomography(r.H, points0, points1, options.refit_scale);
+  const Homography refit =
+      RefitHomography(r.H, points0, points1, options.refit_scale, 20, options.model == "affine");
   const double det = cv::determinant(refit);
   if (!IsFinite(refit) || std::abs(det) < 1e-8 || std::abs(det) > 1e8) return r;
   std::vector<bool> inliers(points0.size(), false);

@@ -23,6 +23,11 @@ struct RansacOptions {
   // carry a few px of noise (keypoints on a lattice, cross-modal offsets); the refit averages
   // every match that agrees within the scale. Inliers are then counted under the refit H.
   double refit_scale = 0;
+  // The model fitted: "homography" (8 parameters; the paper's) or "affine" (6; the last row of H
+  // is 0 0 1). Orthorectified imagery, maps and satellite scenes are related by affine maps, and
+  // with matches a few px noisy the two extra parameters of a homography mostly fit the noise:
+  // on the validation pairs the affine model halves the median corner error (bench_estimator).
+  std::string model = "homography";
   void Check() const;
 };
 
@@ -35,10 +40,12 @@ struct HomographyResult {
   int num_matches = 0;
   int num_inliers = 0;
   double residual_px = 0;  // The refit alone: IRLS from `start` over all matches, Tukey weights of scale `scale` px, on the
-// 8 parameters of H with coordinates normalised per image. Returns `start` when fewer than 8
-// matches get a weight or the normal equations are singular.
+// 8 parameters of H (or the 6 of an affine map when `affine`; `start` must then be affine) with
+// coordinates normalised per image. Returns `start` when fewer than 8 matches get a weight or the
+// normal equations are singular.
 Homography RefitHomography(const Homography& start, const std::vector<cv::Point2f>& points0,
-                           const std::vector<cv::Point2f>& points1, double scale, int iterations = 20);
+                           const std::vector<cv::Point2f>& points1, double scale, int iterations = 20,
+                           bool affine = false);
 
 // RMS of |H p0 - p1| over the inliers (0 on failure)
   std::string failure;
@@ -51,10 +58,12 @@ HomographyResult EstimateHomography(const std::vector<cv::Point2f>& points0, con
                                     const RansacOptions& options = {}, const std::vector<float>& scores = {});
 
 // The refit alone: IRLS from `start` over all matches, Tukey weights of scale `scale` px, on the
-// 8 parameters of H with coordinates normalised per image. Returns `start` when fewer than 8
-// matches get a weight or the normal equations are singular.
+// 8 parameters of H (or the 6 of an affine map when `affine`; `start` must then be affine) with
+// coordinates normalised per image. Returns `start` when fewer than 8 matches get a weight or the
+// normal equations are singular.
 Homography RefitHomography(const Homography& start, const std::vector<cv::Point2f>& points0,
-                           const std::vector<cv::Point2f>& points1, double scale, int iterations = 20);
+                           const std::vector<cv::Point2f>& points1, double scale, int iterations = 20,
+                           bool affine = false);
 
 // RMS of |H p0 - p1| over the flagged matches (0 when none is flagged).
 double InlierResidual(const Homography& H, const std::vector<cv::Point2f>& points0,

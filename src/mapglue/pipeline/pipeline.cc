@@ -61,6 +61,12 @@ void RegistrationOptions::Check() const {
   refine_options.Check();
 }
 
+RefineHomographyOptions RegistrationOptions::Refinement() const {
+  RefineHomographyOptions o = refine_options;
+  o.affine = o.affine || ransac.model == "affine";
+  return o;
+}
+
 Image RotateImage(const Image& image, double angle_deg, Homography* rotated_from_image) {
   const double turns = angle_deg / 90.0;
   const bool quarter = std::abs(turns - std::round(turns)) < 1e-9;
@@ -140,7 +146,7 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
   best.rotation_deg = best_angle;
   best.rotations = std::move(candidates);
   best.times = times;
-  if (options.refine) RefineRegistration(&best, image0, image1, options.refine_options);
+  if (options.refine) RefineRegistration(&best, image0, image1, options.Refinement());
   return best;
 }
 

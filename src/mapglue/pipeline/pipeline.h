@@ -53,6 +53,8 @@ struct RegistrationOptions {
   bool refine = false;
   RefineHomographyOptions refine_options;
   void Check() const;
+  // refine_options, affine when the estimator fits affine maps (so refinement keeps the model).
+  RefineHomographyOptions Refinement() const;
 };
 
 // Image0 turned by angle_deg counter-clockwise (as displayed) about its centre, on a canvas that
