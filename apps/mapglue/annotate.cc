@@ -7,6 +7,7 @@
 
 #include "commands.h"
 #include "mapglue/core/error.h"
+#include "mapglue/io/raster.h"
 
 namespace mapglue::cli {
 namespace {

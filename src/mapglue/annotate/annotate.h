@@ -16,14 +16,12 @@
 
 #include "mapglue/annotate/coarse.h"
 #include "mapglue/annotate/refine.h"
+#include "mapglue/annotate/tile_store.h"  // TileRecord, AnnotateStage, ReadTileRecords, WriteAnnotateReport
 #include "mapglue/annotate/tiling.h"
 #include "mapglue/annotate/validate.h"
 #include "mapglue/geometry/homography.h"
 
 namespace mapglue {
-
-// How far a tile is processed. Later stages include the earlier ones.
-enum class AnnotateStage { kTiled = 0, kRefined = 1, kValidated = 2 };
 
 struct AnnotateOptions {
   TileOptions tile;
@@ -34,30 +32,9 @@ struct AnnotateOptions {
   void Check() const;
 };
 
-// One grid cell of one scene.
-struct TileRecord {
-  int scene = 0, index = 0, row = 0, col = 0;
-  std::string status;  // "kept", "rejected", "skipped_outside", "skipped_empty"
-  AnnotateStage stage = AnnotateStage::kTiled;
-  std::string reason;  // why rejected or skipped; the validation summary when kept
-  std::string folder;  // relative to OUT ("000/5" or "rejected/000/5"); empty when skipped
-  cv::Rect src_rect, ref_rect;
-  double empty_src = 0, empty_ref = 0;
-  Homography H_coarse = Homography::eye();  // tile homography from the coarse H
-  Homography H = Homography::eye();         // current (refined) tile homography
-  // Refinement (when run).
-  bool refined = false;
-  int refine_iterations = 0, refine_matches = 0, refine_inliers = 0;
-  double refine_rms_px = 0, refine_last_update_px = 0, refine_shift_px = 0;
-  // Validation (when run).
-  bool validated = false;
-  double log10_nfa = 0, nfa_epsilon_px = 0, drift_px = 0;
-  int nfa_n = 0, nfa_k = 0;
-};
-
-struct AnnotateSummary {
-  int tiles = 0;  // grid cells
-  int kept = 0, rejected = 0, skipped_outside = 0, skipped_empty = 0;
+// kept, rejected, skipped_outside, skipped_empty: cells by status (TileCounts).
+struct AnnotateSummary : TileCounts {
+  int tiles = 0;                    // grid cells
   int resumed = 0;                  // cells already done by an earlier run (not redone)
   int processed = 0;                // cells worked on by this run
   std::vector<TileRecord> records;  // this scene's cells (or all scenes' for ProcessTiles), by index
@@ -75,17 +52,9 @@ AnnotateSummary AnnotateScene(const std::string& src_path, const std::string& re
 AnnotateSummary ProcessTiles(const std::string& out_dir, int scene, const AnnotateOptions& options,
                              AnnotateStage stage);
 
-// All records under OUT (every scene), by scene and index.
-std::vector<TileRecord> ReadTileRecords(const std::string& out_dir);
-
-// Writes OUT/report.json from the records.
-void WriteAnnotateReport(const std::string& out_dir);
-
 // Coarse result as JSON (H, per-point residuals, warnings) and back.
 void WriteCoarseJson(const std::string& path, const CoarseResult& result, const std::vector<ControlPoint>& points,
                      const std::string& points_file);
 Homography ReadCoarseHomography(const std::string& path);
-
-std::string StageName(AnnotateStage stage);
 
 }  // namespace mapglue

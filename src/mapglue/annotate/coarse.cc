@@ -1,10 +1,6 @@
 #include "mapglue/annotate/coarse.h"
 
-#include <cpl_error.h>
-#include <gdal.h>
-
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -14,15 +10,10 @@
 #include "mapglue/core/error.h"
 #include "mapglue/core/text.h"
 #include "mapglue/geometry/estimator.h"
+#include "mapglue/io/raster.h"
 
 namespace mapglue {
 namespace {
-
-std::string Trim(const std::string& s) {
-  const auto b = s.find_first_not_of(" \t\r\n");
-  if (b == std::string::npos) return "";
-  return s.substr(b, s.find_last_not_of(" \t\r\n") - b + 1);
-}
 
 std::vector<std::string> SplitFields(const std::string& line) {
   std::vector<std::string> out;
@@ -39,13 +30,7 @@ std::vector<std::string> SplitFields(const std::string& line) {
   return out;
 }
 
-bool ParseNumber(const std::string& text, double* value) {
-  if (text.empty()) return false;
-  errno = 0;
-  char* end = nullptr;
-  *value = std::strtod(text.c_str(), &end);
-  return end == text.c_str() + text.size() && errno != ERANGE && std::isfinite(*value);
-}
+bool ParseNumber(const std::string& text, double* value) { return ParseDouble(text, value) && std::isfinite(*value); }
 
 int FindColumn(const std::vector<std::string>& header, std::initializer_list<const char*> names) {
   for (size_t i = 0; i < header.size(); ++i)
@@ -55,30 +40,6 @@ int FindColumn(const std::vector<std::string>& header, std::initializer_list<con
 }
 
 }  // namespace
-
-std::vector<double> ReadGeotransform(const std::string& path) {
-  GDALAllRegister();
-  CPLPushErrorHandler(CPLQuietErrorHandler);
-  GDALDatasetH ds = GDALOpen(path.c_str(), GA_ReadOnly);
-  std::vector<double> gt(6, 0.0);
-  bool ok = ds && GDALGetGeoTransform(ds, gt.data()) == CE_None;
-  if (ds) GDALClose(ds);
-  CPLPopErrorHandler();
-  if (!ok) gt.clear();
-  return gt;
-}
-
-cv::Size RasterSize(const std::string& path) {
-  GDALAllRegister();
-  CPLPushErrorHandler(CPLQuietErrorHandler);
-  GDALDatasetH ds = GDALOpen(path.c_str(), GA_ReadOnly);
-  cv::Size size;
-  if (ds) size = {GDALGetRasterXSize(ds), GDALGetRasterYSize(ds)};
-  if (ds) GDALClose(ds);
-  CPLPopErrorHandler();
-  Require(ds != nullptr, path, ": cannot open the image");
-  return size;
-}
 
 std::vector<std::string> PointsOutside(const std::vector<ControlPoint>& points, const cv::Size& src_size,
                                        const cv::Size& ref_size) {
@@ -100,10 +61,9 @@ std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::
   Require(in.good(), path, ": cannot open the control-point file");
   Require(ref_geotransform.empty() || ref_geotransform.size() == 6, "a geotransform has 6 numbers, got ",
           ref_geotransform.size());
-  double inverse[6] = {0, 0, 0, 0, 0, 0};
+  std::vector<double> inverse(6, 0.0);
   if (!ref_geotransform.empty())
-    Require(GDALInvGeoTransform(const_cast<double*>(ref_geotransform.data()), inverse), path,
-            ": the reference geotransform is not invertible");
+    Require(InvertGeotransform(ref_geotransform, &inverse), path, ": the reference geotransform is not invertible");
   const bool qgis_ext = ToLower(std::filesystem::path(path).extension().string()) == ".points";
   bool qgis = false, seen_data = false;
   int col_mx = -1, col_my = -1, col_sx = -1, col_sy = -1, col_enable = -1;

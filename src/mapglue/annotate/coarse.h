@@ -31,12 +31,6 @@ struct ControlPoint {
 // Throws Error naming the file and line on malformed input or when no point is found.
 std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::vector<double>& ref_geotransform = {});
 
-// The GDAL geotransform of a raster (6 numbers), or empty when it has none (or GDAL cannot read it).
-std::vector<double> ReadGeotransform(const std::string& path);
-
-// The pixel size of a raster without decoding it (GDAL); throws Error when GDAL cannot open it.
-cv::Size RasterSize(const std::string& path);
-
 // Warnings for points outside an image of the given size (an empty size is not checked).
 std::vector<std::string> PointsOutside(const std::vector<ControlPoint>& points, const cv::Size& src_size,
                                        const cv::Size& ref_size);

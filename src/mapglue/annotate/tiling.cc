@@ -2,11 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
-#include <filesystem>
 
 #include "mapglue/core/error.h"
-#include "mapglue/core/text.h"
-#include "mapglue/io/image.h"
 
 namespace mapglue {
 
@@ -67,34 +64,6 @@ double EmptyFraction(const cv::Mat& rgb, int empty_level) {
   const cv::Scalar hi = cv::Scalar::all(empty_level);
   cv::inRange(rgb, cv::Scalar::all(0), hi, mask);
   return static_cast<double>(cv::countNonZero(mask)) / static_cast<double>(rgb.total());
-}
-
-RasterReader::RasterReader(const std::string& path) : path_(path) {
-  const std::string ext = ToLower(std::filesystem::path(path).extension().string());
-  const bool gdal_windows = ext == ".tif" || ext == ".tiff" || ext == ".vrt" || ext == ".img";
-  if (gdal_windows) {
-    LoadOptions probe;
-    probe.window = {0, 0, 1, 1};
-    size_ = LoadImage(path, probe).original_size;
-  } else {
-    LoadOptions whole;
-    whole.max_pixels = 1.0e10;
-    const Image image = LoadImage(path, whole);
-    whole_ = image.rgb;
-    size_ = image.size();
-  }
-}
-
-RasterReader::~RasterReader() = default;
-
-cv::Mat RasterReader::Read(const cv::Rect& window) const {
-  Require(window.width > 0 && window.height > 0 && (window & cv::Rect(cv::Point(), size_)) == window, path_,
-          ": window [", window.x, ", ", window.y, ", ", window.width, " x ", window.height, "] is outside the image (",
-          size_.width, " x ", size_.height, ")");
-  if (!whole_.empty()) return whole_(window).clone();
-  LoadOptions options;
-  options.window = window;
-  return LoadImage(path_, options).rgb;
 }
 
 }  // namespace mapglue

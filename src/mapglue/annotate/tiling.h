@@ -2,7 +2,6 @@
 // image, each projected with the coarse H onto the reference, and matching tiles cut from both.
 #pragma once
 
-#include <memory>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
@@ -42,26 +41,5 @@ Homography TileHomography(const Homography& H_ref_from_src, const cv::Point& src
 
 // Fraction of pixels whose channels are all <= empty_level.
 double EmptyFraction(const cv::Mat& rgb, int empty_level);
-
-// Windows of a large raster. GeoTIFF / TIFF (and anything only GDAL reads) are read window by
-// window through GDAL and never held whole; PNG/JPEG/BMP cannot be read by windows, so they are
-// decoded once and kept (use GeoTIFF for inputs that do not fit in memory).
-class RasterReader {
- public:
-  explicit RasterReader(const std::string& path);
-  ~RasterReader();
-  RasterReader(const RasterReader&) = delete;
-  RasterReader& operator=(const RasterReader&) = delete;
-  const std::string& path() const { return path_; }
-  cv::Size size() const { return size_; }
-  bool windowed() const { return whole_.empty(); }
-  // The window as RGB (CV_8UC3). Throws Error when it is not inside the raster.
-  cv::Mat Read(const cv::Rect& window) const;
-
- private:
-  std::string path_;
-  cv::Size size_;
-  cv::Mat whole_;  // decoded raster when the format has no windowed reads
-};
 
 }  // namespace mapglue

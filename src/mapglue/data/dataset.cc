@@ -14,8 +14,6 @@
 
 #include <algorithm>
 #include <cctype>
-#include <cerrno>
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -26,6 +24,7 @@
 
 #include "mapglue/core/error.h"
 #include "mapglue/core/text.h"
+#include "mapglue/data/ground_truth_file.h"
 
 namespace mapglue {
 namespace {
@@ -33,13 +32,6 @@ namespace {
 namespace fs = std::filesystem;
 
 constexpr const char* kKnownKinds = "srif, nirvis, mapdata, aligned, suffix, csv";
-
-std::string Trim(const std::string& s) {
-  const auto begin = s.find_first_not_of(" \t\r\n");
-  if (begin == std::string::npos) return "";
-  const auto end = s.find_last_not_of(" \t\r\n");
-  return s.substr(begin, end - begin + 1);
-}
 
 std::vector<std::string> Split(const std::string& s, char sep) {
   std::vector<std::string> out;
@@ -110,30 +102,8 @@ std::vector<fs::path> ListSorted(const fs::path& dir, bool folders) {
   return out;
 }
 
-// Parses a whole field as a double; false on anything left over.
-bool ParseNumber(const std::string& text, double* value) {
-  const std::string t = Trim(text);
-  if (t.empty()) return false;
-  errno = 0;
-  char* end = nullptr;
-  *value = std::strtod(t.c_str(), &end);
-  return end == t.c_str() + t.size() && errno != ERANGE;
-}
-
-// Reads exactly `count` whitespace-separated numbers from a ground-truth file.
-std::vector<double> ReadNumbers(const fs::path& path, size_t count) {
-  std::ifstream in(path);
-  Require(in.good(), "cannot read ground truth file ", path.string());
-  std::vector<std::string> tokens;
-  for (std::string token; in >> token;) tokens.push_back(token);
-  Require(tokens.size() == count, "ground truth file ", path.string(), ": expected ", count,
-          " numbers, found ", tokens.size());
-  std::vector<double> values(count);
-  for (size_t i = 0; i < count; ++i)
-    Require(ParseNumber(tokens[i], &values[i]), "ground truth file ", path.string(), ": number ", i + 1,
-            " ('", tokens[i], "') is not a number");
-  return values;
-}
+// Parses a whole field (spaces around it allowed) as a double; false on anything left over.
+bool ParseNumber(const std::string& text, double* value) { return ParseDouble(Trim(text), value); }
 
 Homography CheckedHomography(const Homography& h, const std::string& where) {
   Require(IsFinite(h), where, ": the homography is non-finite or singular");
@@ -144,13 +114,11 @@ Homography FromRowMajor(const std::vector<double>& v, const std::string& where) 
   return CheckedHomography(Homography(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8]), where);
 }
 
-Homography ReadHomography3x3(const fs::path& path) {
-  return FromRowMajor(ReadNumbers(path, 9), path.string());
-}
+Homography ReadHomography3x3(const fs::path& path) { return ReadHomographyText(path.string()); }
 
 // The 2x3 affine of SRIF (pixel-corner coordinates, see the top of this file), to 0-based pixels.
 Homography ReadSrifAffine(const fs::path& path) {
-  const std::vector<double> v = ReadNumbers(path, 6);
+  const std::vector<double> v = ReadGroundTruthNumbers(path.string(), 6);
   const Homography stored =
       CheckedHomography(Homography(v[0], v[1], v[2], v[3], v[4], v[5], 0, 0, 1), path.string());
   return CheckedHomography(FromPixelCorners(stored), path.string());
