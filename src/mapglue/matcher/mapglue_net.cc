@@ -87,7 +87,37 @@ MutualMatches NoMatches(int64_t m, int64_t n, const torch::TensorOptions& option
   return none;
 }
 
+// Matches among the points kept by pruning (ind0, ind1: their original indices) as matches among
+// all m_all and n_all original points (B = 1); pruned points are unmatched with score 0.
+MutualMatches ToOriginalIndices(const MutualMatches& m, const torch::Tensor& ind0, const torch::Tensor& ind1,
+                                int64_t m_all, int64_t n_all) {
+  MutualMatches full;
+  full.matches0 = torch::full({1, m_all}, -1, m.matches0.options());
+  full.matches1 = torch::full({1, n_all}, -1, m.matches1.options());
+  full.scores0 = torch::zeros({1, m_all}, m.scores0.options());
+  full.scores1 = torch::zeros({1, n_all}, m.scores1.options());
+  const torch::Tensor v0 = m.matches0[0] >= 0, v1 = m.matches1[0] >= 0;
+  full.matches0[0].index_put_({ind0.index({v0})}, ind1.index({m.matches0[0].index({v0})}));
+  full.matches1[0].index_put_({ind1.index({v1})}, ind0.index({m.matches1[0].index({v1})}));
+  full.scores0[0].index_put_({ind0}, m.scores0[0]);
+  full.scores1[0].index_put_({ind1}, m.scores1[0]);
+  return full;
+}
+
 }  // namespace
+
+bool MapGlueNetImpl::CheckIfStop(const torch::Tensor& confidence0, const torch::Tensor& confidence1, int layer,
+                                 int64_t num_points) {
+  const torch::Tensor confident = torch::cat({confidence0, confidence1}, -1) >= confidence_thresholds[layer];
+  const double ratio = 1.0 - (~confident).sum().item<double>() / static_cast<double>(num_points);
+  return ratio > config_.depth_confidence;
+}
+
+torch::Tensor MapGlueNetImpl::PruningMask(const torch::Tensor& desc, const torch::Tensor& confidence, int layer) {
+  auto head = log_assignment[layer]->as<MatchAssignment>();
+  return (head->Matchability(desc.to(torch::kFloat32)) > 1.0 - config_.width_confidence) |
+         (confidence <= confidence_thresholds[layer]);
+}
 
 MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
   const MatcherConfig& c = config_;
@@ -173,21 +203,10 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
     auto confidence = token_confidence[layer]->as<TokenConfidence>();
     const torch::Tensor conf0 = confidence->forward(desc0.to(torch::kFloat32));
     const torch::Tensor conf1 = confidence->forward(desc1.to(torch::kFloat32));
-    const torch::Tensor threshold = confidence_thresholds[layer];
-    if (c.depth_confidence > 0) {
-      const torch::Tensor confident = torch::cat({conf0, conf1}, -1) >= threshold;
-      const double ratio = 1.0 - (~confident).sum().item<double>() / static_cast<double>(total_points);
-      if (ratio > c.depth_confidence) break;
-    }
+    if (c.depth_confidence > 0 && CheckIfStop(conf0, conf1, layer, total_points)) break;
     if (c.width_confidence > 0) {
-      // Keep points that may still match, and those not yet confident.
-      auto head = log_assignment[layer]->as<MatchAssignment>();
-      auto keep = [&](const torch::Tensor& desc, const torch::Tensor& conf) {
-        return ((head->Matchability(desc.to(torch::kFloat32)) > 1.0 - c.width_confidence) | (conf <= threshold))[0]
-            .nonzero()
-            .squeeze(-1);
-      };
-      const torch::Tensor keep0 = keep(desc0, conf0), keep1 = keep(desc1, conf1);
+      const torch::Tensor keep0 = PruningMask(desc0, conf0, layer)[0].nonzero().squeeze(-1);
+      const torch::Tensor keep1 = PruningMask(desc1, conf1, layer)[0].nonzero().squeeze(-1);
       if (keep0.size(0) == 0 || keep1.size(0) == 0) {  // nothing left to match on one side
         out.layers_run = layer + 1;
         out.matches = NoMatches(in.keypoints0.size(1), in.keypoints1.size(1), in.keypoints0.options());
@@ -208,23 +227,9 @@ MatcherOutput MapGlueNetImpl::forward(const MatcherInput& in, bool record) {
   out.log_scores = Head(head_layer, desc0, desc1, valid0, valid1);
   torch::Tensor core = out.log_scores;
   if (c.lightglue_head) core = core.slice(1, 0, core.size(1) - 1).slice(2, 0, core.size(2) - 1);
-  MutualMatches m = FilterMatches(core, c.filter_threshold);
-  if (adaptive && (ind0.size(0) < in.keypoints0.size(1) || ind1.size(0) < in.keypoints1.size(1))) {
-    // Back to the original indices.
-    const int64_t m_all = in.keypoints0.size(1), n_all = in.keypoints1.size(1);
-    MutualMatches full;
-    full.matches0 = torch::full({1, m_all}, -1, m.matches0.options());
-    full.matches1 = torch::full({1, n_all}, -1, m.matches1.options());
-    full.scores0 = torch::zeros({1, m_all}, m.scores0.options());
-    full.scores1 = torch::zeros({1, n_all}, m.scores1.options());
-    const torch::Tensor v0 = m.matches0[0] >= 0, v1 = m.matches1[0] >= 0;
-    full.matches0[0].index_put_({ind0.index({v0})}, ind1.index({m.matches0[0].index({v0})}));
-    full.matches1[0].index_put_({ind1.index({v1})}, ind0.index({m.matches1[0].index({v1})}));
-    full.scores0[0].index_put_({ind0}, m.scores0[0]);
-    full.scores1[0].index_put_({ind1}, m.scores1[0]);
-    m = full;
-  }
-  out.matches = m;
+  out.matches = FilterMatches(core, c.filter_threshold);
+  if (adaptive && (ind0.size(0) < in.keypoints0.size(1) || ind1.size(0) < in.keypoints1.size(1)))
+    out.matches = ToOriginalIndices(out.matches, ind0, ind1, in.keypoints0.size(1), in.keypoints1.size(1));
   return out;
 }
 

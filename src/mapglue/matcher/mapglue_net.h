@@ -67,6 +67,15 @@ class MapGlueNetImpl : public torch::nn::Module {
   torch::Tensor confidence_thresholds;  // buffer [L]
 
  private:
+  // Adaptive depth and width (LightGlue's check_if_stop and get_pruning_mask), from the token
+  // confidences [B, N] of both images after `layer`:
+  // whether enough of all num_points points are confident to stop after this layer (depth_confidence),
+  bool CheckIfStop(const torch::Tensor& confidence0, const torch::Tensor& confidence1, int layer,
+                   int64_t num_points);
+  // and which points of one image stay in play [B, N] bool: those that may still match, and those
+  // not yet confident (width_confidence).
+  torch::Tensor PruningMask(const torch::Tensor& desc, const torch::Tensor& confidence, int layer);
+
   MatcherConfig config_;
   bool bf16_ = false;
 };
