@@ -143,4 +143,20 @@ torch::Tensor MatToTensor(const cv::Mat& mat) {
   return torch::from_blob(const_cast<float*>(c.ptr<float>()), {c.rows, c.cols}, torch::kFloat32).clone();
 }
 
+torch::Tensor MatView(const cv::Mat& mat) {
+  Require(mat.type() == CV_32F, "MatView: expected a CV_32F matrix");
+  const cv::Mat c = mat.isContinuous() ? mat : mat.clone();
+  // The deleter holds a reference to the Mat's buffer until the tensor's storage is freed.
+  return torch::from_blob(
+      const_cast<float*>(c.ptr<float>()), {c.rows, c.cols}, [keep = c](void*) mutable { keep.release(); },
+      torch::kFloat32);
+}
+
+torch::Tensor PointsToTensor(const std::vector<cv::Point2f>& points) {
+  static_assert(sizeof(cv::Point2f) == 2 * sizeof(float), "cv::Point2f is two packed floats");
+  torch::Tensor t = torch::empty({static_cast<int64_t>(points.size()), 2}, torch::kFloat32);
+  if (!points.empty()) std::memcpy(t.data_ptr<float>(), points.data(), points.size() * sizeof(cv::Point2f));
+  return t;
+}
+
 }  // namespace mapglue

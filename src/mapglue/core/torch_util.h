@@ -40,5 +40,11 @@ torch::Tensor RgbToGray(const torch::Tensor& rgb);
 // [N, D] float32 tensor <-> CV_32F Mat (copies).
 cv::Mat TensorToMat(const torch::Tensor& tensor);
 torch::Tensor MatToTensor(const cv::Mat& mat);
+// A CV_32F Mat as an [N, D] float32 CPU tensor over the Mat's own buffer, which the tensor keeps
+// alive (no copy; a non-continuous Mat is copied first). The tensor is for reading: writing to it
+// writes to the Mat.
+torch::Tensor MatView(const cv::Mat& mat);
+// Points as an [N, 2] float32 CPU tensor of (x, y) (one copy).
+torch::Tensor PointsToTensor(const std::vector<cv::Point2f>& points);
 
 }  // namespace mapglue

@@ -37,14 +37,12 @@ class LearnedMatcher : public Matcher {
             f1.descriptors.cols, ")");
     torch::NoGradGuard no_grad;
     MatcherInput in;
-    in.keypoints0 = Points(f0), in.keypoints1 = Points(f1);
-    in.descriptors0 = MatToTensor(f0.descriptors).unsqueeze(0).to(device_);
-    in.descriptors1 = MatToTensor(f1.descriptors).unsqueeze(0).to(device_);
+    // The descriptors are read in place (the network does not write to its inputs).
+    in.keypoints0 = Input(PointsToTensor(f0.keypoints)), in.keypoints1 = Input(PointsToTensor(f1.keypoints));
+    in.descriptors0 = Input(MatView(f0.descriptors)), in.descriptors1 = Input(MatView(f1.descriptors));
     in.image_size0 = Size(f0), in.image_size1 = Size(f1);
-    if (!f0.semantic.empty() && !f1.semantic.empty()) {
-      in.semantic0 = MatToTensor(f0.semantic).unsqueeze(0).to(device_);
-      in.semantic1 = MatToTensor(f1.semantic).unsqueeze(0).to(device_);
-    }
+    if (!f0.semantic.empty() && !f1.semantic.empty())
+      in.semantic0 = Input(MatView(f0.semantic)), in.semantic1 = Input(MatView(f1.semantic));
     const MatcherOutput out = net_->forward(in);
     const torch::Tensor matches0 = out.matches.matches0[0].to(torch::kCPU);
     const torch::Tensor scores0 = out.matches.scores0[0].to(torch::kCPU);
@@ -60,12 +58,8 @@ class LearnedMatcher : public Matcher {
   }
 
  private:
-  torch::Tensor Points(const Features& f) const {
-    torch::Tensor t = torch::empty({1, static_cast<int64_t>(f.size()), 2});
-    auto a = t.accessor<float, 3>();
-    for (size_t i = 0; i < f.size(); ++i) a[0][i][0] = f.keypoints[i].x, a[0][i][1] = f.keypoints[i].y;
-    return t.to(device_);
-  }
+  // [N, ...] on the CPU -> [1, N, ...] on the matcher's device.
+  torch::Tensor Input(const torch::Tensor& t) const { return t.unsqueeze(0).to(device_); }
   torch::Tensor Size(const Features& f) const {
     Require(f.image_size.width > 0 && f.image_size.height > 0, "features without an image size");
     return torch::tensor({static_cast<float>(f.image_size.width), static_cast<float>(f.image_size.height)})
