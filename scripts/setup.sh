@@ -3,6 +3,8 @@
 # Idempotent: running it again only rebuilds what changed.
 #   MAPGLUE_BUILD_DIR   build folder (default: build)
 #   MAPGLUE_BUILD_TYPE  CMake build type (default: Release)
+#   MAPGLUE_WERROR      ON: warnings are errors (.ci/run sets it), OFF: they are not; unset: the
+#                       build folder keeps its setting (a new one: OFF)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -27,6 +29,7 @@ if ((${#missing[@]})); then
 fi
 
 build_dir=${MAPGLUE_BUILD_DIR:-build}
-cmake -S . -B "$build_dir" -DCMAKE_BUILD_TYPE="${MAPGLUE_BUILD_TYPE:-Release}" >/dev/null
+cmake -S . -B "$build_dir" -DCMAKE_BUILD_TYPE="${MAPGLUE_BUILD_TYPE:-Release}" \
+  ${MAPGLUE_WERROR:+-DMAPGLUE_WERROR="$MAPGLUE_WERROR"} >/dev/null
 cmake --build "$build_dir" -j"$(nproc)"
 echo "setup: built $build_dir/mapglue"

@@ -26,7 +26,10 @@ void EvalOptions::Check() const {
   for (double t : auc_thresholds) Require(t > 0, "AUC thresholds must be > 0, got ", t);
   for (double t : correct_thresholds) Require(t > 0, "correct-match thresholds must be > 0, got ", t);
   ransac.Check();
-  RegistrationOptions{rotations, ransac}.Check();
+  RegistrationOptions registration;
+  registration.rotations = rotations;
+  registration.ransac = ransac;
+  registration.Check();
 }
 
 namespace {
