@@ -9,6 +9,9 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -16,10 +19,45 @@ namespace fs = std::filesystem;
 
 namespace mapglue::test {
 
-std::string SharedDir() {
+namespace {
+
+// Where the shared folder is looked for.
+std::string SharedDirSetting() {
   const char* env = std::getenv("MAPGLUE_SHARED");
-  const std::string dir = env ? env : MAPGLUE_SHARED_DIR;
+  return env ? env : MAPGLUE_SHARED_DIR;
+}
+
+}  // namespace
+
+std::string SharedDir() {
+  const std::string dir = SharedDirSetting();
   return fs::is_directory(dir) ? dir : "";
+}
+
+std::string SharedFixturePath(const std::string& name) {
+  const std::string shared = SharedDir();
+  if (shared.empty()) return "";
+  const fs::path path = fs::path(shared) / "fixtures" / name;
+  return fs::is_regular_file(path) ? path.string() : "";
+}
+
+const SafeTensors* SharedFixture(const std::string& name) {
+  static std::map<std::string, std::unique_ptr<const SafeTensors>> files;
+  static std::mutex mutex;
+  const std::lock_guard<std::mutex> lock(mutex);
+  auto it = files.find(name);
+  if (it == files.end()) {
+    const std::string path = SharedFixturePath(name);
+    std::unique_ptr<const SafeTensors> file;
+    if (!path.empty()) file = std::make_unique<const SafeTensors>(ReadSafetensors(path));
+    it = files.emplace(name, std::move(file)).first;
+  }
+  return it->second.get();
+}
+
+std::string AbsentFromShared(const std::string& relative) {
+  return (fs::path(SharedDirSetting()) / relative).string() +
+         " is absent (set MAPGLUE_SHARED or the CMake cache variable MAPGLUE_SHARED_DIR); skipped";
 }
 
 std::string SharedData(const std::string& relative) {

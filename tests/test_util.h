@@ -6,6 +6,7 @@
 #include <random>
 #include <string>
 
+#include "mapglue/core/safetensors.h"
 #include "mapglue/geometry/homography.h"
 
 namespace mapglue::test {
@@ -14,6 +15,12 @@ namespace mapglue::test {
 std::string SharedDir();
 // SharedDir()/data/<relative>, or "" when it does not exist.
 std::string SharedData(const std::string& relative);
+// The parity fixture SharedDir()/fixtures/<name>: its path, or "" when it does not exist; the
+// file, read once, or nullptr when it does not exist.
+std::string SharedFixturePath(const std::string& name);
+const SafeTensors* SharedFixture(const std::string& name);
+// Why a test that needs <shared>/<relative> is skipped, naming where it was looked for.
+std::string AbsentFromShared(const std::string& relative);
 // A fresh empty folder under the system temp dir, removed at process exit.
 std::string TempDir(const std::string& name);
 // Runs a shell command, returns its exit status; stdout+stderr go to *output when non-null.
@@ -29,3 +36,9 @@ Homography PerturbCorners(const Homography& h, const cv::Size& size, double px, 
 #define MAPGLUE_REQUIRE_SHARED(var, relative)                                          \
   const std::string var = ::mapglue::test::SharedData(relative);                       \
   if (var.empty()) GTEST_SKIP() << "shared data " << (relative) << " is absent; skipped"
+
+// Skips the current test, naming the file, when the parity fixture `name` is absent; else `var`
+// is the fixture.
+#define MAPGLUE_REQUIRE_FIXTURE(var, name)                                      \
+  const ::mapglue::SafeTensors* var = ::mapglue::test::SharedFixture(name);    \
+  if (!var) GTEST_SKIP() << ::mapglue::test::AbsentFromShared(std::string("fixtures/") + (name))

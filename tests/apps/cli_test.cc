@@ -188,12 +188,11 @@ TEST(Cli, EvalOnRealPairsWritesTheDocumentedJson) {
 }
 
 TEST(Cli, ExtractWritesKeypointsDescriptorsAndDenseMaps) {
-  const std::string shared = test::SharedDir();
-  if (shared.empty()) GTEST_SKIP() << "../shared/fixtures is absent; skipped";
+  MAPGLUE_REQUIRE_FIXTURE(fixture, "superpoint.safetensors");
   const std::string dir = test::TempDir("cli-extract");
   // A weights-only file, as a converted checkpoint would be.
   SafeTensors weights;
-  for (const auto& [name, t] : ReadSafetensors(shared + "/fixtures/superpoint.safetensors").tensors)
+  for (const auto& [name, t] : fixture->tensors)
     if (name.rfind("conv", 0) == 0) weights.tensors[name] = t;
   WriteSafetensors(dir + "/sp.safetensors", weights);
   SceneOptions scene;
@@ -327,10 +326,9 @@ TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
 }
 
 TEST(Cli, MapGlueWithSemanticWeightsRunsAndSaysWhichItUses) {
-  const std::string shared = test::SharedDir();
-  if (shared.empty()) GTEST_SKIP() << "../shared/fixtures is absent; skipped";
   // The TinyViT fixture holds MobileSAM-named encoder weights (random ones): enough to run the path.
-  const std::string sam = shared + "/fixtures/tinyvit.safetensors";
+  const std::string sam = test::SharedFixturePath("tinyvit.safetensors");
+  if (sam.empty()) GTEST_SKIP() << test::AbsentFromShared("fixtures/tinyvit.safetensors");
   const std::string dir = test::TempDir("cli-mapglue");
   SceneOptions scene;
   scene.size = {256, 192};

@@ -192,13 +192,10 @@ TEST(Safetensors, ToFloatAllDtypes) {
 }
 
 TEST(Safetensors, ReadsSharedFixtures) {
-  const std::string shared = test::SharedDir();
-  if (shared.empty()) GTEST_SKIP() << "shared folder is absent; fixture test skipped";
-  const std::string sp_path = shared + "/fixtures/superpoint.safetensors";
-  const std::string lg_path = shared + "/fixtures/lightglue.safetensors";
-  if (!std::filesystem::exists(sp_path) || !std::filesystem::exists(lg_path)) {
-    GTEST_SKIP() << "fixtures are absent under " << shared << "/fixtures; skipped";
-  }
+  const std::string sp_path = test::SharedFixturePath("superpoint.safetensors");
+  const std::string lg_path = test::SharedFixturePath("lightglue.safetensors");
+  if (sp_path.empty()) GTEST_SKIP() << test::AbsentFromShared("fixtures/superpoint.safetensors");
+  if (lg_path.empty()) GTEST_SKIP() << test::AbsentFromShared("fixtures/lightglue.safetensors");
   const SafeTensors sp = ReadSafetensors(sp_path);
   const TensorData& w = sp.at("conv1a.weight");
   EXPECT_EQ(w.dtype, DType::F32);

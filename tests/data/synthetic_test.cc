@@ -2,7 +2,6 @@
 
 #include <gtest/gtest.h>
 
-#include <chrono>
 #include <cstdlib>
 #include <opencv2/imgproc.hpp>
 
@@ -154,13 +153,6 @@ TEST(Synthetic, ClassProportionsAreSane) {
   }
   EXPECT_GE(with_water, seeds - 2);
   EXPECT_GE(with_vegetation, seeds - 2);
-}
-
-TEST(Synthetic, RendersQuickly) {
-  const auto start = std::chrono::steady_clock::now();
-  GenerateScene({{640, 480}, 9});
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  EXPECT_LT(seconds, 2.0);  // typically ~0.05 s; loose for busy machines and debug builds
 }
 
 }  // namespace

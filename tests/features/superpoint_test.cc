@@ -24,11 +24,11 @@ struct Fixture {
 };
 
 const Fixture* LoadFixture() {
-  static const Fixture* fixture = [] () -> const Fixture* {
-    const std::string shared = test::SharedDir();
-    if (shared.empty()) return nullptr;
+  static const Fixture* fixture = []() -> const Fixture* {
+    const SafeTensors* file = test::SharedFixture("superpoint.safetensors");
+    if (!file) return nullptr;
     auto* f = new Fixture;
-    f->file = ReadSafetensors(shared + "/fixtures/superpoint.safetensors");
+    f->file = *file;
     SafeTensors weights;
     for (const auto& [name, tensor] : f->file.tensors)
       if (name.rfind("conv", 0) == 0) weights.tensors[name] = tensor;
@@ -39,9 +39,9 @@ const Fixture* LoadFixture() {
   return fixture;
 }
 
-#define REQUIRE_FIXTURE(f)                                 \
-  const Fixture* f = LoadFixture();                        \
-  if (!f) GTEST_SKIP() << "../shared/fixtures is absent; skipped"
+#define REQUIRE_FIXTURE(f)          \
+  const Fixture* f = LoadFixture(); \
+  if (!f) GTEST_SKIP() << test::AbsentFromShared("fixtures/superpoint.safetensors")
 
 torch::Tensor Stored(const Fixture* f, const std::string& name) { return ToTorch(f->file.at(name)); }
 

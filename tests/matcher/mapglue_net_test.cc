@@ -13,18 +13,7 @@
 namespace mapglue {
 namespace {
 
-const SafeTensors* Fixture() {
-  static const SafeTensors* file = []() -> const SafeTensors* {
-    const std::string shared = test::SharedDir();
-    if (shared.empty()) return nullptr;
-    return new SafeTensors(ReadSafetensors(shared + "/fixtures/lightglue.safetensors"));
-  }();
-  return file;
-}
-
-#define REQUIRE_FIXTURE(f)          \
-  const SafeTensors* f = Fixture(); \
-  if (!f) GTEST_SKIP() << "../shared/fixtures is absent; skipped"
+#define REQUIRE_FIXTURE(f) MAPGLUE_REQUIRE_FIXTURE(f, "lightglue.safetensors")
 
 torch::Tensor Stored(const SafeTensors* f, const std::string& name) { return ToTorch(f->at(name)); }
 

@@ -20,19 +20,7 @@
 namespace mapglue {
 namespace {
 
-const SafeTensors* Fixture() {
-  static const SafeTensors* fixture = []() -> const SafeTensors* {
-    const std::string shared = test::SharedDir();
-    const std::string path = shared + "/fixtures/tinyvit.safetensors";
-    if (shared.empty() || !std::filesystem::exists(path)) return nullptr;
-    return new SafeTensors(ReadSafetensors(path));
-  }();
-  return fixture;
-}
-
-#define REQUIRE_FIXTURE(f)          \
-  const SafeTensors* f = Fixture(); \
-  if (!f) GTEST_SKIP() << "../shared/fixtures/tinyvit.safetensors is absent; skipped"
+#define REQUIRE_FIXTURE(f) MAPGLUE_REQUIRE_FIXTURE(f, "tinyvit.safetensors")
 
 torch::Tensor Stored(const SafeTensors* f, const std::string& name) { return ToTorch(f->at(name)); }
 
