@@ -25,7 +25,7 @@ void BM_SuperPoint(benchmark::State& state, bool ses) {
   const Image image = bench::AerialScene({static_cast<int>(state.range(0)), static_cast<int>(state.range(0))});
   SuperPointOptions o;
   o.weights = bench::RandomWeights<SuperPointNet>("superpoint");
-  o.ses = ses;
+  o.keypoints.ses = ses;
   o.max_keypoints = 2048;
   SuperPointExtractor extractor(o);
   double cnn = 0, saliency = 0, select = 0;

@@ -98,9 +98,10 @@ int Run(int argc, char** argv) {
   InitRuntime();
   const SafeTensors file = ReadSafetensors(argv[1]);
   auto extractor = [&](bool ses) {
-    SuperPointOptions o = ReadModelConfig(file).keypoints;
+    SuperPointOptions o;
+    o.keypoints = ReadModelConfig(file).keypoints;
     o.prefix = SuperPointPrefix(file);
-    o.ses = ses;
+    o.keypoints.ses = ses;
     o.max_keypoints = kKeypoints;
     return std::make_unique<SuperPointExtractor>(o, file);
   };

@@ -39,21 +39,21 @@ void TrainStep(benchmark::State& state) {
   c.data.size = static_cast<int>(state.range(0));
   c.model.matcher.n_layers = 4;
   c.keypoints = static_cast<int>(state.range(1));
-  c.batch_size = 2;
-  c.micro_batch = 2;
-  c.freeze_conv1 = state.range(2) != 0;
-  c.dense_descriptor_weight = static_cast<double>(state.range(3));
-  c.matcher_weight = static_cast<double>(state.range(4));
-  c.val_every = 0;
+  c.optimizer.batch_size = 2;
+  c.optimizer.micro_batch = 2;
+  c.init.freeze_conv1 = state.range(2) != 0;
+  c.loss.dense_descriptor = static_cast<double>(state.range(3));
+  c.loss.matcher = static_cast<double>(state.range(4));
+  c.validation.every = 0;
   c.precision = state.range(5) != 0 ? "bf16" : "fp32";
   const std::string teacher = std::string(MAPGLUE_SHARED_DIR) + "/weights/alike/alike-t.pth";
   if (state.range(6) != 0) {
     if (!fs::exists(teacher)) return state.SkipWithError("the ALIKE teacher is absent");
-    c.teacher = teacher, c.teacher_descriptor_weight = 0, c.teacher_detector_weight = 0.25;
+    c.teacher.weights = teacher, c.teacher.descriptor_weight = 0, c.teacher.detector_weight = 0.25;
   }
   Trainer trainer(c, (dir / "run").string(), false);
   for (auto _ : state) benchmark::DoNotOptimize(trainer.Step().loss);
-  state.counters["pairs"] = c.batch_size;
+  state.counters["pairs"] = c.optimizer.batch_size;
 }
 BENCHMARK(TrainStep)
     ->Args({256, 512, 1, 0, 1, 0, 0})

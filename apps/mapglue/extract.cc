@@ -24,11 +24,11 @@ class ExtractCommand : public Command {
     sub->add_option("--max-keypoints", options_.max_keypoints)->capture_default_str();
     sub->add_option("--max-side", options_.max_side, "Network input longer side (0 = as given)")
         ->capture_default_str();
-    sub->add_option("--alpha", options_.alpha, "SES gain of Eq. 1")->capture_default_str();
-    sub->add_option("--r-min", options_.r_min, "SES minimum radius")->capture_default_str();
-    sub->add_option("--r-max", options_.r_max, "SES maximum radius")->capture_default_str();
-    sub->add_option("--nms-radius", options_.nms_radius, "SuperPoint NMS radius")->capture_default_str();
-    sub->add_option("--threshold", options_.detection_threshold, "Detection threshold")->capture_default_str();
+    sub->add_option("--alpha", options_.keypoints.alpha, "SES gain of Eq. 1")->capture_default_str();
+    sub->add_option("--r-min", options_.keypoints.r_min, "SES minimum radius")->capture_default_str();
+    sub->add_option("--r-max", options_.keypoints.r_max, "SES maximum radius")->capture_default_str();
+    sub->add_option("--nms-radius", options_.keypoints.nms_radius, "SuperPoint NMS radius")->capture_default_str();
+    sub->add_option("--threshold", options_.keypoints.detection_threshold, "Detection threshold")->capture_default_str();
     sub->add_option("--device", options_.device, "cpu or cuda")->capture_default_str();
     sub->add_option("--out", out_, "Output .safetensors")->required();
     sub->add_option("--semantic", semantic_.weights,
@@ -38,7 +38,7 @@ class ExtractCommand : public Command {
   }
 
   int Run() override {
-    options_.ses = method_ == "ses";
+    options_.keypoints.ses = method_ == "ses";
     // A SuperPoint file, or a mapglue model file whose SuperPoint (superpoint.*) is used alone.
     const SafeTensors weights = ReadSafetensors(options_.weights);
     options_.prefix = SuperPointPrefix(weights);
@@ -68,7 +68,7 @@ class ExtractCommand : public Command {
     if (dense_) {
       file.tensors["scores_dense"] = dense.scores;
       file.tensors["descriptors_dense"] = dense.descriptors;
-      if (options_.ses) file.tensors["saliency_dense"] = dense.saliency;
+      if (options_.keypoints.ses) file.tensors["saliency_dense"] = dense.saliency;
     }
     const auto& t = extractor.last_times();
     file.metadata = {{"method", method_},
@@ -78,12 +78,12 @@ class ExtractCommand : public Command {
                      {"coordinates", "pixels of the input image, 0-based, origin at the centre of the top-left pixel"},
                      {"options", nlohmann::json{{"max_keypoints", options_.max_keypoints},
                                                 {"max_side", options_.max_side},
-                                                {"alpha", options_.alpha},
-                                                {"r_min", options_.r_min},
-                                                {"r_max", options_.r_max},
-                                                {"nms_radius", options_.nms_radius},
-                                                {"detection_threshold", options_.detection_threshold},
-                                                {"remove_borders", options_.remove_borders}}
+                                                {"alpha", options_.keypoints.alpha},
+                                                {"r_min", options_.keypoints.r_min},
+                                                {"r_max", options_.keypoints.r_max},
+                                                {"nms_radius", options_.keypoints.nms_radius},
+                                                {"detection_threshold", options_.keypoints.detection_threshold},
+                                                {"remove_borders", options_.keypoints.remove_borders}}
                                      .dump()}};
     WriteSafetensors(out_, file);
     std::cout << "extract: " << n << " keypoints (" << method_ << ") from " << image_ << " in "

@@ -11,6 +11,25 @@
 namespace mapglue::cli {
 namespace {
 
+// The CLI's default data: the layout beside the project (../shared/data, relative to where it runs).
+const char* const kDataRoot = "../shared/data/";
+
+// The library's defaults with the CLI's training mix and validation set in kDataRoot.
+TrainConfig DefaultConfig() {
+  const std::string d = kDataRoot;
+  TrainConfig c;
+  c.data.sources = {{"srif:" + d + "srif/Optical-Map", 4, ""},
+                    {"srif:" + d + "srif/Optical-Optical", 1, ""},
+                    {"srif:" + d + "srif/Optical-Infrared", 1, ""},
+                    {"srif:" + d + "srif/Optical-Depth", 1, ""},
+                    {"srif:" + d + "srif/Nighttime", 1, ""},
+                    {"nirvis:" + d + "nir-vis-rs", 1, ""},
+                    {"suffix:" + d + "3mos,_optical,_sar", 1, ""},
+                    {"aligned:" + d + "roadscene/visible," + d + "roadscene/infrared", 0.5, ""}};
+  c.validation.dataset = "srif:" + d + "srif/Optical-Map";
+  return c;
+}
+
 class TrainCommand : public Command {
  public:
   CLI::App* Add(CLI::App& app) override {
@@ -27,7 +46,7 @@ class TrainCommand : public Command {
 
   int Run() override {
     if (print_config_) {
-      std::cout << TrainConfig::FromJson(nlohmann::json::object()).ToJson().dump(2) << "\n";
+      std::cout << DefaultConfig().ToJson().dump(2) << "\n";
       return 0;
     }
     Require(!out_.empty(), "train: --out DIR is required");
@@ -36,11 +55,11 @@ class TrainCommand : public Command {
       std::cerr << "wrote " << export_ << "\n";
       return 0;
     }
-    TrainConfig config = TrainConfig::FromJson(nlohmann::json::object());
+    TrainConfig config = DefaultConfig();
     if (!config_.empty() && !resume_) {
       const std::vector<char> bytes = ReadFileBytes(config_);
       try {
-        config = TrainConfig::FromJson(nlohmann::json::parse(bytes.begin(), bytes.end()));
+        config = TrainConfig::FromJson(nlohmann::json::parse(bytes.begin(), bytes.end()), config);
       } catch (const nlohmann::json::exception& e) {
         Fail(config_, ": ", e.what());
       } catch (const Error& e) {
@@ -51,7 +70,7 @@ class TrainCommand : public Command {
     }
     Trainer trainer(config, out_, resume_, device_);
     std::cerr << "train: " << out_ << (resume_ ? " resumed at step " : " from step ") << trainer.step() << " of "
-              << trainer.config().steps << "\n";
+              << trainer.config().optimizer.steps << "\n";
     trainer.Run();
     return 0;
   }

@@ -89,7 +89,7 @@ TEST(SuperPointParity, KeypointsScoresAndDescriptorsEndToEnd) {
   REQUIRE_FIXTURE(f);
   SuperPointOptions o;
   o.weights = f->weights_path;
-  o.ses = false;
+  o.keypoints.ses = false;
   o.max_keypoints = 512;
   SuperPointExtractor extractor(o);
   const Features features = extractor.Extract(ImageFromRgb(StoredRgb(f)));
@@ -281,7 +281,7 @@ TEST(Ses, KeypointsConcentrateWhereTheImageIsTextured) {
   auto textured_fraction = [&](bool ses) {
     SuperPointOptions o;
     o.weights = f->weights_path;
-    o.ses = ses;
+    o.keypoints.ses = ses;
     o.max_keypoints = 8192;  // no top-K cut: compare what the two NMS keep
     SuperPointExtractor extractor(o);
     const Features a = extractor.Extract(image), b = extractor.Extract(image);

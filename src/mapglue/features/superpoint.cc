@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/timer.h"
 
 namespace mapglue {
 
@@ -40,7 +41,7 @@ void SuperPointNetImpl::InitForTraining() {
   }
 }
 
-std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::Tensor& image) {
+torch::Tensor SuperPointNetImpl::Encode(const torch::Tensor& image) {
   auto pool = [](const torch::Tensor& x) { return F::max_pool2d(x, F::MaxPool2dFuncOptions(2).stride(2)); };
   torch::Tensor x = torch::relu(conv1b(torch::relu(conv1a(image))));
   x = pool(x);
@@ -48,17 +49,32 @@ std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::
   x = pool(x);
   x = torch::relu(conv3b(torch::relu(conv3a(x))));
   x = pool(x);
-  x = torch::relu(conv4b(torch::relu(conv4a(x))));
+  return torch::relu(conv4b(torch::relu(conv4a(x))));
+}
 
-  torch::Tensor cells = torch::softmax(convPb(torch::relu(convPa(x))), 1);
+torch::Tensor SuperPointNetImpl::DetectorLogits(const torch::Tensor& features) {
+  return convPb(torch::relu(convPa(features)));
+}
+
+torch::Tensor SuperPointNetImpl::RawDescriptors(const torch::Tensor& features) {
+  return convDb(torch::relu(convDa(features)));
+}
+
+std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::Tensor& image) {
+  const torch::Tensor x = Encode(image);
+  return {CellScores(DetectorLogits(x)), NormalizeDescriptors(RawDescriptors(x))};
+}
+
+torch::Tensor CellScores(const torch::Tensor& logits) {
+  const torch::Tensor cells = torch::softmax(logits, 1);
   const int64_t b = cells.size(0), h = cells.size(2), w = cells.size(3);
   // Channel c = i * 8 + j of cell (y, x) is pixel (8y + i, 8x + j).
-  torch::Tensor scores = cells.slice(1, 0, 64).permute({0, 2, 3, 1}).reshape({b, h, w, 8, 8});
-  scores = scores.permute({0, 1, 3, 2, 4}).reshape({b, h * 8, w * 8});
+  const torch::Tensor scores = cells.slice(1, 0, 64).permute({0, 2, 3, 1}).reshape({b, h, w, 8, 8});
+  return scores.permute({0, 1, 3, 2, 4}).reshape({b, h * 8, w * 8});
+}
 
-  torch::Tensor descriptors = convDb(torch::relu(convDa(x)));
-  descriptors = F::normalize(descriptors, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
-  return {scores, descriptors};
+torch::Tensor NormalizeDescriptors(const torch::Tensor& raw) {
+  return F::normalize(raw, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
 }
 
 namespace {
@@ -141,6 +157,31 @@ std::pair<torch::Tensor, torch::Tensor> SelectKeypoints(const torch::Tensor& sco
   kept = yx.index_select(0, std::get<1>(top));
   const torch::Tensor xy = kept.flip({1}).to(scores.scalar_type());
   return {xy, values};
+}
+
+void KeypointConfig::Check() const {
+  Require(nms_radius >= 0, "NMS radius must be >= 0, got ", nms_radius);
+  Require(alpha > 0, "SES alpha must be > 0, got ", alpha);
+  Require(r_min >= 0 && r_min <= r_max, "SES radii must satisfy 0 <= r_min <= r_max, got ", r_min, ", ", r_max);
+  Require(remove_borders >= 0, "border must be >= 0, got ", remove_borders);
+}
+
+SelectedKeypoints DetectKeypoints(const torch::Tensor& scores, const torch::Tensor& gray, const KeypointConfig& config,
+                                  double threshold, int max_keypoints) {
+  SelectedKeypoints out;
+  torch::Tensor kept;
+  if (config.ses) {
+    Stopwatch watch;
+    const torch::Tensor g = gray.slice(0, 0, scores.size(0)).slice(1, 0, scores.size(1)).to(scores.device());
+    out.saliency = SaliencyMap(g, config.alpha);
+    const torch::Tensor radius = RadiusMap(out.saliency, config.r_min, config.r_max);
+    out.saliency_seconds = watch.seconds();
+    kept = AdaptiveNms(scores, radius);
+  } else {
+    kept = SimpleNms(scores.unsqueeze(0), config.nms_radius)[0];
+  }
+  std::tie(out.keypoints, out.scores) = SelectKeypoints(kept, threshold, config.remove_borders, max_keypoints);
+  return out;
 }
 
 torch::Tensor SampleDescriptors(const torch::Tensor& keypoints, const torch::Tensor& dense, int stride) {

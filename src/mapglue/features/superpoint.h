@@ -7,6 +7,8 @@
 
 #include <utility>
 
+#include "mapglue/features/keypoint_config.h"
+
 namespace mapglue {
 
 class SuperPointNetImpl : public torch::nn::Module {
@@ -19,6 +21,11 @@ class SuperPointNetImpl : public torch::nn::Module {
   //   descriptors: [B, 256, H/8, W/8], L2-normalised over channels.
   std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& image);
 
+  // The stages of forward, for training (which needs the detector's logits). image as above.
+  torch::Tensor Encode(const torch::Tensor& image);            // [B, 128, H/8, W/8] shared features
+  torch::Tensor DetectorLogits(const torch::Tensor& features);  // [B, 65, H/8, W/8] before the softmax
+  torch::Tensor RawDescriptors(const torch::Tensor& features);  // [B, 256, H/8, W/8] before normalisation
+
   // Weights for training from scratch: He-normal convolutions (fan-in, ReLU gain) with zero biases,
   // the two 1x1 heads with gain 1. Torch's default (uniform, bound 1/sqrt(fan_in)) shrinks the signal
   // about six-fold per ReLU layer, so after ten layers the biases swamp it and every descriptor of
@@ -30,6 +37,13 @@ class SuperPointNetImpl : public torch::nn::Module {
       convDb{nullptr};
 };
 TORCH_MODULE(SuperPointNet);
+
+// forward's scores from the detector logits: softmax over the 65 channels, dustbin dropped, cells
+// unfolded to pixels. logits: [B, 65, h, w]; returns [B, 8 h, 8 w].
+torch::Tensor CellScores(const torch::Tensor& logits);
+
+// forward's descriptors from RawDescriptors: L2-normalised over channels.
+torch::Tensor NormalizeDescriptors(const torch::Tensor& raw);
 
 // SuperPoint's NMS: a pixel is kept when it is the maximum of its (2r+1)^2 window, then two passes
 // recover maxima hidden by suppressed neighbours. scores: [B, H, W]; returns the kept scores, 0 elsewhere.
@@ -52,6 +66,20 @@ torch::Tensor AdaptiveNms(const torch::Tensor& scores, const torch::Tensor& radi
 // float (x, y) pixel coordinates and their scores [N], sorted by decreasing score.
 std::pair<torch::Tensor, torch::Tensor> SelectKeypoints(const torch::Tensor& scores, double threshold, int border,
                                                         int max_keypoints);
+
+// Keypoint selection of SuperPoint and SES, used by extraction and training alike: SES's adaptive
+// NMS (config.ses; radius map of Eq. 2 from the saliency of `gray`, Eq. 1) or SuperPoint's
+// fixed-radius NMS, then SelectKeypoints(threshold, config.remove_borders, max_keypoints).
+// scores: [H, W]; gray: [H', W'] the network's gray input (H' >= H, W' >= W; its top-left H x W
+// is used, on the device of `scores`). threshold: config.detection_threshold at inference.
+struct SelectedKeypoints {
+  torch::Tensor keypoints;        // [N, 2] float (x, y) pixels, by decreasing score
+  torch::Tensor scores;           // [N]
+  torch::Tensor saliency;         // [H, W] G_norm of Eq. 1 (SES only, undefined otherwise)
+  double saliency_seconds = 0;    // spent on the saliency and radius maps
+};
+SelectedKeypoints DetectKeypoints(const torch::Tensor& scores, const torch::Tensor& gray, const KeypointConfig& config,
+                                  double threshold, int max_keypoints);
 
 // Bilinear descriptor sampling at keypoints, SuperPoint's convention: grid coordinate
 // (kp - s/2 + 0.5) / (W*s - s/2 - 0.5) with align_corners, then L2 normalisation.

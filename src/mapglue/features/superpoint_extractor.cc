@@ -12,11 +12,8 @@
 namespace mapglue {
 
 void SuperPointOptions::Check() const {
-  Require(nms_radius >= 0, "NMS radius must be >= 0, got ", nms_radius);
-  Require(alpha > 0, "SES alpha must be > 0, got ", alpha);
-  Require(r_min >= 0 && r_min <= r_max, "SES radii must satisfy 0 <= r_min <= r_max, got ", r_min, ", ", r_max);
+  keypoints.Check();
   Require(max_keypoints > 0, "max keypoints must be > 0, got ", max_keypoints);
-  Require(remove_borders >= 0, "border must be >= 0, got ", remove_borders);
   Require(max_side >= 0, "max side must be >= 0, got ", max_side);
 }
 
@@ -48,7 +45,7 @@ SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options, const
 
 SuperPointExtractor::~SuperPointExtractor() = default;
 
-std::string SuperPointExtractor::Name() const { return impl_->options.ses ? "ses" : "superpoint"; }
+std::string SuperPointExtractor::Name() const { return impl_->options.keypoints.ses ? "ses" : "superpoint"; }
 
 Features SuperPointExtractor::Extract(const Image& image) { return Extract(image, nullptr); }
 
@@ -75,20 +72,14 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   times_.cnn = watch.seconds();
 
   watch.reset();
-  torch::Tensor kept, saliency;
-  if (o.ses) {
-    const torch::Tensor g = gray[0][0].slice(0, 0, scores.size(0)).slice(1, 0, scores.size(1)).to(torch::kCPU);
-    saliency = SaliencyMap(g, o.alpha);
-    const torch::Tensor radius = RadiusMap(saliency, o.r_min, o.r_max);
-    times_.saliency = watch.seconds();
-    watch.reset();
-    kept = AdaptiveNms(scores, radius);
-  } else {
-    kept = SimpleNms(scores.unsqueeze(0), o.nms_radius)[0];
-  }
-  auto [keypoints, values] = SelectKeypoints(kept, o.detection_threshold, o.remove_borders, o.max_keypoints);
+  const SelectedKeypoints selected =
+      DetectKeypoints(scores, gray[0][0], o.keypoints, o.keypoints.detection_threshold, o.max_keypoints);
+  const torch::Tensor& keypoints = selected.keypoints;
+  const torch::Tensor& values = selected.scores;
+  const torch::Tensor& saliency = selected.saliency;
   const torch::Tensor sampled = SampleDescriptors(keypoints, descriptors);
-  times_.select = watch.seconds();
+  times_.saliency = selected.saliency_seconds;
+  times_.select = watch.seconds() - selected.saliency_seconds;
 
   Features f;
   f.image_size = image.size();

@@ -7,19 +7,15 @@
 
 #include "mapglue/core/safetensors.h"
 #include "mapglue/features/features.h"
+#include "mapglue/features/keypoint_config.h"
 
 namespace mapglue {
 
 struct SuperPointOptions {
+  KeypointConfig keypoints;       // the model's selection parameters (SES or NMS, thresholds)
   std::string weights;            // safetensors with conv1a.weight ... convDb.bias
   std::string prefix;             // prefix of the tensor names in that file ("" for a converted checkpoint)
-  bool ses = true;                // SES adaptive NMS; false = SuperPoint's fixed-radius NMS
-  int nms_radius = 4;             // SuperPoint NMS radius (ses = false)
-  double alpha = 4.0;             // SES non-linear gain of Eq. 1
-  double r_min = 1.0, r_max = 7.0;  // SES radius limits of Eq. 2
   int max_keypoints = 2048;       // top K by score (fewer when there are fewer candidates)
-  double detection_threshold = 0.0005;
-  int remove_borders = 4;         // px
   int max_side = 0;               // network input longer side (0 = the image as given)
   std::string device = "cpu";
   void Check() const;

@@ -1,7 +1,6 @@
 #include "mapglue/matcher/matcher_config.h"
 
-#include <nlohmann/json.hpp>
-
+#include "mapglue/core/config_json.h"
 #include "mapglue/core/error.h"
 
 namespace mapglue {
@@ -20,31 +19,13 @@ void MatcherConfig::Check() const {
   Require(width_confidence < 0 || width_confidence <= 1, "width_confidence must be <= 1 or -1 (off)");
 }
 
-#define MAPGLUE_MATCHER_FIELDS(X)                                                                       \
-  X(input_dim) X(descriptor_dim) X(n_layers) X(num_heads) X(intra_graph) X(eps_min) X(semantic_graph) \
-      X(semantic_fraction) X(semantic_dim) X(lightglue_head) X(filter_threshold) X(depth_confidence) X(width_confidence)
-
 nlohmann::json MatcherConfig::ToJson() const {
-  nlohmann::json j;
-#define MAPGLUE_TO_JSON(field) j[#field] = field;
-  MAPGLUE_MATCHER_FIELDS(MAPGLUE_TO_JSON)
-#undef MAPGLUE_TO_JSON
-  return j;
+  return ConfigToJson(*this);
 }
 
 MatcherConfig MatcherConfig::FromJson(const nlohmann::json& j) {
   MatcherConfig c;
-  for (const auto& [key, value] : j.items()) {
-    bool known = false;
-#define MAPGLUE_FROM_JSON(field)          \
-  if (key == #field) {                    \
-    value.get_to(c.field);                \
-    known = true;                         \
-  }
-    MAPGLUE_MATCHER_FIELDS(MAPGLUE_FROM_JSON)
-#undef MAPGLUE_FROM_JSON
-    Require(known, "matcher config: unknown key '", key, "'");
-  }
+  ConfigFromJson(j, "matcher config", &c);
   c.Check();
   return c;
 }

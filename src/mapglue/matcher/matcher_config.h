@@ -23,6 +23,23 @@ struct MatcherConfig {
   nlohmann::json ToJson() const;
   // Reads the fields present in `j` over the defaults; an unknown key is an Error naming it.
   static MatcherConfig FromJson(const nlohmann::json& j);
+  // The JSON key of every field (core/config_json.h).
+  template <class Self, class Visit>
+  static void Fields(Self& self, Visit&& visit) {
+    visit("input_dim", self.input_dim);
+    visit("descriptor_dim", self.descriptor_dim);
+    visit("n_layers", self.n_layers);
+    visit("num_heads", self.num_heads);
+    visit("intra_graph", self.intra_graph);
+    visit("eps_min", self.eps_min);
+    visit("semantic_graph", self.semantic_graph);
+    visit("semantic_fraction", self.semantic_fraction);
+    visit("semantic_dim", self.semantic_dim);
+    visit("lightglue_head", self.lightglue_head);
+    visit("filter_threshold", self.filter_threshold);
+    visit("depth_confidence", self.depth_confidence);
+    visit("width_confidence", self.width_confidence);
+  }
 };
 
 }  // namespace mapglue

@@ -4,6 +4,7 @@
 #include <utility>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/names.h"
 #include "mapglue/core/safetensors.h"
 #include "mapglue/features/classical.h"
 #include "mapglue/features/superpoint_extractor.h"
@@ -43,7 +44,7 @@ std::unique_ptr<Method> SuperPointMnn(const std::string& name, bool ses, const M
   SuperPointOptions sp;
   sp.weights = options.weights;
   sp.prefix = SuperPointPrefix(file);
-  sp.ses = ses;
+  sp.keypoints.ses = ses;
   sp.max_keypoints = options.max_keypoints;
   sp.device = options.device;
   return std::make_unique<Method>(name, std::make_unique<SuperPointExtractor>(sp, file),
@@ -70,19 +71,15 @@ std::vector<std::string> MethodNames() {
 }
 
 bool IsLearnedMethod(const std::string& name) {
-  for (const auto& model : ModelConfig::Names())
-    if (model == name) return true;
-  return false;
+  return IsOneOf(name, ModelConfig::Names());
 }
 
 std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions& options) {
   options.Check();
   for (const auto& [known, factory] : Registry())
     if (known == name) return factory(options);
-  if (IsLearnedMethod(name)) return MakeLearnedMethod(name, options);
-  std::string list;
-  for (const auto& known : MethodNames()) list += (list.empty() ? "" : ", ") + known;
-  Fail("unknown method '", name, "' (known: ", list, ")");
+  RequireOneOf(name, MethodNames(), "method");
+  return MakeLearnedMethod(name, options);
 }
 
 std::vector<std::unique_ptr<Method>> MakeMethods(const std::string& names, const MethodOptions& options) {

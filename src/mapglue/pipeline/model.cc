@@ -6,42 +6,22 @@
 
 #include <cstdlib>
 #include <filesystem>
-#include <nlohmann/json.hpp>
 
+#include "mapglue/core/config_json.h"
 #include "mapglue/core/error.h"
+#include "mapglue/core/names.h"
 #include "mapglue_build_info.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/features/superpoint.h"
 #include "mapglue/matcher/learned_matcher.h"
 #include "mapglue/matcher/mapglue_net.h"
 #include "mapglue/matcher/nearest_neighbour.h"
-#include "mapglue/semantic/semantic.h"
+#include "mapglue/features/superpoint_extractor.h"
+#include "mapglue/semantic/semantic_extractor.h"
 
 namespace fs = std::filesystem;
 
 namespace mapglue {
-
-namespace {
-
-// Keypoints and structural descriptors from one extractor, semantic descriptors (d_sem) from
-// MobileSAM's encoder sampled at the same keypoints.
-class SemanticExtractor : public Extractor {
- public:
-  SemanticExtractor(std::unique_ptr<Extractor> keypoints, const SemanticOptions& options)
-      : keypoints_(std::move(keypoints)), encoder_(options) {}
-  std::string Name() const override { return keypoints_->Name() + "+mobilesam"; }
-  Features Extract(const Image& image) override {
-    Features f = keypoints_->Extract(image);
-    encoder_.Describe(image, &f);
-    return f;
-  }
-
- private:
-  std::unique_ptr<Extractor> keypoints_;
-  SemanticEncoder encoder_;
-};
-
-}  // namespace
 
 void ModelConfig::Check() const {
   keypoints.Check();
@@ -50,45 +30,12 @@ void ModelConfig::Check() const {
 }
 
 nlohmann::json ModelConfig::ToJson() const {
-  const SuperPointOptions& k = keypoints;
-  return {{"name", name},
-          {"semantic", semantic},
-          {"keypoints",
-           {{"ses", k.ses},
-            {"nms_radius", k.nms_radius},
-            {"alpha", k.alpha},
-            {"r_min", k.r_min},
-            {"r_max", k.r_max},
-            {"detection_threshold", k.detection_threshold},
-            {"remove_borders", k.remove_borders}}},
-          {"matcher", matcher.ToJson()}};
+  return ConfigToJson(*this);
 }
 
 ModelConfig ModelConfig::FromJson(const nlohmann::json& j) {
   ModelConfig c;
-  for (const auto& [key, value] : j.items()) {
-    if (key == "name") {
-      value.get_to(c.name);
-    } else if (key == "semantic") {
-      value.get_to(c.semantic);
-    } else if (key == "matcher") {
-      c.matcher = MatcherConfig::FromJson(value);
-    } else if (key == "keypoints") {
-      SuperPointOptions& k = c.keypoints;
-      for (const auto& [field, v] : value.items()) {
-        if (field == "ses") v.get_to(k.ses);
-        else if (field == "nms_radius") v.get_to(k.nms_radius);
-        else if (field == "alpha") v.get_to(k.alpha);
-        else if (field == "r_min") v.get_to(k.r_min);
-        else if (field == "r_max") v.get_to(k.r_max);
-        else if (field == "detection_threshold") v.get_to(k.detection_threshold);
-        else if (field == "remove_borders") v.get_to(k.remove_borders);
-        else Fail("model config: unknown keypoints key '", field, "'");
-      }
-    } else {
-      Fail("model config: unknown key '", key, "'");
-    }
-  }
+  ConfigFromJson(j, "model config", &c);
   c.Check();
   return c;
 }
@@ -99,18 +46,9 @@ std::vector<std::string> ModelConfig::Names() {
 }
 
 ModelConfig ModelConfig::Named(const std::string& name) {
+  RequireOneOf(name, Names(), "model");
   ModelConfig c;
   c.name = name;
-  const bool known = [&] {
-    for (const auto& n : Names())
-      if (n == name) return true;
-    return false;
-  }();
-  if (!known) {
-    std::string list;
-    for (const auto& n : Names()) list += (list.empty() ? "" : ", ") + n;
-    Fail("unknown model '", name, "' (known: ", list, ")");
-  }
   c.semantic = name.rfind("mapglue", 0) == 0;
   c.keypoints.ses = name.find("superpoint") == std::string::npos;
   const bool graphs = name.find("nograph") == std::string::npos;
@@ -169,11 +107,13 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
   Require(!path.empty(), "no trained weights for '", name, "' are installed; pass a model file with --model FILE ",
           "(or choose a classical method: sift, orb, akaze)");
   const SafeTensors file = ReadSafetensors(path);
-  ModelConfig config = ReadModelConfig(file);
-  config.keypoints.max_keypoints = options.max_keypoints;
-  config.keypoints.device = options.device;
-  config.keypoints.prefix = "superpoint.";
-  std::unique_ptr<Extractor> extractor = std::make_unique<SuperPointExtractor>(config.keypoints, file);
+  const ModelConfig config = ReadModelConfig(file);
+  SuperPointOptions superpoint;
+  superpoint.keypoints = config.keypoints;
+  superpoint.prefix = "superpoint.";
+  superpoint.max_keypoints = options.max_keypoints;
+  superpoint.device = options.device;
+  std::unique_ptr<Extractor> extractor = std::make_unique<SuperPointExtractor>(superpoint, file);
   if (config.semantic) {
     Require(!options.semantic_weights.empty(), "model '", config.name, "' (", path, ") needs MobileSAM's image ",
             "encoder for its semantic descriptors: pass --semantic FILE.safetensors (see the README, "

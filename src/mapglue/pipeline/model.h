@@ -14,7 +14,7 @@
 #include <vector>
 
 #include "mapglue/core/safetensors.h"
-#include "mapglue/features/superpoint_extractor.h"
+#include "mapglue/features/keypoint_config.h"
 #include "mapglue/matcher/matcher_config.h"
 #include "mapglue/pipeline/method.h"
 
@@ -22,12 +22,21 @@ namespace mapglue {
 
 struct ModelConfig {
   std::string name = "fastmapglue";
-  SuperPointOptions keypoints;  // ses on/off and its parameters (weights come from the model file)
-  bool semantic = false;        // MobileSAM descriptors: fusion (Eq. 3) and the semantic graph (Eq. 9)
+  KeypointConfig keypoints;  // ses on/off and its parameters (weights come from the model file)
+  bool semantic = false;     // MobileSAM descriptors: fusion (Eq. 3) and the semantic graph (Eq. 9)
   MatcherConfig matcher;
   void Check() const;
   nlohmann::json ToJson() const;
+  // Reads the keys present over ModelConfig's defaults; an unknown key is an Error naming it.
   static ModelConfig FromJson(const nlohmann::json& j);
+  // The JSON key of every field (core/config_json.h).
+  template <class Self, class Visit>
+  static void Fields(Self& self, Visit&& visit) {
+    visit("name", self.name);
+    visit("keypoints", self.keypoints);
+    visit("semantic", self.semantic);
+    visit("matcher", self.matcher);
+  }
   // fastmapglue, mapglue, and Table V's rows: fastmapglue-superpoint, mapglue-superpoint,
   // mapglue-nograph, mapglue-nograph-superpoint. Throws Error listing them for another name.
   static ModelConfig Named(const std::string& name);

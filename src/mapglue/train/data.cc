@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
@@ -13,7 +12,6 @@
 namespace mapglue {
 
 void DataOptions::Check() const {
-  Require(!sources.empty(), "train data: no dataset in data.sources");
   for (const auto& s : sources) Require(s.weight >= 0, "train data: negative weight for ", s.spec);
   Require(size >= 32 && size % 8 == 0, "train data: size must be a multiple of 8 and >= 32, got ", size);
   Require(view_scale >= 0, "train data: view_scale must be >= 0 (0 = fit the shorter side), got ", view_scale);
@@ -30,72 +28,9 @@ void DataOptions::Check() const {
   Require(workers >= 1 && queue >= 1, "train data: workers and queue must be >= 1");
 }
 
-void to_json(nlohmann::json& j, const DataSource& s) {
-  j = {{"spec", s.spec}, {"weight", s.weight}, {"pairs", s.pairs}};
-}
-
-void from_json(const nlohmann::json& j, DataSource& s) {
-  Require(j.is_object(), "train data: each source must be an object {spec, weight, pairs}");
-  for (const auto& [key, value] : j.items()) {
-    if (key == "spec")
-      value.get_to(s.spec);
-    else if (key == "weight")
-      value.get_to(s.weight);
-    else if (key == "pairs")
-      value.get_to(s.pairs);
-    else
-      Fail("train config: unknown key 'data.sources[].", key, "'");
-  }
-}
-
-namespace {
-template <typename F>
-void DataFields(DataOptions& o, F&& f) {
-  f("size", o.size);
-  f("view_scale", o.view_scale);
-  f("max_rotation_deg", o.max_rotation_deg);
-  f("min_scale", o.min_scale);
-  f("max_scale", o.max_scale);
-  f("max_translation", o.max_translation);
-  f("perspective", o.perspective);
-  f("curriculum_steps", o.curriculum_steps);
-  f("curriculum_start", o.curriculum_start);
-  f("swap_probability", o.swap_probability);
-  f("brightness", o.brightness);
-  f("contrast", o.contrast);
-  f("gamma", o.gamma);
-  f("noise", o.noise);
-  f("blur_probability", o.blur_probability);
-  f("max_blur_sigma", o.max_blur_sigma);
-  f("workers", o.workers);
-  f("queue", o.queue);
-}
-}  // namespace
-
-nlohmann::json DataOptionsToJson(const DataOptions& o) {
-  nlohmann::json j;
-  j["sources"] = o.sources;
-  DataOptions copy = o;
-  DataFields(copy, [&](const char* key, auto& v) { j[key] = v; });
-  return j;
-}
-
-void DataOptionsFromJson(const nlohmann::json& j, DataOptions* o) {
-  for (const auto& [key, value] : j.items()) {
-    if (key == "sources") {
-      o->sources = value.get<std::vector<DataSource>>();
-      continue;
-    }
-    bool found = false;
-    DataFields(*o, [&](const char* k, auto& v) {
-      if (key == k) value.get_to(v), found = true;
-    });
-    Require(found, "train config: unknown key 'data.", key, "'");
-  }
-}
-
 TrainData::TrainData(const DataOptions& options, uint64_t seed) : options_(options), seed_(seed) {
   options.Check();
+  Require(!options.sources.empty(), "train data: no dataset in data.sources");
   for (const auto& s : options.sources) {
     Dataset d = OpenDataset(s.spec);
     std::string ranges = s.pairs;

@@ -8,7 +8,6 @@
 #include <cstdint>
 #include <map>
 #include <mutex>
-#include <nlohmann/json_fwd.hpp>
 #include <opencv2/core.hpp>
 #include <string>
 #include <thread>
@@ -23,9 +22,18 @@ struct DataSource {
   std::string spec;   // a dataset spec of OpenDataset (srif:DIR, nirvis:DIR, mapdata:DIR, aligned:, suffix:, csv:)
   double weight = 1;  // relative probability of drawing a pair from it
   std::string pairs;  // 1-based positions (SelectPairs); "" = the train split: the first 80 % of the pairs
+  // The JSON key of every field (core/config_json.h).
+  template <class Self, class Visit>
+  static void Fields(Self& self, Visit&& visit) {
+    visit("spec", self.spec);
+    visit("weight", self.weight);
+    visit("pairs", self.pairs);
+  }
 };
 
 struct DataOptions {
+  // No default: where the data lies is the application's choice (the CLI's is ../shared/data). A
+  // TrainData needs at least one.
   std::vector<DataSource> sources;
   int size = 512;  // training images are size x size (paper: 512)
   // Scale applied to view 1 before its square crop: 0 = its shorter side becomes `size` (the whole
@@ -54,13 +62,30 @@ struct DataOptions {
   int workers = 2;  // threads preparing batches
   int queue = 3;    // batches prepared ahead
   void Check() const;
+  // The JSON key of every field (core/config_json.h; TrainConfig's key "data").
+  template <class Self, class Visit>
+  static void Fields(Self& self, Visit&& visit) {
+    visit("sources", self.sources);
+    visit("size", self.size);
+    visit("view_scale", self.view_scale);
+    visit("max_rotation_deg", self.max_rotation_deg);
+    visit("min_scale", self.min_scale);
+    visit("max_scale", self.max_scale);
+    visit("max_translation", self.max_translation);
+    visit("perspective", self.perspective);
+    visit("curriculum_steps", self.curriculum_steps);
+    visit("curriculum_start", self.curriculum_start);
+    visit("swap_probability", self.swap_probability);
+    visit("brightness", self.brightness);
+    visit("contrast", self.contrast);
+    visit("gamma", self.gamma);
+    visit("noise", self.noise);
+    visit("blur_probability", self.blur_probability);
+    visit("max_blur_sigma", self.max_blur_sigma);
+    visit("workers", self.workers);
+    visit("queue", self.queue);
+  }
 };
-
-void to_json(nlohmann::json& j, const DataSource& s);
-void from_json(const nlohmann::json& j, DataSource& s);
-nlohmann::json DataOptionsToJson(const DataOptions& o);
-// Reads the keys present over `o`; an unknown key is an Error naming it.
-void DataOptionsFromJson(const nlohmann::json& j, DataOptions* o);
 
 // One training pair: two gray views (CV_32FC1 in [0, 1], size x size) and the ground truth.
 struct TrainSample {

@@ -1,0 +1,76 @@
+#include "mapglue/train/backbone.h"
+
+#include <ATen/autocast_mode.h>
+
+#include <tuple>
+
+#include "mapglue/train/loss.h"
+
+namespace F = torch::nn::functional;
+
+namespace mapglue {
+
+CpuAutocast::CpuAutocast(bool on) : on_(on) {
+  if (!on_) return;
+  at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+  at::autocast::set_cpu_enabled(true);
+}
+
+CpuAutocast::~CpuAutocast() {
+  if (!on_) return;
+  at::autocast::set_cpu_enabled(false);
+  at::autocast::clear_cache();
+}
+
+BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16) {
+  CpuAutocast autocast(bf16);
+  const torch::Tensor x = net.Encode(image);
+  BackboneOutput d;
+  d.logits = net.DetectorLogits(x).to(torch::kFloat32);
+  {
+    torch::NoGradGuard no_grad;
+    d.scores = CellScores(d.logits);
+  }
+  d.descriptors = NormalizeDescriptors(net.RawDescriptors(x).to(torch::kFloat32));
+  return d;
+}
+
+ViewKeypoints TrainingKeypoints(const BackboneOutput& backbone, const torch::Tensor& image, const KeypointConfig& config,
+                                int max_keypoints) {
+  const int64_t views = image.size(0);
+  ViewKeypoints out;
+  for (int64_t k = 0; k < views; ++k) {
+    {
+      torch::NoGradGuard no_grad;
+      out.keypoints.push_back(DetectKeypoints(backbone.scores[k], image[k][0], config, 0.0, max_keypoints).keypoints);
+    }
+    out.descriptors.push_back(SampleDescriptors(out.keypoints.back(), backbone.descriptors.slice(0, k, k + 1)));
+  }
+  return out;
+}
+
+torch::Tensor AtCellPixels(const torch::Tensor& map) {
+  const int64_t b = map.size(0), h = map.size(2) / 8, w = map.size(3) / 8;
+  const torch::Tensor px = CellPixels(h, w).to(map.device());
+  // align_corners: -1 and 1 are the centres of the first and last pixel.
+  const torch::Tensor scale = torch::tensor({2.0 / (map.size(3) - 1), 2.0 / (map.size(2) - 1)}, px.options());
+  const torch::Tensor grid = (px * scale - 1).to(map.scalar_type()).view({1, h, w, 2}).expand({b, h, w, 2});
+  const torch::Tensor out = F::grid_sample(map, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).align_corners(true));
+  return F::normalize(out, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
+}
+
+TeacherTargets RunTeacher(ALNetImpl& teacher, const torch::Tensor& image, bool bf16, int nms_radius, double threshold,
+                          int border) {
+  torch::NoGradGuard no_grad;
+  torch::Tensor scores, descriptors;
+  {
+    CpuAutocast autocast(bf16);
+    std::tie(scores, descriptors) = teacher.forward(image.expand({-1, 3, -1, -1}));
+  }
+  TeacherTargets t;
+  t.cells = AtCellPixels(descriptors.to(torch::kFloat32));
+  t.labels = CellLabels(scores.to(torch::kFloat32), nms_radius, threshold, border);
+  return t;
+}
+
+}  // namespace mapglue

@@ -1,0 +1,63 @@
+// The networks' forward passes as training needs them (train/trainer.cc): SuperPoint with its
+// detector logits kept and under an optional CPU autocast, its keypoints on the current detector,
+// and the frozen ALIKE teacher's targets.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <cstdint>
+#include <vector>
+
+#include "mapglue/features/keypoint_config.h"
+#include "mapglue/features/superpoint.h"
+#include "mapglue/train/alike.h"
+
+namespace mapglue {
+
+// CPU autocast to bfloat16 while alive (convolutions and linear layers run in bf16).
+class CpuAutocast {
+ public:
+  explicit CpuAutocast(bool on);
+  ~CpuAutocast();
+  CpuAutocast(const CpuAutocast&) = delete;
+  CpuAutocast& operator=(const CpuAutocast&) = delete;
+
+ private:
+  bool on_;
+};
+
+// Dense outputs of SuperPoint with the detector logits kept (for the auxiliary losses).
+struct BackboneOutput {
+  torch::Tensor logits;       // [B, 65, H/8, W/8] float32
+  torch::Tensor scores;       // [B, H, W] detached probabilities
+  torch::Tensor descriptors;  // [B, 256, H/8, W/8] float32, L2-normalised
+};
+
+// image: [B, 1, H, W] gray in [0, 1]; bf16: the convolutions under CpuAutocast.
+BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16);
+
+// Keypoints of every view on the current detector (no gradient) with their descriptors (with
+// gradient). image: [B, 1, H, W] the views; DetectKeypoints at threshold 0: always the top
+// `max_keypoints` of the NMS survivors, so a detector that is still learning cannot starve the
+// matcher of keypoints (the model's threshold applies at inference).
+struct ViewKeypoints {
+  std::vector<torch::Tensor> keypoints;    // per view [N_k, 2] float pixels
+  std::vector<torch::Tensor> descriptors;  // per view [N_k, 256]
+};
+ViewKeypoints TrainingKeypoints(const BackboneOutput& backbone, const torch::Tensor& image, const KeypointConfig& config,
+                                int max_keypoints);
+
+// The bilinear value of a full-resolution map where SampleDescriptors reads each 8 x 8 cell
+// (CellPixels): [B, D, H, W] -> [B, D, H/8, W/8], L2-normalised.
+torch::Tensor AtCellPixels(const torch::Tensor& map);
+
+// The teacher's targets for the views `image` ([B, 1, H, W] gray; the teacher sees the gray value
+// in all three channels), without gradient.
+struct TeacherTargets {
+  torch::Tensor cells;   // [B, Dt, H/8, W/8] its descriptors at the cell pixels (AtCellPixels)
+  torch::Tensor labels;  // [B, H/8, W/8] int64 CellLabels of its score map
+};
+TeacherTargets RunTeacher(ALNetImpl& teacher, const torch::Tensor& image, bool bf16, int nms_radius, double threshold,
+                          int border);
+
+}  // namespace mapglue

@@ -1,0 +1,141 @@
+// TrainConfig and the JSON mechanism every config shares (core/config_json.h): defaults that pass
+// Check, errors that name the key, and the configuration files the project holds loading unchanged.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "mapglue/core/error.h"
+#include "mapglue/core/files.h"
+#include "mapglue/core/safetensors.h"
+#include "mapglue/pipeline/model.h"
+#include "mapglue/train/train_config.h"
+#include "mapglue_build_info.h"
+#include "test_util.h"
+
+namespace fs = std::filesystem;
+
+namespace mapglue {
+namespace {
+
+std::string ErrorOf(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+nlohmann::json ReadJson(const std::string& path) {
+  const std::vector<char> bytes = ReadFileBytes(path);
+  return nlohmann::json::parse(bytes.begin(), bytes.end());
+}
+
+// Runs `f` with the source tree as the working directory (the files' relative paths start there).
+void InSourceDir(const std::function<void()>& f) {
+  const fs::path old = fs::current_path();
+  fs::current_path(MAPGLUE_SOURCE_DIR);
+  try {
+    f();
+  } catch (...) {
+    fs::current_path(old);
+    throw;
+  }
+  fs::current_path(old);
+}
+
+TEST(TrainConfig, DefaultsRoundTripAndBadKeyIsAClearError) {
+  const TrainConfig d = TrainConfig::FromJson(nlohmann::json::object());
+  EXPECT_EQ(d.optimizer.batch_size, 16);
+  EXPECT_DOUBLE_EQ(d.optimizer.lr, 1e-4);
+  EXPECT_EQ(d.model.matcher.n_layers, 9);
+  const TrainConfig again = TrainConfig::FromJson(d.ToJson());
+  EXPECT_EQ(again.ToJson().dump(), d.ToJson().dump());
+  try {
+    TrainConfig::FromJson(nlohmann::json{{"learning_rate", 1}});
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("learning_rate"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"data", {{"sizes", 3}}}}), Error);
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"micro_batch", 32}}), Error);
+}
+
+TEST(TrainConfig, DefaultConstructedPassesItsCheckAndNamesNoData) {
+  const TrainConfig c;
+  EXPECT_NO_THROW(c.Check());
+  EXPECT_TRUE(c.data.sources.empty());
+  EXPECT_TRUE(c.validation.dataset.empty());
+  EXPECT_FALSE(c.validation.enabled());
+  EXPECT_EQ(c.model.ToJson(), ModelConfig::Named("fastmapglue").ToJson());
+  EXPECT_EQ(TrainConfig::FromJson(nlohmann::json::object()).ToJson(), c.ToJson());
+  EXPECT_EQ(c.ToJson().dump().find("shared/data"), std::string::npos);
+}
+
+TEST(TrainConfig, NestedGroupsKeepTheirFlatKeys) {
+  TrainConfig c;
+  c.teacher.kind = "alike-t";
+  c.validation.pairs = "1-3";
+  c.optimizer.batch_size = 8;
+  c.loss.matcher = 0.5;
+  c.init.trainable = {"superpoint.convPa"};
+  const nlohmann::json j = c.ToJson();
+  EXPECT_EQ(j.at("teacher_kind"), "alike-t");
+  EXPECT_EQ(j.at("val_pairs"), "1-3");
+  EXPECT_EQ(j.at("batch_size"), 8);
+  EXPECT_EQ(j.at("matcher_weight"), 0.5);
+  EXPECT_EQ(j.at("trainable"), nlohmann::json::array({"superpoint.convPa"}));
+  const TrainConfig back = TrainConfig::FromJson(j);
+  EXPECT_EQ(back.teacher.kind, "alike-t");
+  EXPECT_EQ(back.validation.pairs, "1-3");
+  EXPECT_EQ(back.ToJson(), j);
+}
+
+TEST(ConfigJson, UnknownKeysAndWrongTypesNameTheKey) {
+  std::string e = ErrorOf([] { TrainConfig::FromJson({{"data", {{"size", "big"}}}}); });
+  EXPECT_NE(e.find("data.size"), std::string::npos) << e;
+  EXPECT_NE(e.find("number"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson({{"model", {{"matcher", {{"n_layer", 3}}}}}}); });
+  EXPECT_NE(e.find("model.matcher.n_layer"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson({{"data", {{"sources", {{{"spec", "a"}, {"weigth", 1}}}}}}}); });
+  EXPECT_NE(e.find("data.sources[].weigth"), std::string::npos) << e;
+  e = ErrorOf([] { MatcherConfig::FromJson({{"intra_graph", 3}}); });
+  EXPECT_NE(e.find("intra_graph"), std::string::npos) << e;
+  e = ErrorOf([] { ModelConfig::FromJson({{"keypoints", {{"ses", true}, {"radius", 2}}}}); });
+  EXPECT_NE(e.find("keypoints.radius"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson(nlohmann::json::array()); });
+  EXPECT_NE(e.find("JSON object"), std::string::npos) << e;
+}
+
+TEST(ConfigJson, AGivenModelIsReadOverModelConfigDefaults) {
+  // As a model file's config: keys the object lacks take ModelConfig's defaults, not fastmapglue's.
+  const TrainConfig c = TrainConfig::FromJson({{"model", {{"name", "fastmapglue"}}}});
+  EXPECT_EQ(c.model.ToJson(), ModelConfig::FromJson({{"name", "fastmapglue"}}).ToJson());
+}
+
+TEST(ConfigJson, TheProjectsConfigFilesLoadUnchanged) {
+  if (!fs::exists(fs::path(MAPGLUE_SOURCE_DIR) / "weights" / "fastmapglue.safetensors"))
+    GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
+  InSourceDir([] {
+    // The model config in the shipped weights' metadata: read and written back to the letter.
+    const SafeTensors weights = ReadSafetensors("weights/fastmapglue.safetensors");
+    const nlohmann::json meta = nlohmann::json::parse(weights.metadata.at("mapglue_config"));
+    EXPECT_EQ(ReadModelConfig(weights).ToJson(), meta);
+    for (const char* file : {"scripts/campaign.json", "scripts/detector-stage.json", "weights/fastmapglue.train.json"}) {
+      if (!fs::exists(file)) continue;
+      const nlohmann::json j = ReadJson(file);
+      if (j.contains("teacher") && !fs::exists(j.at("teacher").get<std::string>())) continue;  // its teacher is absent
+      const nlohmann::json out = TrainConfig::FromJson(j).ToJson();
+      nlohmann::json merged = out;
+      merged.merge_patch(j);  // every key of the file has its value in `out`
+      EXPECT_EQ(merged, out) << file;
+      EXPECT_EQ(TrainConfig::FromJson(out).ToJson(), out) << file;
+    }
+  });
+}
+
+}  // namespace
+}  // namespace mapglue
