@@ -28,7 +28,8 @@ class ExtractCommand : public Command {
     sub->add_option("--r-min", options_.keypoints.r_min, "SES minimum radius")->capture_default_str();
     sub->add_option("--r-max", options_.keypoints.r_max, "SES maximum radius")->capture_default_str();
     sub->add_option("--nms-radius", options_.keypoints.nms_radius, "SuperPoint NMS radius")->capture_default_str();
-    sub->add_option("--threshold", options_.keypoints.detection_threshold, "Detection threshold")->capture_default_str();
+    sub->add_option("--threshold", options_.keypoints.detection_threshold, "Detection threshold")
+        ->capture_default_str();
     sub->add_option("--device", options_.device, "cpu or cuda")->capture_default_str();
     sub->add_option("--out", out_, "Output .safetensors")->required();
     sub->add_option("--semantic", semantic_.weights,

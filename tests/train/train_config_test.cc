@@ -1,5 +1,7 @@
 // TrainConfig and the JSON mechanism every config shares (core/config_json.h): defaults that pass
 // Check, errors that name the key, and the configuration files the project holds loading unchanged.
+#include "mapglue/train/train_config.h"
+
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -11,7 +13,6 @@
 #include "mapglue/core/files.h"
 #include "mapglue/core/safetensors.h"
 #include "mapglue/pipeline/model.h"
-#include "mapglue/train/train_config.h"
 #include "mapglue_build_info.h"
 #include "test_util.h"
 
@@ -124,7 +125,8 @@ TEST(ConfigJson, TheProjectsConfigFilesLoadUnchanged) {
     const SafeTensors weights = ReadSafetensors("weights/fastmapglue.safetensors");
     const nlohmann::json meta = nlohmann::json::parse(weights.metadata.at("mapglue_config"));
     EXPECT_EQ(ReadModelConfig(weights).ToJson(), meta);
-    for (const char* file : {"scripts/campaign.json", "scripts/detector-stage.json", "weights/fastmapglue.train.json"}) {
+    for (const char* file :
+         {"scripts/campaign.json", "scripts/detector-stage.json", "weights/fastmapglue.train.json"}) {
       if (!fs::exists(file)) continue;
       const nlohmann::json j = ReadJson(file);
       if (j.contains("teacher") && !fs::exists(j.at("teacher").get<std::string>())) continue;  // its teacher is absent

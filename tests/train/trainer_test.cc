@@ -315,7 +315,8 @@ TEST(Trainer, DistillationStepsLowerTheDistillationLoss) {
   // The teacher keys round-trip and are checked.
   EXPECT_EQ(TrainConfig::FromJson(c.ToJson()).teacher.weights, c.teacher.weights);
   EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"teacher", dir + "/absent.pth"}}), Error);
-  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"teacher", c.teacher.weights}, {"teacher_kind", "alike-x"}}), Error);
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"teacher", c.teacher.weights}, {"teacher_kind", "alike-x"}}),
+               Error);
   // Without a teacher the log keeps its columns.
   const std::string plain = test::TempDir("train_plain_log");
   fs::remove_all(plain);

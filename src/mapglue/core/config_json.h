@@ -52,12 +52,19 @@ struct IsVector<std::vector<T>> : std::true_type {};
 
 template <class T>
 const char* Expected() {
-  if constexpr (HasFields<T>::value) return "an object";
-  else if constexpr (IsVector<T>::value) return "an array";
-  else if constexpr (std::is_same_v<T, bool>) return "true or false";
-  else if constexpr (std::is_arithmetic_v<T>) return "a number";
-  else if constexpr (std::is_same_v<T, std::string>) return "a string";
-  else return "a value of another type";
+  if constexpr (HasFields<T>::value) {
+    return "an object";
+  } else if constexpr (IsVector<T>::value) {
+    return "an array";
+  } else if constexpr (std::is_same_v<T, bool>) {
+    return "true or false";
+  } else if constexpr (std::is_arithmetic_v<T>) {
+    return "a number";
+  } else if constexpr (std::is_same_v<T, std::string>) {
+    return "a string";
+  } else {
+    return "a value of another type";
+  }
 }
 
 template <class T>

@@ -1,6 +1,6 @@
-#include <torch/torch.h>
-
 #include "mapglue/features/superpoint.h"
+
+#include <torch/torch.h>
 
 #include <cmath>
 

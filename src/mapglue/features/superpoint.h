@@ -22,7 +22,7 @@ class SuperPointNetImpl : public torch::nn::Module {
   std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& image);
 
   // The stages of forward, for training (which needs the detector's logits). image as above.
-  torch::Tensor Encode(const torch::Tensor& image);            // [B, 128, H/8, W/8] shared features
+  torch::Tensor Encode(const torch::Tensor& image);             // [B, 128, H/8, W/8] shared features
   torch::Tensor DetectorLogits(const torch::Tensor& features);  // [B, 65, H/8, W/8] before the softmax
   torch::Tensor RawDescriptors(const torch::Tensor& features);  // [B, 256, H/8, W/8] before normalisation
 
@@ -73,10 +73,10 @@ std::pair<torch::Tensor, torch::Tensor> SelectKeypoints(const torch::Tensor& sco
 // scores: [H, W]; gray: [H', W'] the network's gray input (H' >= H, W' >= W; its top-left H x W
 // is used, on the device of `scores`). threshold: config.detection_threshold at inference.
 struct SelectedKeypoints {
-  torch::Tensor keypoints;        // [N, 2] float (x, y) pixels, by decreasing score
-  torch::Tensor scores;           // [N]
-  torch::Tensor saliency;         // [H, W] G_norm of Eq. 1 (SES only, undefined otherwise)
-  double saliency_seconds = 0;    // spent on the saliency and radius maps
+  torch::Tensor keypoints;      // [N, 2] float (x, y) pixels, by decreasing score
+  torch::Tensor scores;         // [N]
+  torch::Tensor saliency;       // [H, W] G_norm of Eq. 1 (SES only, undefined otherwise)
+  double saliency_seconds = 0;  // spent on the saliency and radius maps
 };
 SelectedKeypoints DetectKeypoints(const torch::Tensor& scores, const torch::Tensor& gray, const KeypointConfig& config,
                                   double threshold, int max_keypoints);

@@ -45,7 +45,9 @@ SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options, const
 
 SuperPointExtractor::~SuperPointExtractor() = default;
 
-std::string SuperPointExtractor::Name() const { return impl_->options.keypoints.ses ? "ses" : "superpoint"; }
+std::string SuperPointExtractor::Name() const {
+  return impl_->options.keypoints.ses ? "ses" : "superpoint";
+}
 
 Features SuperPointExtractor::Extract(const Image& image) { return Extract(image, nullptr); }
 

@@ -10,14 +10,14 @@
 #include "mapglue/core/config_json.h"
 #include "mapglue/core/error.h"
 #include "mapglue/core/names.h"
-#include "mapglue_build_info.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/features/superpoint.h"
+#include "mapglue/features/superpoint_extractor.h"
 #include "mapglue/matcher/learned_matcher.h"
 #include "mapglue/matcher/mapglue_net.h"
 #include "mapglue/matcher/nearest_neighbour.h"
-#include "mapglue/features/superpoint_extractor.h"
 #include "mapglue/semantic/semantic_extractor.h"
+#include "mapglue_build_info.h"
 
 namespace fs = std::filesystem;
 

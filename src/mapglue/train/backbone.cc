@@ -35,8 +35,8 @@ BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, b
   return d;
 }
 
-ViewKeypoints TrainingKeypoints(const BackboneOutput& backbone, const torch::Tensor& image, const KeypointConfig& config,
-                                int max_keypoints) {
+ViewKeypoints TrainingKeypoints(const BackboneOutput& backbone, const torch::Tensor& image,
+                                const KeypointConfig& config, int max_keypoints) {
   const int64_t views = image.size(0);
   ViewKeypoints out;
   for (int64_t k = 0; k < views; ++k) {
@@ -55,7 +55,8 @@ torch::Tensor AtCellPixels(const torch::Tensor& map) {
   // align_corners: -1 and 1 are the centres of the first and last pixel.
   const torch::Tensor scale = torch::tensor({2.0 / (map.size(3) - 1), 2.0 / (map.size(2) - 1)}, px.options());
   const torch::Tensor grid = (px * scale - 1).to(map.scalar_type()).view({1, h, w, 2}).expand({b, h, w, 2});
-  const torch::Tensor out = F::grid_sample(map, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).align_corners(true));
+  const torch::Tensor out =
+      F::grid_sample(map, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).align_corners(true));
   return F::normalize(out, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
 }
 

@@ -44,8 +44,8 @@ struct ViewKeypoints {
   std::vector<torch::Tensor> keypoints;    // per view [N_k, 2] float pixels
   std::vector<torch::Tensor> descriptors;  // per view [N_k, 256]
 };
-ViewKeypoints TrainingKeypoints(const BackboneOutput& backbone, const torch::Tensor& image, const KeypointConfig& config,
-                                int max_keypoints);
+ViewKeypoints TrainingKeypoints(const BackboneOutput& backbone, const torch::Tensor& image,
+                                const KeypointConfig& config, int max_keypoints);
 
 // The bilinear value of a full-resolution map where SampleDescriptors reads each 8 x 8 cell
 // (CellPixels): [B, D, H, W] -> [B, D, H/8, W/8], L2-normalised.

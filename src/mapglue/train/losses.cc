@@ -62,8 +62,8 @@ torch::Tensor TeacherDetectorLoss(const torch::Tensor& logits, const torch::Tens
 torch::Tensor ProjectedInside(const torch::Tensor& keypoints, const Homography& h, int64_t width, int64_t height,
                               const torch::Device& device) {
   const torch::Tensor q = ProjectPoints(keypoints.cpu(), h).round();
-  const torch::Tensor inside = (q.select(1, 0) >= 0) & (q.select(1, 0) <= (width / 8) * 8 - 1) &
-                               (q.select(1, 1) >= 0) & (q.select(1, 1) <= (height / 8) * 8 - 1);
+  const torch::Tensor inside = (q.select(1, 0) >= 0) & (q.select(1, 0) <= (width / 8) * 8 - 1) & (q.select(1, 1) >= 0) &
+                               (q.select(1, 1) <= (height / 8) * 8 - 1);
   return q.index_select(0, inside.nonzero().squeeze(1)).to(device);
 }
 

@@ -32,8 +32,8 @@ void LossWeights::Check() const {
 }
 
 void InitOptions::Check() const {
-  Require(matcher_init == "identity" || matcher_init == "random", "train: matcher_init must be identity or random, not '",
-          matcher_init, "'");
+  Require(matcher_init == "identity" || matcher_init == "random",
+          "train: matcher_init must be identity or random, not '", matcher_init, "'");
   Require(weights.empty() || fs::is_regular_file(weights), "train: init_weights ", weights, " does not exist");
 }
 
@@ -50,7 +50,8 @@ void TeacherOptions::Check() const {
 }
 
 void ValidationOptions::Check() const {
-  Require(every <= 0 || (repeats >= 1 && keypoints >= 8), "train: validation needs val_repeats >= 1, val_keypoints >= 8");
+  Require(every <= 0 || (repeats >= 1 && keypoints >= 8),
+          "train: validation needs val_repeats >= 1, val_keypoints >= 8");
 }
 
 void TrainConfig::Check() const {
@@ -65,8 +66,9 @@ void TrainConfig::Check() const {
   Require(precision == "fp32" || precision == "bf16" || precision == "auto",
           "train: precision must be fp32, bf16 or auto, not '", precision, "'");
   teacher.Check();
-  Require(loss.matcher > 0 || loss.descriptor > 0 || loss.detector > 0 || loss.dense_descriptor > 0 || teacher.distils(),
-          "train: every loss weight is 0");
+  Require(
+      loss.matcher > 0 || loss.descriptor > 0 || loss.detector > 0 || loss.dense_descriptor > 0 || teacher.distils(),
+      "train: every loss weight is 0");
   validation.Check();
   Require(checkpoint_every >= 1, "train: checkpoint_every must be >= 1");
   Require(max_seconds >= 0, "train: max_seconds must be >= 0");

@@ -29,8 +29,8 @@ struct OptimizerOptions {
   // The matcher's learning rate is lr * matcher_lr_scale. Its input descriptors are unit vectors
   // (elements ~ d^-1/2), so a step of Adam moves its residual branches by a large fraction of them.
   double matcher_lr_scale = 1;
-  int warmup_steps = 0;   // linear learning-rate warm-up
-  double grad_clip = 1.0; // max gradient norm of each network, SuperPoint and matcher (<= 0: off)
+  int warmup_steps = 0;    // linear learning-rate warm-up
+  double grad_clip = 1.0;  // max gradient norm of each network, SuperPoint and matcher (<= 0: off)
   void Check() const;
 };
 
@@ -84,14 +84,14 @@ struct InitOptions {
 // evenly spaced. Detector: cross-entropy of SuperPoint's 65-way cell softmax against CellLabels of
 // the teacher's score map (its NMS radius, threshold, the model's remove_borders), the mean over cells.
 struct TeacherOptions {
-  std::string weights;            // alike-{t,s,n,l}.pth (or .safetensors with its tensor names)
-  std::string kind;               // alike-t/s/n/l; "": from the checkpoint's tensor shapes
-  double descriptor_weight = 1;   // of the descriptor distillation loss
-  double detector_weight = 1;     // of the detector distillation loss
-  double temperature = 0.1;       // of both similarity softmaxes
-  double threshold = 0.2;         // teacher score for a keypoint label (ALIKE's demo: 0.2)
-  int nms_radius = 2;             // ALIKE's
-  int max_cells = 2048;           // per pair
+  std::string weights;           // alike-{t,s,n,l}.pth (or .safetensors with its tensor names)
+  std::string kind;              // alike-t/s/n/l; "": from the checkpoint's tensor shapes
+  double descriptor_weight = 1;  // of the descriptor distillation loss
+  double detector_weight = 1;    // of the detector distillation loss
+  double temperature = 0.1;      // of both similarity softmaxes
+  double threshold = 0.2;        // teacher score for a keypoint label (ALIKE's demo: 0.2)
+  int nms_radius = 2;            // ALIKE's
+  int max_cells = 2048;          // per pair
   bool enabled() const { return !weights.empty(); }
   // Whether a distillation loss is on (a teacher with a weight > 0).
   bool distils() const { return enabled() && (descriptor_weight > 0 || detector_weight > 0); }

@@ -162,8 +162,8 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const BackboneOutput dense = RunBackbone(*sp, image, bf16);
   TeacherTargets taught;
   if (teacher)
-    taught = RunTeacher(*teacher, image, bf16, c.teacher.nms_radius, c.teacher.threshold,
-                        c.model.keypoints.remove_borders);
+    taught =
+        RunTeacher(*teacher, image, bf16, c.teacher.nms_radius, c.teacher.threshold, c.model.keypoints.remove_borders);
   const ViewKeypoints views = TrainingKeypoints(dense, image, c.model.keypoints, c.keypoints);
   const std::vector<torch::Tensor>& kps = views.keypoints;
   const bool run_matcher = w.matcher > 0;
@@ -190,14 +190,14 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
       match_loss = match_loss + w.matcher * pair_loss / static_cast<double>(layer_log_p.size());
     }
     if (w.descriptor > 0 && m > 0 && n > 0) {
-      const LossTerms t =
-          DescriptorLoss(views.descriptors[i], views.descriptors[b + i], w.descriptor_temperature, positives, negative, lo);
+      const LossTerms t = DescriptorLoss(views.descriptors[i], views.descriptors[b + i], w.descriptor_temperature,
+                                         positives, negative, lo);
       match_loss = match_loss + w.descriptor * t.total;
       acc->descriptor += t.total.item<double>();
     }
     if (w.dense_descriptor > 0) {
-      const torch::Tensor dense_loss = DenseDescriptorLoss(dense.descriptors[i], dense.descriptors[b + i], h, size,
-                                                           size, w.descriptor_temperature);
+      const torch::Tensor dense_loss =
+          DenseDescriptorLoss(dense.descriptors[i], dense.descriptors[b + i], h, size, size, w.descriptor_temperature);
       match_loss = match_loss + w.dense_descriptor * dense_loss;
       acc->dense += dense_loss.item<double>();
     }
@@ -292,11 +292,11 @@ void Trainer::Impl::InitOptimizer() {
   for (size_t i = 0; i < prefix_used.size(); ++i)
     Require(prefix_used[i] > 0, "train: trainable prefix '", config.init.trainable[i],
             "' names no parameter (names look like superpoint.convPa or matcher.transformers.0)");
+  const OptimizerOptions& o = config.optimizer;
   std::vector<torch::optim::OptimizerParamGroup> groups;
-  groups.emplace_back(sp_params, std::make_unique<torch::optim::AdamOptions>(config.optimizer.lr));
-  groups.emplace_back(matcher_params,
-                      std::make_unique<torch::optim::AdamOptions>(config.optimizer.lr * config.optimizer.matcher_lr_scale));
-  adam = std::make_unique<torch::optim::Adam>(std::move(groups), torch::optim::AdamOptions(config.optimizer.lr));
+  groups.emplace_back(sp_params, std::make_unique<torch::optim::AdamOptions>(o.lr));
+  groups.emplace_back(matcher_params, std::make_unique<torch::optim::AdamOptions>(o.lr * o.matcher_lr_scale));
+  adam = std::make_unique<torch::optim::Adam>(std::move(groups), torch::optim::AdamOptions(o.lr));
 }
 
 Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool resume, const std::string& device)
@@ -334,20 +334,20 @@ int64_t Trainer::step() const {
 
 StepStats Trainer::Step() {
   Impl& t = *impl_;
-  const TrainConfig& c = t.config;
+  const OptimizerOptions& o = t.config.optimizer;
   Stopwatch watch;
-  if (!t.queue) t.queue = std::make_unique<BatchQueue>(*t.data, c.optimizer.batch_size, t.step);
+  if (!t.queue) t.queue = std::make_unique<BatchQueue>(*t.data, o.batch_size, t.step);
   const TrainBatch batch = t.queue->Next();
   t.sp->train();
   t.matcher->train();
   t.adam->zero_grad();
   StepStats s;
-  s.lr = c.optimizer.lr * (c.optimizer.warmup_steps > 0 ? std::min(1.0, static_cast<double>(t.step + 1) / c.optimizer.warmup_steps) : 1.0);
+  s.lr = o.lr * (o.warmup_steps > 0 ? std::min(1.0, static_cast<double>(t.step + 1) / o.warmup_steps) : 1.0);
   auto& groups = t.adam->param_groups();
   static_cast<torch::optim::AdamOptions&>(groups.at(0).options()).lr(s.lr);
-  static_cast<torch::optim::AdamOptions&>(groups.at(1).options()).lr(s.lr * c.optimizer.matcher_lr_scale);
-  for (size_t begin = 0; begin < batch.size(); begin += c.optimizer.micro_batch) {
-    const size_t end = std::min(batch.size(), begin + static_cast<size_t>(c.optimizer.micro_batch));
+  static_cast<torch::optim::AdamOptions&>(groups.at(1).options()).lr(s.lr * o.matcher_lr_scale);
+  for (size_t begin = 0; begin < batch.size(); begin += o.micro_batch) {
+    const size_t end = std::min(batch.size(), begin + static_cast<size_t>(o.micro_batch));
     t.MicroLoss(batch, begin, end, &s).backward();
   }
   // Each network is clipped on its own: the matcher's gradient, large while it is young, must not
@@ -355,8 +355,8 @@ StepStats Trainer::Step() {
   double squares = 0;
   for (const std::vector<torch::Tensor>* params : {&t.sp_params, &t.matcher_params}) {
     double n = 0;
-    if (c.optimizer.grad_clip > 0) {
-      n = torch::nn::utils::clip_grad_norm_(*params, c.optimizer.grad_clip);  // the norm before clipping
+    if (o.grad_clip > 0) {
+      n = torch::nn::utils::clip_grad_norm_(*params, o.grad_clip);  // the norm before clipping
     } else {
       for (const auto& p : *params)
         if (p.grad().defined()) n += p.grad().pow(2).sum().item<double>();
