@@ -12,6 +12,9 @@ endif()
 option(MAPGLUE_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(MAPGLUE_BUILD_BENCH "Build the benchmark programs under bench/" ON)
 option(MAPGLUE_WERROR "Treat warnings as errors" OFF)
+option(MAPGLUE_BUILD_PYTHON "Build the Python module (when pybind11 and Python's headers are found)" ON)
+
+include(GNUInstallDirs)
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
@@ -46,10 +49,14 @@ file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/mapglue_build_info.h CONTENT
 #define MAPGLUE_SOURCE_DIR \"${CMAKE_SOURCE_DIR}\"
 #define MAPGLUE_SHARED_DIR \"${MAPGLUE_SHARED_DIR}\"
 #define MAPGLUE_CLI \"$<TARGET_FILE:mapglue_cli>\"
+#define MAPGLUE_WEIGHTS_SUBDIR \"${CMAKE_INSTALL_DATADIR}/mapglue/weights\"
+#define MAPGLUE_INSTALL_WEIGHTS_DIR \"${CMAKE_INSTALL_FULL_DATADIR}/mapglue/weights\"
 ")
 
 add_library(mapglue STATIC ${MAPGLUE_LIB_SOURCES})
-target_include_directories(mapglue PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_BINARY_DIR}/generated)
+target_include_directories(mapglue PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/src>
+                                          $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/generated>
+                                          $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(mapglue PUBLIC ${OpenCV_LIBS} nlohmann_json::nlohmann_json
                       PRIVATE ${TORCH_LIBRARIES} GDAL::GDAL Threads::Threads)
 mapglue_torch_pch(mapglue)
@@ -63,6 +70,10 @@ if(MAPGLUE_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+if(MAPGLUE_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()
+include(cmake/mapglue_install.cmake)
 if(MAPGLUE_BUILD_BENCH)
   add_subdirectory(bench)
 endif()

@@ -12,6 +12,7 @@ packages=(
   libopencv-dev libgdal-dev
   libcli11-dev nlohmann-json3-dev libspdlog-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  python3-dev pybind11-dev python3-numpy
 )
 missing=()
 for p in "${packages[@]}"; do

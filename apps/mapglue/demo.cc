@@ -14,9 +14,9 @@
 #include "mapglue/data/synthetic.h"
 #include "mapglue/geometry/metrics.h"
 #include "mapglue/geometry/transforms.h"
-#include "mapglue/io/image.h"
+#include "mapglue/core/json_util.h"
+#include "mapglue/mapglue.h"
 #include "mapglue/pipeline/model.h"
-#include "mapglue/pipeline/pipeline.h"
 #include "mapglue/viz/draw.h"
 
 namespace mapglue::cli {
@@ -38,7 +38,7 @@ class DemoCommand : public Command {
         ->capture_default_str();
     sub->add_option("--width", scene_.size.width, "Scene width")->capture_default_str();
     sub->add_option("--height", scene_.size.height, "Scene height")->capture_default_str();
-    flags_.Add(sub);
+    flags_.Add(sub, &options_);
     return sub;
   }
 
@@ -58,69 +58,54 @@ class DemoCommand : public Command {
     const Homography truth = Invert(t.H);  // map pixels = aerial pixels before the warp
 
     if (method_.empty()) method_ = DefaultModelPath("fastmapglue").empty() ? "sift" : "fastmapglue";
-    const auto methods = MakeMethods(method_);
-    const std::vector<EnsembleMember> members = flags_.Members(methods, RansacOptions{});
-    const EnsembleResult ensemble = RegisterEnsemble(members, image0, image1);
-    PairResult r = ensemble.best;
-    const double verification = VerifyRegistration(&r, image0, image1, flags_.verify);
-    const double error = r.homography.success ? MeanCornerError(r.homography.H, truth, image0.size())
-                                              : std::numeric_limits<double>::infinity();
+    options_.method = method_;
+    options_.max_side = 0;  // matched as generated
+    flags_.Apply(&options_);
+    ImageMatcher matcher(options_);
+    const MatchResult r = matcher.Match(image0, image1);
+    const PairResult& matched = r.registration;  // in the generated images' pixels, as r
+    const double error = r.success ? MeanCornerError(matched.homography.H, truth, image0.size())
+                                   : std::numeric_limits<double>::infinity();
 
     const std::filesystem::path dir(out_);
     BeginOutputSet(dir);
-    SaveImage((dir / "matches.png").string(),
-              DrawMatches(image0.rgb, image1.rgb, r.points0, r.points1, r.homography.inliers, flags_.draw_outliers));
-    if (r.homography.success)  // a failure gets no overlay (drawn with the true H it would look registered)
-      SaveImage((dir / "overlay.png").string(), CheckerboardOverlay(image0.rgb, image1.rgb, r.homography.H));
-    nlohmann::json result = {
-        {"method", method_},
-        {"seed", seed_},
-        {"reference", reference_},
-        {"image_size", {scene_.size.width, scene_.size.height}},
-        {"transform", {{"rotation_deg", t.rotation_deg}, {"scale", t.scale}, {"tx", t.tx}, {"ty", t.ty}}},
-        {"success", r.homography.success},
-        {"H_1_from_0", HomographyJson(r.homography.H)},
-        {"H_1_from_0_true", HomographyJson(truth)},
-        {"keypoints", {r.features0.size(), r.features1.size()}},
-        {"matches", r.matches.size()},
-        {"inliers", r.homography.num_inliers},
-        {"verification_score", verification},
-        {"rotation", RotationJson(r)},
-        {"rotations", members.front().options.rotations},
-        {"refinement", RefinementJson(r)},
-        {"ensemble", EnsembleJson(ensemble)},
-        {"corner_error_px", NumberOrNull(error)},
-        {"seconds",
-         {{"extract0", r.times.extract0},
-          {"extract1", r.times.extract1},
-          {"match", r.times.match},
-          {"estimate", r.times.estimate},
-          {"refine", r.refine_seconds},
-          {"total", r.times.total() + r.refine_seconds}}}};
-    if (!r.homography.success) result["failure"] = r.homography.failure;
+    SaveImage((dir / "matches.png").string(), DrawMatches(image0.rgb, image1.rgb, matched.points0, matched.points1,
+                                                          matched.homography.inliers, flags_.draw_outliers));
+    if (r.success)  // a failure gets no overlay (drawn with the true H it would look registered)
+      SaveImage((dir / "overlay.png").string(), CheckerboardOverlay(image0.rgb, image1.rgb, matched.homography.H));
+    // `mapglue match`'s result, and the scene's truth.
+    nlohmann::json result = ToJson(r);
+    result["seed"] = seed_;
+    result["reference"] = reference_;
+    result["image_size"] = {scene_.size.width, scene_.size.height};
+    result["transform"] = {{"rotation_deg", t.rotation_deg}, {"scale", t.scale}, {"tx", t.tx}, {"ty", t.ty}};
+    result["H_1_from_0_true"] = HomographyJson(truth);
+    result["rotations"] = r.rotations;
+    result["corner_error_px"] = NumberOrNull(error);
     WriteTextAtomically((dir / "result.json").string(), result.dump(2) + "\n");
 
     std::cout << "demo: " << method_ << " matched a " << scene_.size.width << "x" << scene_.size.height
               << " aerial image, warped by a Normal transform (rotation " << std::round(t.rotation_deg)
               << " deg, scale " << t.scale << "), against the " << reference_ << "\n"
-              << "  matches " << r.matches.size() << ", inliers " << r.homography.num_inliers << ", corner error "
+              << "  matches " << matched.matches.size() << ", inliers " << r.num_inliers << ", corner error "
               << (std::isfinite(error) ? std::to_string(error) + " px" : std::string("failed")) << ", "
-              << r.times.total() + r.refine_seconds << " s\n"
+              << r.seconds.total << " s\n"
               << "  wrote " << (dir / "matches.png").string() << ", "
-              << (r.homography.success ? (dir / "overlay.png").string() + ", " : std::string())
+              << (r.success ? (dir / "overlay.png").string() + ", " : std::string())
               << (dir / "result.json").string() << "\n";
     const bool classical = method_ == "sift" || method_ == "orb" || method_ == "akaze";
     if (error > 10 && reference_ == "map" && classical)
       std::cout << "  " << method_ << " did not register the map: classical descriptors do not survive the "
                 << "map/photo gap (roads white in one, dark in the other). A learned model is what does; with "
                 << "--reference aerial the same pipeline registers a same-modality pair.\n";
-    return r.homography.success ? 0 : 3;  // 3: no homography (the README's exit statuses)
+    return r.success ? 0 : 3;  // 3: no homography (the README's exit statuses)
   }
 
  private:
   std::string out_ = "demo-out", method_, reference_ = "map";
   uint64_t seed_ = 1;
   SceneOptions scene_;
+  MatchOptions options_;
   RegistrationFlags flags_;
 };
 

@@ -9,6 +9,7 @@
 #include "mapglue/core/files.h"
 #include "mapglue/data/dataset.h"
 #include "mapglue/eval/benchmark.h"
+#include "mapglue/mapglue.h"
 
 namespace mapglue::cli {
 namespace {
@@ -80,20 +81,9 @@ class EvalCommand : public Command {
     for (const auto& members : built) {
       // "a+b": an ensemble, each cell keeping the best verified registration of its members.
       std::vector<Method*> pointers;
-      std::string extractors, matchers;
-      for (const auto& m : members) {
-        pointers.push_back(m.get());
-        extractors += (extractors.empty() ? "" : "+") + m->extractor().Name();
-        matchers += (matchers.empty() ? "" : "+") + m->matcher().Name();
-      }
+      for (const auto& m : members) pointers.push_back(m.get());
       reports.push_back(RunBenchmark(dataset, dataset_, pointers, options_));
-      method_json.push_back({{"extractor", extractors},
-                             {"matcher", matchers},
-                             {"max_keypoints", method_options_.max_keypoints},
-                             {"weights", method_options_.weights},
-                             {"semantic_weights", method_options_.semantic_weights},
-                             {"device", method_options_.device},
-                             {"precision", method_options_.precision}});
+      method_json.push_back(MethodOptionsJson(members, method_options_));
     }
     std::cout << FormatTables(reports);
     if (!out_.empty()) {

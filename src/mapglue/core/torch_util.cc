@@ -108,7 +108,7 @@ void SaveStateDict(const torch::nn::Module& module, SafeTensors* file, const std
 torch::Device ParseDevice(const std::string& name) {
   if (name == "cpu") return torch::kCPU;
   if (name == "cuda") {
-    Require(torch::cuda::is_available(), "--device cuda: no CUDA device is available (this libtorch ",
+    Require(torch::cuda::is_available(), "device cuda: no CUDA device is available (this libtorch ",
             torch::cuda::is_available() ? "has" : "may lack", " CUDA support)");
     return torch::kCUDA;
   }

@@ -28,7 +28,7 @@ struct SuperPointExtractor::Impl {
 
 namespace {
 const std::string& RequireWeights(const SuperPointOptions& options) {
-  Require(!options.weights.empty(), "SuperPoint/SES needs a weights file (--weights FILE.safetensors)");
+  Require(!options.weights.empty(), "SuperPoint/SES needs a weights file (the weights option: a .safetensors file)");
   return options.weights;
 }
 }  // namespace

@@ -376,6 +376,20 @@ Image ImageFromRgb(const cv::Mat& rgb, const std::string& source) {
   return image;
 }
 
+Image ImageFromMat(const cv::Mat& image, bool bgr_order, const std::string& source) {
+  const std::string name = source.empty() ? "image" : source;
+  Require(!image.empty(), name, ": image is empty (zero width or height)");
+  const int depth = image.depth();
+  Require(depth == CV_8U || depth == CV_16U || depth == CV_32F, name,
+          ": unsupported pixel type (supported: 8-bit or 16-bit unsigned integers, 32-bit float)");
+  Image out;
+  out.rgb = StretchTo8Bit(ToRgb(image, bgr_order, name));
+  if (out.rgb.data == image.data) out.rgb = out.rgb.clone();  // own the pixels
+  out.source = source;
+  out.original_size = image.size();
+  return out;
+}
+
 Image ResizeToMaxSide(const Image& image, int max_side, cv::Matx33d* scale) {
   Require(max_side >= 0, "ResizeToMaxSide: max_side must be >= 0 (0: no limit; got ", max_side, ")");
   const cv::Size to = ScaledSize(image.size(), max_side);

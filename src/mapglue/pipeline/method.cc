@@ -37,8 +37,8 @@ std::unique_ptr<Method> Classical(const std::string& name, ClassicalKind kind, N
 // SuperPoint or SES keypoints and descriptors, matched by mutual nearest neighbours. The weights are
 // a SuperPoint file, or a mapglue model file, whose SuperPoint (superpoint.*) is then used alone.
 std::unique_ptr<Method> SuperPointMnn(const std::string& name, bool ses, const MethodOptions& options) {
-  Require(!options.weights.empty(), "method ", name, " needs a weights file (SuperPoint's, or a mapglue model file); ",
-          "mapglue ships none yet (see the README on converting an official checkpoint)");
+  Require(!options.weights.empty(), "method ", name, " needs a weights file (the weights option): SuperPoint's (see the README on ",
+          "converting an official checkpoint), or a mapglue model file such as the shipped fastmapglue.safetensors");
   const SafeTensors file = ReadSafetensors(options.weights);
   SuperPointOptions sp;
   sp.weights = options.weights;

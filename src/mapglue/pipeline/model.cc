@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/search_dirs.h"
 #include "mapglue_build_info.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/features/superpoint.h"
@@ -140,8 +141,13 @@ std::string DefaultModelPath(const std::string& name) {
   std::vector<fs::path> dirs;
   if (const char* env = std::getenv("MAPGLUE_WEIGHTS")) dirs.emplace_back(env);
   std::error_code ec;
+  for (const auto& d : ModelSearchDirs()) dirs.emplace_back(d);
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (!ec) dirs.push_back(exe.parent_path() / "weights"), dirs.push_back(exe.parent_path().parent_path() / "weights");
+  if (!ec) {
+    dirs.push_back(exe.parent_path() / "weights"), dirs.push_back(exe.parent_path().parent_path() / "weights");
+    dirs.push_back(exe.parent_path().parent_path() / MAPGLUE_WEIGHTS_SUBDIR);  // an installed CLI: PREFIX/bin
+  }
+  dirs.emplace_back(MAPGLUE_INSTALL_WEIGHTS_DIR);
   dirs.emplace_back(fs::path(MAPGLUE_SOURCE_DIR) / "weights");
   for (const auto& d : dirs) {
     const fs::path p = d / (name + ".safetensors");
@@ -166,8 +172,9 @@ void WriteInitialModel(const std::string& path, const ModelConfig& config, uint6
 std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodOptions& options) {
   options.Check();
   const std::string path = options.weights.empty() ? DefaultModelPath(name) : options.weights;
-  Require(!path.empty(), "no trained weights for '", name, "' are installed; pass a model file with --model FILE ",
-          "(or choose a classical method: sift, orb, akaze)");
+  Require(!path.empty(), "no trained weights for '", name, "' are installed (no ", name, ".safetensors in $MAPGLUE_WEIGHTS, ",
+          "share/mapglue/weights of the installation or weights/ of the source tree); give a model file ",
+          "(the weights option), or choose a classical method: sift, orb, akaze");
   const SafeTensors file = ReadSafetensors(path);
   ModelConfig config = ReadModelConfig(file);
   config.keypoints.max_keypoints = options.max_keypoints;
@@ -176,7 +183,7 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
   std::unique_ptr<Extractor> extractor = std::make_unique<SuperPointExtractor>(config.keypoints, file);
   if (config.semantic) {
     Require(!options.semantic_weights.empty(), "model '", config.name, "' (", path, ") needs MobileSAM's image ",
-            "encoder for its semantic descriptors: pass --semantic FILE.safetensors (see the README, "
+            "encoder for its semantic descriptors: give its file (the semantic_weights option; see the README, "
             "'Semantic descriptors (MobileSAM)'); mapglue does not run it on random weights");
     SemanticOptions semantic;
     semantic.weights = options.semantic_weights;

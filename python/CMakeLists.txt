@@ -1,0 +1,40 @@
+# The `mapglue` Python module: built when Python's headers and pybind11 are found (Debian:
+# python3-dev, pybind11-dev; python3-numpy to use it). Usable from the build tree with
+# PYTHONPATH=build/python; `cmake --install` puts it under MAPGLUE_PYTHON_INSTALL_DIR.
+find_package(Python3 COMPONENTS Interpreter Development.Module)
+if(Python3_FOUND)
+  find_package(pybind11 CONFIG QUIET)
+endif()
+if(NOT Python3_FOUND OR NOT pybind11_FOUND)
+  message(STATUS "mapglue: no Python module (needs python3-dev and pybind11-dev)")
+  return()
+endif()
+execute_process(COMMAND ${Python3_EXECUTABLE} -c "import numpy" RESULT_VARIABLE numpy_missing
+                OUTPUT_QUIET ERROR_QUIET)
+if(numpy_missing)
+  message(STATUS "mapglue: no Python module (${Python3_EXECUTABLE} has no numpy; install python3-numpy, "
+                 "or pass -DPython3_EXECUTABLE=/usr/bin/python3)")
+  return()
+endif()
+message(STATUS "mapglue: Python module for ${Python3_EXECUTABLE} (pybind11 ${pybind11_VERSION})")
+
+pybind11_add_module(mapglue_python MODULE mapglue_module.cc)
+set_target_properties(mapglue_python PROPERTIES OUTPUT_NAME mapglue LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/python)
+target_compile_definitions(mapglue_python PRIVATE MAPGLUE_MODULE_VERSION="${PROJECT_VERSION}")
+target_link_libraries(mapglue_python PRIVATE mapglue)
+
+set(MAPGLUE_PYTHON_INSTALL_DIR ${CMAKE_INSTALL_LIBDIR}/python3/dist-packages CACHE STRING
+    "Where `cmake --install` puts the Python module (relative to the prefix)")
+install(TARGETS mapglue_python LIBRARY DESTINATION ${MAPGLUE_PYTHON_INSTALL_DIR})
+# The installed module finds the weights at PREFIX/share/mapglue/weights from its own folder.
+file(RELATIVE_PATH MAPGLUE_PYTHON_TO_WEIGHTS /prefix/${MAPGLUE_PYTHON_INSTALL_DIR}
+     /prefix/${CMAKE_INSTALL_DATADIR}/mapglue/weights)
+target_compile_definitions(mapglue_python PRIVATE MAPGLUE_PYTHON_TO_WEIGHTS="${MAPGLUE_PYTHON_TO_WEIGHTS}")
+
+if(MAPGLUE_BUILD_TESTS)
+  add_test(NAME python.mapglue
+           COMMAND ${Python3_EXECUTABLE} -m unittest discover -v -s ${CMAKE_CURRENT_SOURCE_DIR}/tests -p "test_*.py")
+  set_tests_properties(python.mapglue PROPERTIES
+    ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;MAPGLUE_CLI=$<TARGET_FILE:mapglue_cli>;MAPGLUE_SHARED_DIR=${MAPGLUE_SHARED_DIR};OMP_NUM_THREADS=1"
+    TIMEOUT 900)
+endif()

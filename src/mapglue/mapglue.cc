@@ -1,0 +1,259 @@
+#include "mapglue/mapglue.h"
+
+#include <iomanip>
+#include <sstream>
+#include <utility>
+
+#include "mapglue/core/json_util.h"
+#include "mapglue/core/timer.h"
+#include "mapglue/data/dataset.h"
+#include "mapglue/geometry/homography.h"
+
+namespace mapglue {
+
+void MatchOptions::Check() const {
+  model.Check();
+  Require(max_side >= 0, "max_side must be >= 0 (0: images matched as given), got ", max_side);
+  Require(refine_max_side > 0, "refine_max_side must be > 0, got ", refine_max_side);
+  Require(rotations >= 0, "rotations must be 1, 2, 4 or 8 (0: the method's default), got ", rotations);
+  ransac.Check();
+  verify.Check();
+}
+
+namespace {
+
+// The registration options of one method of the ensemble.
+RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string& method) {
+  RegistrationOptions r;
+  r.rotations = o.rotations != 0 ? o.rotations : (IsLearnedMethod(method) ? 4 : 1);
+  r.ransac = o.ransac;
+  r.refine = o.refine;
+  r.Check();
+  return r;
+}
+
+nlohmann::json RefinementJson(const PairResult& r) {
+  if (!r.refined) return nullptr;
+  const RefineHomographyResult& f = r.refinement;
+  nlohmann::json j = {{"accepted", f.accepted},         {"iterations", f.iterations},
+                      {"samples", f.num_samples},       {"score_before", f.score_before},
+                      {"score_after", f.score_after},   {"update_px", f.update_px},
+                      {"overlap", f.overlap},           {"seconds", r.refine_seconds}};
+  if (!f.accepted) j["reason"] = f.reason;
+  return j;
+}
+
+nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, size_t winner) {
+  if (candidates.size() < 2) return nullptr;
+  nlohmann::json list = nlohmann::json::array();
+  for (const auto& c : candidates)
+    list.push_back({{"method", c.method},
+                    {"success", c.success},
+                    {"matches", c.matches},
+                    {"inliers", c.inliers},
+                    {"rotation_deg", c.rotation_deg},
+                    {"verification_score", c.score},
+                    {"seconds", c.seconds}});
+  return {{"winner", candidates[winner].method}, {"candidates", list}};
+}
+
+nlohmann::json RotationJson(const PairResult& r) {
+  nlohmann::json candidates = nlohmann::json::array();
+  for (const auto& c : r.rotations)
+    candidates.push_back({{"angle_deg", c.angle_deg},
+                          {"matches", c.matches},
+                          {"inliers", c.inliers},
+                          {"residual_px", c.residual_px},
+                          {"success", c.success}});
+  return {{"angle_deg", r.rotation_deg}, {"candidates", candidates}};
+}
+
+}  // namespace
+
+nlohmann::json ToJson(const MatchResult& r) {
+  const MatchOptions& o = r.options;
+  const PairResult& p = r.registration;
+  nlohmann::json j = {
+      {"image0", r.source0},
+      {"image1", r.source1},
+      {"method", o.method},
+      {"success", r.success},
+      {"H_1_from_0", HomographyJson(r.H)},
+      {"keypoints", {p.features0.size(), p.features1.size()}},
+      {"matches", p.matches.size()},
+      {"inliers", r.num_inliers},
+      {"residual_px", r.residual_px},
+      {"verification_score", r.verification_score},
+      {"rotation", RotationJson(p)},
+      {"refinement", RefinementJson(p)},
+      {"ensemble", EnsembleJson(r.candidates, r.winner)},
+      {"seconds",
+       {{"load", r.seconds.load},
+        {"extract0", r.seconds.extract0},
+        {"extract1", r.seconds.extract1},
+        {"match", r.seconds.match},
+        {"estimate", r.seconds.estimate},
+        {"refine", r.seconds.refine},
+        {"total", r.seconds.total}}},
+      {"options",
+       {{"method", o.method},
+        {"model", o.model.weights},
+        {"semantic_weights", o.model.semantic_weights},
+        {"max_keypoints", o.model.max_keypoints},
+        {"max_side", o.max_side},
+        {"device", o.model.device},
+        {"precision", o.model.precision},
+        {"extractor", r.extractor},
+        {"matcher", r.matcher},
+        {"matched_sizes",
+         {{r.matched0.width(), r.matched0.height()}, {r.matched1.width(), r.matched1.height()}}},
+        {"ransac",
+         {{"threshold", o.ransac.threshold},
+          {"max_iterations", o.ransac.max_iterations},
+          {"confidence", o.ransac.confidence},
+          {"sampler", o.ransac.sampler}}},
+        {"rotations", r.rotations},
+        {"refine", o.refine},
+        {"refine_max_side", o.refine_max_side}}}};
+  if (!r.success) j["failure"] = r.failure;
+  return j;
+}
+
+std::string MatchesCsv(const MatchResult& r) {
+  std::ostringstream csv;
+  csv << "x0,y0,x1,y1,score,inlier\n" << std::setprecision(7);
+  for (size_t i = 0; i < r.points0.size(); ++i)
+    csv << r.points0[i].x << "," << r.points0[i].y << "," << r.points1[i].x << "," << r.points1[i].y << ","
+        << r.scores[i] << "," << int(r.inliers[i]) << "\n";
+  return csv.str();
+}
+
+ImageMatcher::ImageMatcher(MatchOptions options) : options_(std::move(options)) {
+  options_.Check();
+  methods_ = MakeMethods(options_.method, options_.model);
+  for (const auto& m : methods_) members_.push_back({m.get(), ResolveRegistration(options_, m->name()), nullptr});
+}
+
+MatchResult ImageMatcher::Match(const std::string& path0, const std::string& path1) {
+  return Run([&](int max_side) {
+    LoadOptions load;
+    load.max_side = max_side;
+    return std::make_pair(LoadImage(path0, load), LoadImage(path1, load));
+  });
+}
+
+MatchResult ImageMatcher::Match(const Image& image0, const Image& image1) {
+  return Run([&](int max_side) {
+    return std::make_pair(ResizeToMaxSide(image0, max_side), ResizeToMaxSide(image1, max_side));
+  });
+}
+
+// `load(max_side)` gives the two images scaled to at most max_side (0: as given).
+template <typename Load>
+MatchResult ImageMatcher::Run(Load load) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  Stopwatch total;
+  MatchResult out;
+  out.options = options_;
+  Image& image0 = out.matched0;
+  Image& image1 = out.matched1;
+  out.seconds.load = TimeSeconds([&] { std::tie(image0, image1) = load(options_.max_side); });
+  const EnsembleResult ensemble = RegisterEnsemble(members_, image0, image1);
+  PairResult r = ensemble.best;
+  const RegistrationOptions& registration = members_[ensemble.winner].options;
+
+  // Back to the input images' pixels: undo the loading resize.
+  const Homography s0 = image0.from_original, s1 = image1.from_original;
+  Homography h_full = Normalize(Invert(s1) * r.homography.H * s0);
+  const bool scaled = image0.size() != image0.original_size || image1.size() != image1.original_size;
+  if (registration.refine && r.homography.success && scaled) {
+    // Once more at the input resolution (up to refine_max_side), from the matched one's result.
+    const auto [full0, full1] = load(options_.refine_max_side);
+    const Homography f0 = full0.from_original, f1 = full1.from_original;
+    PairResult at_full = r;
+    at_full.homography.H = Normalize(f1 * h_full * Invert(f0));
+    RefineRegistration(&at_full, full0, full1, registration.refine_options);
+    r.refinement = at_full.refinement;
+    r.refine_seconds += at_full.refine_seconds;
+    h_full = Normalize(Invert(f1) * at_full.homography.H * f0);
+    r.homography.H = Normalize(s1 * h_full * Invert(s0));
+  }
+  const size_t m = r.points0.size();
+  out.points0.reserve(m);
+  out.points1.reserve(m);
+  for (size_t i = 0; i < m; ++i) {
+    out.points0.push_back(Project(Invert(s0), cv::Point2d(r.points0[i])));
+    out.points1.push_back(Project(Invert(s1), cv::Point2d(r.points1[i])));
+  }
+  out.scores = r.matches.scores;
+  out.inliers.assign(m, 0);
+  for (size_t i = 0; i < r.homography.inliers.size() && i < m; ++i) out.inliers[i] = r.homography.inliers[i];
+
+  out.verification_score = VerifyRegistration(&r, image0, image1, options_.verify);
+  out.success = r.homography.success;
+  out.failure = r.homography.failure;
+  out.H = h_full;
+  out.num_inliers = r.homography.num_inliers;
+  out.residual_px = r.homography.residual_px;
+  Method& winner = *methods_[ensemble.winner];
+  out.method = winner.name();
+  out.extractor = winner.extractor().Name();
+  out.matcher = winner.matcher().Name();
+  out.rotations = members_.front().options.rotations;
+  out.source0 = image0.source;
+  out.source1 = image1.source;
+  out.seconds.extract0 = r.times.extract0;
+  out.seconds.extract1 = r.times.extract1;
+  out.seconds.match = r.times.match;
+  out.seconds.estimate = r.times.estimate;
+  out.seconds.refine = r.refine_seconds;
+  out.candidates = ensemble.candidates;
+  out.winner = ensemble.winner;
+  if (out.candidates.size() < 2) out.candidates.clear();
+  out.registration = std::move(r);
+  out.seconds.total = total.seconds();
+  return out;
+}
+
+Features ImageMatcher::Extract(const Image& image) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  const Image scaled = ResizeToMaxSide(image, options_.max_side);
+  Features f = methods_.front()->extractor().Extract(scaled);
+  const Homography back = Invert(scaled.from_original * Invert(image.from_original));
+  for (auto& k : f.keypoints) {
+    const cv::Point2d p = Project(back, cv::Point2d(k));
+    k = cv::Point2f(float(p.x), float(p.y));
+  }
+  f.image_size = image.size();
+  return f;
+}
+
+nlohmann::json MethodOptionsJson(const std::vector<std::unique_ptr<Method>>& members, const MethodOptions& options) {
+  std::string extractors, matchers;
+  for (const auto& m : members) {
+    extractors += (extractors.empty() ? "" : "+") + m->extractor().Name();
+    matchers += (matchers.empty() ? "" : "+") + m->matcher().Name();
+  }
+  return {{"extractor", extractors},
+          {"matcher", matchers},
+          {"max_keypoints", options.max_keypoints},
+          {"weights", options.weights},
+          {"semantic_weights", options.semantic_weights},
+          {"device", options.device},
+          {"precision", options.precision}};
+}
+
+nlohmann::json EvaluateMethod(const std::string& dataset, const std::string& pairs, const std::string& method,
+                              const MethodOptions& method_options, const EvalOptions& options) {
+  options.Check();
+  Dataset data = OpenDataset(dataset);
+  if (!pairs.empty()) data = SelectPairs(data, pairs);
+  const auto members = MakeMethods(method, method_options);
+  std::vector<Method*> pointers;
+  for (const auto& m : members) pointers.push_back(m.get());
+  nlohmann::json j = ReportToJson(RunBenchmark(data, dataset, pointers, options));
+  j["options"]["method_options"] = MethodOptionsJson(members, method_options);
+  return j;
+}
+
+}  // namespace mapglue

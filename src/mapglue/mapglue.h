@@ -1,0 +1,136 @@
+// The library's entry point: two images in, their registration out, in the images' own pixels.
+//
+//   mapglue::ImageMatcher matcher;                        // fastmapglue, `mapglue match`'s defaults
+//   mapglue::MatchResult r = matcher.Match("a.png", "b.tif");
+//   if (r.success) std::cout << r.H << "\n";                // maps a.png's pixels to b.tif's
+//
+// The images are scaled down to options.max_side for matching; everything in MatchResult except
+// `registration` is converted back to the input images' pixels (0-based, pixel centres). The
+// registration stages (rotation search, structure refinement, verification) run as `mapglue
+// match` runs them, so the CLI, the Python module and a C++ caller get the same homography.
+// This header does not include libtorch.
+#pragma once
+
+#include <memory>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "mapglue/core/error.h"
+#include "mapglue/core/search_dirs.h"
+#include "mapglue/eval/benchmark.h"
+#include "mapglue/features/features.h"
+#include "mapglue/geometry/estimator.h"
+#include "mapglue/io/image.h"
+#include "mapglue/pipeline/method.h"
+#include "mapglue/pipeline/pipeline.h"
+
+namespace mapglue {
+
+// How two images are registered. The defaults are `mapglue match`'s.
+struct MatchOptions {
+  // A name of MethodNames(), or several joined by '+' ("fastmapglue+sift": every member registers
+  // the pair and the best verified registration is kept).
+  std::string method = "fastmapglue";
+  // Keypoints per image, device, precision and model files (weights "" = the installed model).
+  MethodOptions model;
+  // The images are scaled down (never up) to this longer side for matching; 0: matched as given.
+  int max_side = 1024;
+  // The robust homography; threshold in pixels of the matched (scaled) images.
+  RansacOptions ransac;
+  // Rotation search over k * 360 / rotations degrees (1, 2, 4 or 8); 0: 4 for learned methods,
+  // 1 for classical ones.
+  int rotations = 0;
+  // Structure refinement of the homography, accepted only when the images agree better. When the
+  // images were scaled for matching it runs once more on the inputs scaled to refine_max_side.
+  bool refine = true;
+  int refine_max_side = 4096;
+  // What a success must show beyond RANSAC finding a model.
+  VerifyOptions verify;
+  void Check() const;
+};
+
+struct MatchSeconds {
+  double load = 0, extract0 = 0, extract1 = 0, match = 0, estimate = 0, refine = 0, total = 0;
+};
+
+struct MatchResult {
+  bool success = false;
+  std::string failure;                  // why not, when !success
+  Homography H = Homography::eye();     // H_1_from_0: image0 pixels to image1 pixels (kept on failure)
+  std::vector<cv::Point2d> points0, points1;  // [M] matched keypoints, input image pixels
+  std::vector<float> scores;                  // [M] match confidence, higher is better
+  std::vector<uint8_t> inliers;               // [M] 1 for an inlier of H (all 0 without H)
+  int num_inliers = 0;
+  double residual_px = 0;          // RMS inlier residual, pixels of the matched images
+  double verification_score = -1;  // VerificationScore (-1 without H)
+  std::string method;              // the method that produced it (an ensemble's winner)
+  std::string source0, source1;    // the inputs' file names ("" or a label for in-memory images)
+  MatchSeconds seconds;
+
+  // As matched: the scaled images and the registration in their pixels (for drawings).
+  Image matched0, matched1;
+  PairResult registration;
+  std::vector<EnsembleCandidate> candidates;  // one per ensemble member (empty for one method)
+  size_t winner = 0;
+  // What produced it: the options, the winner's resolved rotation count and stage names.
+  MatchOptions options;
+  int rotations = 1;
+  std::string extractor, matcher;
+};
+
+// The result as `mapglue match` writes it to result.json (keys sorted; non-finite numbers null).
+nlohmann::json ToJson(const MatchResult& result);
+
+// The matches as `mapglue match` writes matches.csv: x0,y0,x1,y1,score,inlier in input pixels.
+std::string MatchesCsv(const MatchResult& result);
+
+// Builds the method(s) once (loading model files), then registers pairs. One Match or Extract
+// runs at a time per instance (calls from several threads are serialised).
+class ImageMatcher {
+ public:
+  explicit ImageMatcher(MatchOptions options = {});
+  ImageMatcher(const ImageMatcher&) = delete;
+  ImageMatcher& operator=(const ImageMatcher&) = delete;
+
+  const MatchOptions& options() const { return options_; }
+
+  // Loads the two files (LoadImage: 8/16-bit, 1-4 bands, GeoTIFF) and registers them.
+  MatchResult Match(const std::string& path0, const std::string& path1);
+  // Registers two images held in memory at their input resolution (ImageFromMat, ImageFromRgb).
+  MatchResult Match(const Image& image0, const Image& image1);
+
+  // The (first) method's features of one image, keypoints in its input pixels; the image is
+  // scaled to options.max_side first, and image_size is the input's size.
+  Features Extract(const Image& image);
+
+ private:
+  template <typename Load>
+  MatchResult Run(Load load);
+
+  MatchOptions options_;
+  std::vector<std::unique_ptr<Method>> methods_;
+  std::vector<EnsembleMember> members_;
+  std::mutex mutex_;
+};
+
+// The benchmark (eval/benchmark.h) of one method, or an ensemble "a+b", as `mapglue eval --out`
+// writes it: ReportToJson with options.method_options. `dataset` is an OpenDataset spec, `pairs`
+// a SelectPairs range ("" = every pair).
+nlohmann::json EvaluateMethod(const std::string& dataset, const std::string& pairs, const std::string& method,
+                              const MethodOptions& method_options, const EvalOptions& options);
+
+// The options.method_options of an evaluation of `members` (MakeMethods' result).
+nlohmann::json MethodOptionsJson(const std::vector<std::unique_ptr<Method>>& members, const MethodOptions& options);
+
+// find_package(mapglue) of an installed tree defines MAPGLUE_INSTALLED_WEIGHTS_DIR for its users:
+// every program including this header then finds that installation's default models.
+#ifdef MAPGLUE_INSTALLED_WEIGHTS_DIR
+namespace detail {
+inline const bool installed_weights_registered = (AddModelSearchDir(MAPGLUE_INSTALLED_WEIGHTS_DIR), true);
+}  // namespace detail
+#endif
+
+}  // namespace mapglue
