@@ -1,6 +1,10 @@
 # The `mapglue` Python module: built when Python's headers and pybind11 are found (Debian:
 # python3-dev, pybind11-dev; python3-numpy to use it). Usable from the build tree with
 # PYTHONPATH=build/python; `cmake --install` puts it under MAPGLUE_PYTHON_INSTALL_DIR.
+# Debian's NumPy and pybind11 are for Debian's interpreter: prefer it to another python3 on PATH.
+if(NOT DEFINED Python3_EXECUTABLE AND EXISTS /usr/bin/python3)
+  set(Python3_EXECUTABLE /usr/bin/python3)
+endif()
 find_package(Python3 COMPONENTS Interpreter Development.Module)
 if(Python3_FOUND)
   find_package(pybind11 CONFIG QUIET)
