@@ -24,6 +24,7 @@
 #include "mapglue/features/features.h"
 #include "mapglue/geometry/estimator.h"
 #include "mapglue/io/image.h"
+#include "mapglue/io/image_from_mat.h"
 #include "mapglue/pipeline/method.h"
 #include "mapglue/pipeline/pipeline.h"
 

@@ -1,6 +1,9 @@
 // Folders the library searches for its installed model files (pipeline/model.h DefaultModelPath),
 // added by whoever knows where an installation lives: the CMake package of an installed mapglue
 // (through mapglue.h), the Python module (its own location).
+// DefaultModelPath's order: $MAPGLUE_WEIGHTS, these folders, weights/ beside the program or its
+// parent, PREFIX/share/mapglue/weights of an installed program (PREFIX/bin), the configured
+// install prefix's, the source tree's weights/.
 #pragma once
 
 #include <string>

@@ -17,6 +17,7 @@
 #include "mapglue/core/files.h"
 #include "mapglue/core/text.h"
 #include "mapglue/geometry/homography.h"
+#include "mapglue/io/image_from_mat.h"
 
 namespace fs = std::filesystem;
 

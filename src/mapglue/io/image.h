@@ -45,12 +45,6 @@ Image LoadImage(const std::string& path, const LoadOptions& options = {});
 // Wraps an in-memory RGB (CV_8UC3) image.
 Image ImageFromRgb(const cv::Mat& rgb, const std::string& source = "");
 
-// Converts an in-memory image of a layout LoadImage reads: 1 (gray), 2 (gray + alpha), 3 or 4
-// channels, 8/16-bit unsigned or 32-bit float; 16-bit and float are stretched to 8 bit as
-// LoadImage stretches them. 3/4 channels are in RGB(A) order, or BGR(A) when `bgr_order`.
-// Throws Error (naming `source`) for other depths, channel counts or an empty image.
-Image ImageFromMat(const cv::Mat& image, bool bgr_order = false, const std::string& source = "");
-
 // Resizes so the longer side is at most `max_side` (never enlarges); updates from_original.
 // Returns the resize transform S (new pixels from old pixels) via `scale` when non-null.
 Image ResizeToMaxSide(const Image& image, int max_side, cv::Matx33d* scale = nullptr);

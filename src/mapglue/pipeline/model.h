@@ -41,9 +41,8 @@ ModelConfig ReadModelConfig(const SafeTensors& file);
 // SuperPoint weights alone.
 std::string SuperPointPrefix(const SafeTensors& file);
 
-// Where the shipped weights of `name` are: $MAPGLUE_WEIGHTS/<name>.safetensors, then the folders of
-// core/search_dirs.h, weights/ beside the program, share/mapglue/weights of an installation (the
-// program's PREFIX/bin, then the configured prefix), the source tree's weights/. "" when there are none.
+// Where the shipped weights of `name` are: $MAPGLUE_WEIGHTS/<name>.safetensors, then weights/ beside
+// the program or in the source tree. "" when there are none.
 std::string DefaultModelPath(const std::string& name);
 
 // A model file with freshly initialised weights (seeded): the start of training, and tests.
