@@ -15,6 +15,11 @@ option(MAPGLUE_WERROR "Treat warnings as errors" OFF)
 option(MAPGLUE_BUILD_PYTHON "Build the Python module (when pybind11 and Python's headers are found)" ON)
 
 include(GNUInstallDirs)
+if(MAPGLUE_BUILD_PYTHON)
+  # The Python module is a shared object that holds libmapglue: everything is position-independent
+  # (one setting for every target, so all of them share the one precompiled header).
+  set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+endif()
 
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
