@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <memory>
 #include <new>
+#include <optional>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
@@ -97,7 +98,7 @@ py::dict FeaturesDict(const Features& f) {
 
 MatchOptions MakeOptions(const std::string& method, const py::object& model, const py::object& semantic,
                          int max_keypoints, int max_side, const std::string& device, const std::string& precision,
-                         int rotations, bool refine, int refine_max_side, double ransac_threshold,
+                         std::optional<int> rotations, bool refine, int refine_max_side, double ransac_threshold,
                          int ransac_iterations, double ransac_confidence, const std::string& ransac_sampler,
                          int min_inliers, double min_verification) {
   MatchOptions o;
@@ -108,7 +109,7 @@ MatchOptions MakeOptions(const std::string& method, const py::object& model, con
   o.model.device = device;
   o.model.precision = precision;
   o.max_side = max_side;
-  o.rotations = rotations;
+  o.rotations = rotations.value_or(-1);
   o.refine = refine;
   o.refine_max_side = refine_max_side;
   o.ransac.threshold = ransac_threshold;
@@ -286,7 +287,7 @@ PYBIND11_MODULE(mapglue, m) {
     return std::make_tuple(extra..., py::arg("method") = d.method, py::arg("model") = py::none(),
                            py::arg("semantic") = py::none(), py::arg("max_keypoints") = d.model.max_keypoints,
                            py::arg("max_side") = d.max_side, py::arg("device") = d.model.device,
-                           py::arg("precision") = d.model.precision, py::arg("rotations") = d.rotations,
+                           py::arg("precision") = d.model.precision, py::arg("rotations") = py::none(),
                            py::arg("refine") = d.refine, py::arg("refine_max_side") = d.refine_max_side,
                            py::arg("ransac_threshold") = d.ransac.threshold,
                            py::arg("ransac_iterations") = d.ransac.max_iterations,
@@ -301,12 +302,12 @@ PYBIND11_MODULE(mapglue, m) {
 
   py::class_<PyMatcher> matcher(m, "Matcher",
                                 "Builds a method once (loading its model), then matches pairs. The defaults are "
-                                "`mapglue match`'s (rotations 0: 4 for learned methods, 1 for classical ones).");
+                                "`mapglue match`'s (rotations None: 4 for learned methods, 1 for classical ones).");
   std::apply(
       [&](auto&&... a) {
         matcher.def(py::init([](const std::string& method, const py::object& model, const py::object& semantic,
                                 int max_keypoints, int max_side, const std::string& device,
-                                const std::string& precision, int rotations, bool refine, int refine_max_side,
+                                const std::string& precision, std::optional<int> rotations, bool refine, int refine_max_side,
                                 double ransac_threshold, int ransac_iterations, double ransac_confidence,
                                 const std::string& ransac_sampler, int min_inliers, double min_verification) {
                       return std::make_unique<PyMatcher>(MakeOptions(
@@ -332,8 +333,8 @@ PYBIND11_MODULE(mapglue, m) {
 
   define(m, "extract",
          [](const py::object& image, const std::string& method, const py::object& model, const py::object& semantic,
-            int max_keypoints, int max_side, const std::string& device, const std::string& precision, int rotations,
-            bool refine, int refine_max_side, double ransac_threshold, int ransac_iterations,
+            int max_keypoints, int max_side, const std::string& device, const std::string& precision,
+            std::optional<int> rotations, bool refine, int refine_max_side, double ransac_threshold, int ransac_iterations,
             double ransac_confidence, const std::string& ransac_sampler, int min_inliers, double min_verification) {
            PyMatcher p(MakeOptions(method, model, semantic, max_keypoints, max_side, device, precision, rotations,
                                    refine, refine_max_side, ransac_threshold, ransac_iterations, ransac_confidence,

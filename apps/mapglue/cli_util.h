@@ -16,7 +16,7 @@ struct RegistrationFlags {
 
   void Add(CLI::App* sub, MatchOptions* options) {
     sub->add_option("--rotations", options->rotations,
-                    "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); default (0) 4 for learned "
+                    "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); default 4 for learned "
                     "methods, 1 for classical ones");
     sub->add_option("--ransac-sampler", options->ransac.sampler,
                     "uniform, or prosac (most confident matches sampled first)")

@@ -15,7 +15,6 @@ void MatchOptions::Check() const {
   model.Check();
   Require(max_side >= 0, "max_side must be >= 0 (0: images matched as given), got ", max_side);
   Require(refine_max_side > 0, "refine_max_side must be > 0, got ", refine_max_side);
-  Require(rotations >= 0, "rotations must be 1, 2, 4 or 8 (0: the method's default), got ", rotations);
   ransac.Check();
   verify.Check();
 }
@@ -25,7 +24,7 @@ namespace {
 // The registration options of one method of the ensemble.
 RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string& method) {
   RegistrationOptions r;
-  r.rotations = o.rotations != 0 ? o.rotations : (IsLearnedMethod(method) ? 4 : 1);
+  r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 4 : 1);
   r.ransac = o.ransac;
   r.refine = o.refine;
   r.Check();

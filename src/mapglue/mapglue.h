@@ -41,9 +41,9 @@ struct MatchOptions {
   int max_side = 1024;
   // The robust homography; threshold in pixels of the matched (scaled) images.
   RansacOptions ransac;
-  // Rotation search over k * 360 / rotations degrees (1, 2, 4 or 8); 0: 4 for learned methods,
+  // Rotation search over k * 360 / rotations degrees (1, 2, 4 or 8); -1: 4 for learned methods,
   // 1 for classical ones.
-  int rotations = 0;
+  int rotations = -1;
   // Structure refinement of the homography, accepted only when the images agree better. When the
   // images were scaled for matching it runs once more on the inputs scaled to refine_max_side.
   bool refine = true;
