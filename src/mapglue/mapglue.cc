@@ -137,7 +137,8 @@ MatchResult ImageMatcher::Match(const std::string& path0, const std::string& pat
   return Run([&](int max_side) {
     LoadOptions load;
     load.max_side = max_side;
-    return std::make_pair(LoadImage(path0, load), LoadImage(path1, load));
+    Image image0 = LoadImage(path0, load);  // image0 first: its error is the one reported
+    return std::make_pair(std::move(image0), LoadImage(path1, load));
   });
 }
 
