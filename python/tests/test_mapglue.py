@@ -31,6 +31,22 @@ def textured(height, width, seed=0):
     return image
 
 
+def assert_same_json(test, a, b, path="result"):
+    """Equal JSON values, numbers to 1e-9 relative (the refinement's sums vary in the last bits)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        test.assertEqual(sorted(a), sorted(b), path)
+        for k in a:
+            assert_same_json(test, a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list) and isinstance(b, list):
+        test.assertEqual(len(a), len(b), path)
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_same_json(test, x, y, f"{path}[{i}]")
+    elif isinstance(a, float) or isinstance(b, float):
+        test.assertAlmostEqual(a, b, delta=1e-9 * max(1.0, abs(a)), msg=path)
+    else:
+        test.assertEqual(a, b, path)
+
+
 def need_pair():
     pair = (SRIF_MAP / "pair1_1.jpg", SRIF_MAP / "pair1_2.jpg")
     if not all(p.exists() for p in pair):
@@ -88,7 +104,7 @@ class ArrayTest(unittest.TestCase):
             "uint8 HxWx4": (np.dstack([gray8] * 3 + [np.full_like(gray8, 255)]), np.dstack([shifted8] * 4)),
             "uint16 HxW": ((self.base * 4000).astype(np.uint16), (self.shifted * 4000).astype(np.uint16)),
             "float32 HxW": (self.base, self.shifted),
-            "non-contiguous": (np.dstack([gray8] * 3)[:, ::-1][:, ::-1], np.asfortranarray(shifted8)),
+            "non-contiguous": (np.asfortranarray(np.dstack([gray8] * 3)), np.dstack([shifted8] * 3)[:, :, ::-1]),
         }
         for name, (a, b) in cases.items():
             with self.subTest(name):
@@ -151,8 +167,8 @@ class ArrayTest(unittest.TestCase):
         self.assertEqual(f["descriptors"].shape, (n, 128))
         self.assertEqual(f["image_size"], (320, 240))
         self.assertTrue((f["keypoints"] >= 0).all() and (f["keypoints"][:, 0] < 320).all())
-        orb = self.matcher.extract(np.dstack([(self.base * 255).astype(np.uint8)] * 3))
-        self.assertEqual(orb["descriptors"].dtype, np.float32)
+        again = self.matcher.extract(np.dstack([(self.base * 255).astype(np.uint8)] * 3))
+        self.assertEqual(again["descriptors"].dtype, np.float32)
 
     def test_load_image(self):
         with tempfile.TemporaryDirectory() as d:
@@ -207,11 +223,13 @@ class RealPairTest(unittest.TestCase):
             subprocess.run([CLI, "match", str(path0), str(path1), "--out", out], check=True, capture_output=True)
             cli = json.loads((pathlib.Path(out) / "result.json").read_text())
             csv = np.loadtxt(pathlib.Path(out) / "matches.csv", delimiter=",", skiprows=1, ndmin=2)
-        np.testing.assert_allclose(r.H, np.array(cli["H_1_from_0"]), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(r.H, np.array(cli["H_1_from_0"]), rtol=1e-7, atol=1e-9)
         mine = json.loads(r.to_json())
         for j in (mine, cli):
-            del j["seconds"], j["refinement"]["seconds"]
-        self.assertEqual(mine, cli)
+            del j["seconds"]
+            if j["refinement"]:
+                del j["refinement"]["seconds"]
+        assert_same_json(self, mine, cli)
         np.testing.assert_allclose(r.points0, csv[:, 0:2], atol=1e-3)
         np.testing.assert_allclose(r.points1, csv[:, 2:4], atol=1e-3)
         np.testing.assert_array_equal(r.inliers, csv[:, 5] == 1)

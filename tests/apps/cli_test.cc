@@ -318,7 +318,7 @@ TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
                                  semantic_model + " --out " + dir + "/y"),
                              &out),
             1);
-  EXPECT_NE(out.find("--semantic"), std::string::npos) << out;
+  EXPECT_NE(out.find("semantic_weights"), std::string::npos) << out;
   EXPECT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method mapglue --model " +
                                  semantic_model + " --semantic " + dir + "/no-sam.safetensors --out " + dir + "/y"),
                              &out),

@@ -1,0 +1,166 @@
+// The library's entry point (mapglue.h): results in the input images' pixels, the JSON and CSV of
+// `mapglue match`, in-memory images of every layout, the model search folders.
+#include "mapglue/mapglue.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "mapglue/data/synthetic.h"
+#include "mapglue/geometry/homography.h"
+#include "mapglue/pipeline/model.h"
+#include "test_util.h"
+
+namespace mapglue {
+namespace {
+
+// An aerial render (image0) and the same render shifted by (dx, dy) (image1), at twice the scene size.
+struct ShiftedPair {
+  cv::Mat rgb0, rgb1;
+};
+ShiftedPair Shifted(int dx, int dy) {
+  SceneOptions so;
+  so.seed = 3;
+  const SyntheticScene scene = GenerateScene(so);
+  cv::Mat big;
+  cv::resize(scene.aerial, big, scene.aerial.size() * 2, 0, 0, cv::INTER_LINEAR);
+  cv::Mat shifted;
+  const cv::Matx23d t(1, 0, dx, 0, 1, dy);
+  cv::warpAffine(big, shifted, t, big.size(), cv::INTER_LINEAR, cv::BORDER_REFLECT);
+  return {big, shifted};
+}
+
+MatchOptions Sift(int max_side) {
+  MatchOptions o;
+  o.method = "sift";
+  o.max_side = max_side;
+  return o;
+}
+
+TEST(ImageMatcher, ResultsAreInTheInputImagesPixels) {
+  const ShiftedPair pair = Shifted(30, -20);
+  ImageMatcher matcher(Sift(pair.rgb0.cols / 2));  // matched at half the size
+  const MatchResult r = matcher.Match(ImageFromRgb(pair.rgb0, "a"), ImageFromRgb(pair.rgb1, "b"));
+  ASSERT_TRUE(r.success) << r.failure;
+  EXPECT_EQ(r.matched0.width(), pair.rgb0.cols / 2);
+  const cv::Point2d p = Project(r.H, cv::Point2d(400, 300));
+  EXPECT_NEAR(p.x, 430, 1.0);
+  EXPECT_NEAR(p.y, 280, 1.0);
+  ASSERT_EQ(r.points0.size(), r.scores.size());
+  ASSERT_EQ(r.points0.size(), r.inliers.size());
+  int inliers = 0;
+  for (size_t i = 0; i < r.points0.size(); ++i) {
+    if (!r.inliers[i]) continue;
+    ++inliers;
+    EXPECT_NEAR(r.points1[i].x - r.points0[i].x, 30, 3.0);
+    EXPECT_NEAR(r.points1[i].y - r.points0[i].y, -20, 3.0);
+  }
+  EXPECT_EQ(inliers, r.num_inliers);
+  EXPECT_EQ(r.method, "sift");
+  EXPECT_EQ(r.rotations, 1);  // a classical method's default
+  EXPECT_EQ(r.source0, "a");
+}
+
+TEST(ImageMatcher, ToJsonAndCsvAreMatchsFiles) {
+  const ShiftedPair pair = Shifted(12, 7);
+  ImageMatcher matcher(Sift(0));
+  const MatchResult r = matcher.Match(ImageFromRgb(pair.rgb0, "a"), ImageFromRgb(pair.rgb1, "b"));
+  ASSERT_TRUE(r.success) << r.failure;
+  const nlohmann::json j = ToJson(r);
+  for (const char* key : {"image0", "image1", "method", "success", "H_1_from_0", "keypoints", "matches", "inliers",
+                          "residual_px", "verification_score", "rotation", "refinement", "ensemble", "seconds",
+                          "options"})
+    EXPECT_TRUE(j.contains(key)) << key;
+  EXPECT_FALSE(j.contains("failure"));
+  EXPECT_EQ(j["options"]["max_keypoints"], 2048);
+  EXPECT_EQ(j["options"]["rotations"], 1);
+  EXPECT_EQ(j["matches"], r.points0.size());
+  EXPECT_DOUBLE_EQ(j["H_1_from_0"][0][2].get<double>(), r.H(0, 2));
+  std::istringstream csv(MatchesCsv(r));
+  std::string line;
+  std::getline(csv, line);
+  EXPECT_EQ(line, "x0,y0,x1,y1,score,inlier");
+  size_t rows = 0;
+  while (std::getline(csv, line)) ++rows;
+  EXPECT_EQ(rows, r.points0.size());
+}
+
+TEST(ImageMatcher, FilesAndImagesInMemoryGiveTheSameResult) {
+  const ShiftedPair pair = Shifted(5, 9);
+  const std::string dir = test::TempDir("mapglue-files");
+  cv::Mat bgr0, bgr1;
+  cv::cvtColor(pair.rgb0, bgr0, cv::COLOR_RGB2BGR);
+  cv::cvtColor(pair.rgb1, bgr1, cv::COLOR_RGB2BGR);
+  cv::imwrite(dir + "/a.png", bgr0);
+  cv::imwrite(dir + "/b.png", bgr1);
+  ImageMatcher matcher(Sift(300));
+  const MatchResult files = matcher.Match(dir + "/a.png", dir + "/b.png");
+  const MatchResult memory = matcher.Match(ImageFromMat(bgr0, true), ImageFromMat(bgr1, true));
+  ASSERT_TRUE(files.success) << files.failure;
+  for (int i = 0; i < 9; ++i) EXPECT_DOUBLE_EQ(files.H.val[i], memory.H.val[i]);
+  EXPECT_EQ(files.num_inliers, memory.num_inliers);
+  EXPECT_EQ(files.source0, dir + "/a.png");
+}
+
+TEST(ImageMatcher, ExtractGivesKeypointsInTheInputPixels) {
+  const ShiftedPair pair = Shifted(0, 0);
+  ImageMatcher matcher(Sift(pair.rgb0.cols / 4));
+  const Features f = matcher.Extract(ImageFromRgb(pair.rgb0));
+  ASSERT_GT(f.size(), 20u);
+  EXPECT_EQ(f.image_size, pair.rgb0.size());
+  float max_x = 0;
+  for (const auto& k : f.keypoints) max_x = std::max(max_x, k.x);
+  EXPECT_GT(max_x, pair.rgb0.cols / 2);  // beyond the matched image's width
+  EXPECT_LT(max_x, pair.rgb0.cols);
+}
+
+TEST(ImageMatcher, OptionsAreChecked) {
+  MatchOptions o = Sift(100);
+  o.max_side = -1;
+  EXPECT_THROW(ImageMatcher{o}, Error);
+  o = Sift(100);
+  o.rotations = 3;
+  EXPECT_THROW(ImageMatcher{o}, Error);
+  o = Sift(100);
+  o.method = "nope";
+  EXPECT_THROW(ImageMatcher{o}, Error);
+}
+
+TEST(ImageFromMat, ConvertsEveryLayoutLoadImageReads) {
+  cv::Mat gray16(20, 30, CV_16UC1);
+  cv::randu(gray16, 0, 4096);
+  const Image a = ImageFromMat(gray16);
+  EXPECT_EQ(a.rgb.type(), CV_8UC3);
+  EXPECT_EQ(a.original_size, cv::Size(30, 20));
+  cv::Mat rgba(20, 30, CV_8UC4, cv::Scalar(10, 20, 30, 255));
+  const cv::Vec3b p = ImageFromMat(rgba).rgb.at<cv::Vec3b>(0, 0);
+  EXPECT_EQ(p, cv::Vec3b(10, 20, 30));
+  const cv::Vec3b q = ImageFromMat(rgba, true).rgb.at<cv::Vec3b>(0, 0);
+  EXPECT_EQ(q, cv::Vec3b(30, 20, 10));
+  cv::Mat f(20, 30, CV_32FC3);
+  cv::randu(f, 0.0, 1.0);
+  EXPECT_EQ(ImageFromMat(f).rgb.type(), CV_8UC3);
+  cv::Mat rgb(20, 30, CV_8UC3, cv::Scalar(1, 2, 3));
+  EXPECT_NE(ImageFromMat(rgb).rgb.data, rgb.data);  // its own copy
+  EXPECT_THROW(ImageFromMat(cv::Mat(5, 5, CV_64FC1)), Error);
+  EXPECT_THROW(ImageFromMat(cv::Mat()), Error);
+}
+
+TEST(ModelSearchDirs, AFolderAddedIsSearchedFirst) {
+  const std::string dir = test::TempDir("mapglue-search");
+  std::ofstream(dir + "/some-model.safetensors") << "x";
+  EXPECT_EQ(DefaultModelPath("some-model"), "");
+  AddModelSearchDir(dir);
+  AddModelSearchDir(dir);
+  EXPECT_EQ(DefaultModelPath("some-model"), (std::filesystem::path(dir) / "some-model.safetensors").string());
+  int count = 0;
+  for (const auto& d : ModelSearchDirs()) count += d == dir;
+  EXPECT_EQ(count, 1);
+}
+
+}  // namespace
+}  // namespace mapglue
