@@ -144,4 +144,12 @@ void ConfigFromJson(const nlohmann::json& j, const std::string& what, T* config)
   config_json::ReadFields(j, "", what, config);
 }
 
+// A T read over `base` (T's defaults), then checked (T::Check).
+template <class T>
+T CheckedConfigFromJson(const nlohmann::json& j, const std::string& what, T base = T()) {
+  ConfigFromJson(j, what, &base);
+  base.Check();
+  return base;
+}
+
 }  // namespace mapglue

@@ -24,10 +24,7 @@ nlohmann::json MatcherConfig::ToJson() const {
 }
 
 MatcherConfig MatcherConfig::FromJson(const nlohmann::json& j) {
-  MatcherConfig c;
-  ConfigFromJson(j, "matcher config", &c);
-  c.Check();
-  return c;
+  return CheckedConfigFromJson<MatcherConfig>(j, "matcher config");
 }
 
 }  // namespace mapglue

@@ -34,10 +34,7 @@ nlohmann::json ModelConfig::ToJson() const {
 }
 
 ModelConfig ModelConfig::FromJson(const nlohmann::json& j) {
-  ModelConfig c;
-  ConfigFromJson(j, "model config", &c);
-  c.Check();
-  return c;
+  return CheckedConfigFromJson<ModelConfig>(j, "model config");
 }
 
 std::vector<std::string> ModelConfig::Names() {

@@ -81,9 +81,7 @@ nlohmann::json TrainConfig::ToJson() const {
 TrainConfig TrainConfig::FromJson(const nlohmann::json& j, const TrainConfig& base) {
   TrainConfig c = base;
   if (j.is_object() && j.contains("model")) c.model = ModelConfig();
-  ConfigFromJson(j, "train config", &c);
-  c.Check();
-  return c;
+  return CheckedConfigFromJson(j, "train config", c);
 }
 
 TrainConfig TrainConfig::FromJson(const nlohmann::json& j) {
