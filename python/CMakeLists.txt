@@ -1,4 +1,4 @@
-# The `mapglue` Python module: built when Python's headers and pybind11 are found (Debian:
+# The `mapglue` Python module (MAPGLUE_BUILD_PYTHON): built when Python's headers and pybind11 are found (Debian:
 # python3-dev, pybind11-dev; python3-numpy to use it). Usable from the build tree with
 # PYTHONPATH=build/python; `cmake --install` puts it under MAPGLUE_PYTHON_INSTALL_DIR.
 # Debian's NumPy and pybind11 are for Debian's interpreter: prefer it to another python3 on PATH.
