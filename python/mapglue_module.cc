@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/runtime.h"
 #include "mapglue/data/dataset.h"
 #include "mapglue/eval/benchmark.h"
 #include "mapglue/mapglue.h"
@@ -230,6 +231,7 @@ PYBIND11_MODULE(mapglue, m) {
   m.doc() = "MapGlue: multimodal image matching (C++ library bindings)";
   m.attr("__version__") = MAPGLUE_MODULE_VERSION;
   AddInstalledWeights();
+  InitRuntime();  // the threads and arithmetic settings of the CLI, so results are the same
 
   static py::exception<Error> error(m, "Error");
   // Every library failure (and OpenCV's or libtorch's) is a mapglue.Error with its message;
