@@ -169,8 +169,11 @@ TEST(Estimator, AffineModelFitsAffineTruthAndResistsLatticeNoise) {
   EXPECT_EQ(r.H(2, 0), 0.0);
   EXPECT_EQ(r.H(2, 1), 0.0);
   EXPECT_LT(MeanCornerError(r.H, truth, size), 0.3);
-  for (size_t i = 0; i < exact.p0.size(); ++i)
-    if (r.inliers[i]) EXPECT_TRUE(exact.is_inlier[i]) << i;
+  for (size_t i = 0; i < exact.p0.size(); ++i) {
+    if (r.inliers[i]) {
+      EXPECT_TRUE(exact.is_inlier[i]) << i;
+    }
+  }
 
   auto snap = [](double v) { return std::floor(v / 8) * 8 + 4; };
   double homography_error = 0, affine_error = 0;
