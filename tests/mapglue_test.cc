@@ -52,12 +52,15 @@ TEST(ImageMatcher, ResultsAreInTheInputImagesPixels) {
   EXPECT_NEAR(p.y, 280, 1.0);
   ASSERT_EQ(r.points0.size(), r.scores.size());
   ASSERT_EQ(r.points0.size(), r.inliers.size());
+  // An inlier is within the RANSAC threshold in the matched (half-size) images: twice that in the
+  // inputs' pixels, plus the estimate's own error against the true shift.
+  const double tolerance = 2 * Sift(0).ransac.threshold + 1.0;
   int inliers = 0;
   for (size_t i = 0; i < r.points0.size(); ++i) {
     if (!r.inliers[i]) continue;
     ++inliers;
-    EXPECT_NEAR(r.points1[i].x - r.points0[i].x, 30, 3.0);
-    EXPECT_NEAR(r.points1[i].y - r.points0[i].y, -20, 3.0);
+    EXPECT_NEAR(r.points1[i].x - r.points0[i].x, 30, tolerance);
+    EXPECT_NEAR(r.points1[i].y - r.points0[i].y, -20, tolerance);
   }
   EXPECT_EQ(inliers, r.num_inliers);
   EXPECT_EQ(r.method, "sift");
