@@ -19,6 +19,9 @@ if(MAPGLUE_BUILD_PYTHON)
   # The Python module is a shared object that holds libmapglue: everything is position-independent
   # (one setting for every target, so all of them share the one precompiled header).
   set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+  # Executables too compile with -fPIC (not CMake's -fPIE), or GCC refuses the library's precompiled
+  # header for them (created and used with different -fpie settings).
+  set(CMAKE_CXX_COMPILE_OPTIONS_PIE ${CMAKE_CXX_COMPILE_OPTIONS_PIC})
 endif()
 
 find_program(CCACHE_PROGRAM ccache)

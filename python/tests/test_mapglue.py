@@ -119,12 +119,15 @@ class ArrayTest(unittest.TestCase):
         # Matched at a quarter of the size, reported in the inputs' pixels.
         big = np.kron(self.base, np.ones((2, 2), np.float32))
         big_shifted = np.roll(big, (14, 22), axis=(0, 1))
-        r = mapglue.Matcher(method="sift", max_side=320, refine=False).match(big, big_shifted)
+        matcher = mapglue.Matcher(method="sift", max_side=320, refine=False)
+        r = matcher.match(big, big_shifted)
         self.assertTrue(r.success, r.failure)
         p = r.H @ [200, 200, 1]
         np.testing.assert_allclose(p[:2] / p[2], [222, 214], atol=1.0)
         inl = r.inliers
-        np.testing.assert_allclose(r.points1[inl] - r.points0[inl], np.tile([22, 14], (inl.sum(), 1)), atol=3)
+        # An inlier is within the RANSAC threshold at half size: twice that here, plus H's own error.
+        tolerance = 2 * matcher.options["ransac"]["threshold"] + 1
+        np.testing.assert_allclose(r.points1[inl] - r.points0[inl], np.tile([22, 14], (inl.sum(), 1)), atol=tolerance)
         self.assertLess(r.points0[:, 0].max(), 640)
         self.assertGreater(r.points0[:, 0].max(), 320)
 
