@@ -12,7 +12,7 @@ endif()
 option(MAPGLUE_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(MAPGLUE_BUILD_BENCH "Build the benchmark programs under bench/" ON)
 option(MAPGLUE_WERROR "Treat warnings as errors" OFF)
-option(MAPGLUE_BUILD_PYTHON "Build the Python module (when pybind11 and Python's headers are found)" OFF)
+option(MAPGLUE_BUILD_PYTHON "Build the Python module (when pybind11 and Python's headers are found)" ON)
 
 include(GNUInstallDirs)
 if(MAPGLUE_BUILD_PYTHON)
