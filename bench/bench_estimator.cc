@@ -38,17 +38,17 @@ std::vector<Setting> Settings() {
   for (double threshold : {1.5, 3.0, 5.0}) {
     for (double refit : {0.0, 3.0, 5.0, 8.0}) {
       if (refit > 0 && refit < threshold) continue;
-      Setting x;
-      x.ransac.threshold = threshold;
-      x.ransac.refit_scale = refit;
-      char name[64];
-      std::snprintf(name, sizeof name, "magsac %.1f refit %s", threshold,
-                    refit > 0 ? std::to_string(static_cast<int>(refit)).c_str() : "off");
-      x.name = name;
-      s.push_back(x);
-      x.ransac.model = "affine";
-      x.name = "affine " + x.name.substr(7);
-      s.push_back(x);
+      for (const char* model : {"homography", "affine"}) {
+        Setting x;
+        x.ransac.threshold = threshold;
+        x.ransac.refit_scale = refit;
+        x.ransac.model = model;
+        char name[64];
+        std::snprintf(name, sizeof name, "%s %.1f refit %s", x.ransac.model == "affine" ? "affine" : "magsac",
+                      threshold, refit > 0 ? std::to_string(static_cast<int>(refit)).c_str() : "off");
+        x.name = name;
+        s.push_back(x);
+      }
     }
   }
   return s;

@@ -204,13 +204,8 @@ CellMatches ReadCellMatches(const std::string& path) {
   const nlohmann::json j = nlohmann::json::parse(bytes.begin(), bytes.end(), nullptr, false);
   Require(!j.is_discarded() && j.is_object(), path, ": not a JSON object");
   auto matrix = [&](const char* key) {
-    Require(j.contains(key) && j[key].is_array() && j[key].size() == 3, path, ": '", key, "' must be 3 rows");
-    Homography h;
-    for (int r = 0; r < 3; ++r) {
-      Require(j[key][r].is_array() && j[key][r].size() == 3, path, ": '", key, "' must be 3 x 3");
-      for (int k = 0; k < 3; ++k) h(r, k) = j[key][r][k].get<double>();
-    }
-    return h;
+    Require(j.contains(key), path, ": '", key, "' is missing");
+    return HomographyFromJson(j[key], path + ": '" + key + "'");
   };
   auto points = [&](const char* key) {
     Require(j.contains(key) && j[key].is_array(), path, ": '", key, "' must be a list of [x, y]");
@@ -241,6 +236,11 @@ CellMatches ReadCellMatches(const std::string& path) {
               c.inliers.size() == c.points0.size(),
           path, ": points0, points1, scores and inliers must have the same length");
   return c;
+}
+
+nlohmann::json RansacJson(const RansacOptions& o) {
+  return {{"threshold", o.threshold}, {"max_iterations", o.max_iterations}, {"confidence", o.confidence},
+          {"sampler", o.sampler},     {"refit_scale", o.refit_scale},       {"model", o.model}};
 }
 
 std::string FormatTables(const std::vector<EvalReport>& reports) {
@@ -285,6 +285,8 @@ nlohmann::json ReportToJson(const EvalReport& report) {
   const EvalOptions& o = report.options;
   json difficulties = json::array();
   for (Difficulty d : o.difficulties) difficulties.push_back(DifficultyName(d));
+  json ransac = RansacJson(o.ransac);
+  ransac["method"] = "USAC MAGSAC++";
   json options = {{"method", report.method},
                   {"dataset", report.dataset},
                   {"pairs", report.pairs},
@@ -294,14 +296,7 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"max_side", o.max_side},
                   {"auc_thresholds", o.auc_thresholds},
                   {"correct_thresholds", o.correct_thresholds},
-                  {"ransac",
-                   {{"method", "USAC MAGSAC++"},
-                    {"threshold", o.ransac.threshold},
-                    {"max_iterations", o.ransac.max_iterations},
-                    {"confidence", o.ransac.confidence},
-                    {"sampler", o.ransac.sampler},
-                    {"refit_scale", o.ransac.refit_scale},
-                    {"model", o.ransac.model}}},
+                  {"ransac", ransac},
                   {"rotations", o.rotations},
                   {"refine", o.refine}};
   json summary = json::object();

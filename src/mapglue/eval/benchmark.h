@@ -94,6 +94,9 @@ struct CellMatches {
 };
 CellMatches ReadCellMatches(const std::string& path);
 
+// The estimator's settings as written in eval's and match's JSON (eval adds the method's name).
+nlohmann::json RansacJson(const RansacOptions& options);
+
 // Table II-style text: one row per report, AUC@thresholds per difficulty; then correct matches,
 // matches, inliers and seconds per pair.
 std::string FormatTables(const std::vector<EvalReport>& reports);
