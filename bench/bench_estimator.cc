@@ -3,7 +3,7 @@
 // each cell with several estimator settings and prints the paper's AUC of the mean corner error per
 // setting and difficulty, so estimators compare without the matching's cost or randomness.
 //
-// ./build/bench/bench_estimator DIR [DIR...]
+// ./build/bench/bench_estimator DIR [DIR...]; DIR may be A+B: the same cells of two methods, matches pooled.
 // Settings: MAGSAC++ at 1.5 (the paper), 3 and 5 px, homography and affine models, each with and
 // without the final robust refit (RansacOptions::refit_scale) at several scales; "as run" is the estimate stored by eval; "oracle
 // refit S" starts the refit from the true H: how precise the matches can be at best, not a method.
@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/text.h"
 #include "mapglue/eval/benchmark.h"
 #include "mapglue/geometry/estimator.h"
 #include "mapglue/geometry/metrics.h"
@@ -61,12 +62,26 @@ int Run(int argc, char** argv) {
   }
   std::vector<CellMatches> cells;
   for (int a = 1; a < argc; ++a) {
-    Require(std::filesystem::is_directory(argv[a]), argv[a], ": not a folder");
-    std::vector<std::string> files;
-    for (const auto& e : std::filesystem::directory_iterator(argv[a]))
-      if (e.path().extension() == ".json") files.push_back(e.path().string());
-    std::sort(files.begin(), files.end());
-    for (const auto& f : files) cells.push_back(ReadCellMatches(f));
+    // "A+B": the cells of folders A and B with the same file name, their matches pooled (an
+    // ensemble that estimates once from every member's matches; its "as run" row is A's).
+    const std::vector<std::string> folders = Split(argv[a], '+');
+    for (const auto& folder : folders) Require(std::filesystem::is_directory(folder), folder, ": not a folder");
+    std::vector<std::string> names;
+    for (const auto& e : std::filesystem::directory_iterator(folders[0]))
+      if (e.path().extension() == ".json") names.push_back(e.path().filename().string());
+    std::sort(names.begin(), names.end());
+    for (const auto& name : names) {
+      CellMatches cell = ReadCellMatches(folders[0] + "/" + name);
+      for (size_t f = 1; f < folders.size(); ++f) {
+        const CellMatches other = ReadCellMatches(folders[f] + "/" + name);
+        Require(cv::norm(other.truth - cell.truth) < 1e-6, folders[f], "/", name, ": another cell (truth differs)");
+        cell.points0.insert(cell.points0.end(), other.points0.begin(), other.points0.end());
+        cell.points1.insert(cell.points1.end(), other.points1.begin(), other.points1.end());
+        cell.scores.insert(cell.scores.end(), other.scores.begin(), other.scores.end());
+        cell.inliers.insert(cell.inliers.end(), other.inliers.begin(), other.inliers.end());
+      }
+      cells.push_back(std::move(cell));
+    }
   }
   Require(!cells.empty(), "no cell files found");
   std::printf("%zu cells\n", cells.size());

@@ -52,6 +52,8 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
                     {"inliers", c.inliers},
                     {"rotation_deg", c.rotation_deg},
                     {"verification_score", c.score},
+                    {"agreeing", c.agreeing},
+                    {"log10_nfa", c.log10_nfa},
                     {"seconds", c.seconds}});
   return {{"winner", candidates[winner].method}, {"candidates", list}};
 }

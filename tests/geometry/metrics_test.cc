@@ -2,7 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <limits>
+
+#include "mapglue/core/error.h"
 
 namespace mapglue {
 namespace {
@@ -22,6 +25,24 @@ TEST(Metrics, AucEdgeCases) {
   EXPECT_NEAR(PoseAuc({kInf, kInf}, {3})[0], 0.0, 1e-12);
   EXPECT_NEAR(PoseAuc({}, {3})[0], 0.0, 1e-12);
   EXPECT_NEAR(PoseAuc({3}, {3})[0], 0.0, 1e-12);  // an error equal to the threshold does not count
+}
+
+TEST(Metrics, MatchNfaIsTheBinomialTail) {
+  const cv::Size size(100, 100);
+  const double p = CV_PI * 4 / 1e4;  // 2 px in 100 x 100
+  // All of n agree: P = p^n.
+  EXPECT_NEAR(Log10MatchNfa(6, 6, 2, size), 6 * std::log10(p), 1e-9);
+  // k = n - 1: n p^(n-1) (1 - p) + p^n.
+  EXPECT_NEAR(Log10MatchNfa(6, 5, 2, size), std::log10(6 * std::pow(p, 5) * (1 - p) + std::pow(p, 6)), 1e-9);
+  // The number of tests multiplies; nothing agreeing is certain.
+  EXPECT_NEAR(Log10MatchNfa(6, 6, 2, size, 100), 2 + 6 * std::log10(p), 1e-9);
+  EXPECT_EQ(Log10MatchNfa(50, 0, 2, size), 0);
+  // About n p agreeing is what chance gives: NFA near 1. 20 of 40 is far stronger than 40 of 2,000
+  // (the same inlier count in a larger, noisier match set), which is what lets it rank an ensemble.
+  EXPECT_GT(Log10MatchNfa(2000, 3, 2, size), -0.5);
+  EXPECT_LT(Log10MatchNfa(40, 20, 2, size), Log10MatchNfa(2000, 40, 2, size));
+  EXPECT_LT(Log10MatchNfa(2000, 40, 2, size), -10);
+  EXPECT_THROW(Log10MatchNfa(5, 6, 2, size), Error);
 }
 
 TEST(Metrics, MeanCornerError) {

@@ -4,10 +4,12 @@
 
 #include <gtest/gtest.h>
 
+#include <iostream>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
 #include "mapglue/core/error.h"
+#include "mapglue/data/dataset.h"
 #include "mapglue/data/synthetic.h"
 #include "mapglue/geometry/metrics.h"
 #include "mapglue/geometry/transforms.h"
@@ -142,7 +144,43 @@ TEST(Ensemble, KeepsTheRegistrationTheImagesVerify) {
     const EnsembleCandidate& other = e.candidates[1 - e.winner];
     EXPECT_LT(other.score, e.candidates[e.winner].score);
     EXPECT_GT(e.candidates[e.winner].score, 0.2);
+    if (other.success) {
+      EXPECT_LT(e.candidates[e.winner].log10_nfa, other.log10_nfa);
+    }
   }
+}
+
+// A real pair where the members disagree: NIR-VIS-RS validation position 60 (Desert/pair4), its
+// NIR image turned by 120 degrees. The learned model, not rotation invariant and searching one
+// rotation, returns a wrong homography from hundreds of matches; SIFT's few dozen agree with the
+// right one. The ensemble must keep SIFT's, with the learned member first.
+TEST(Ensemble, KeepsTheMemberWhoseMatchesAgreeOnARealPair) {
+  if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
+  MAPGLUE_REQUIRE_SHARED(dir, "nir-vis-rs");
+  const Dataset ds = SelectPairs(OpenDataset("nirvis:" + dir), "60");
+  ASSERT_EQ(ds.pairs.size(), 1u);
+  const ImagePair& pair = ds.pairs[0];
+  const Image nir = LoadImage(pair.path0), image1 = LoadImage(pair.path1);
+  const Homography turn = SimilarityAboutCentre(nir.size(), 120, 1.0, 0, 0);
+  cv::Mat turned;
+  cv::warpPerspective(nir.rgb, turned, cv::Mat(turn), nir.size());
+  const Image image0 = ImageFromRgb(turned);
+  const Homography truth = pair.H_1_from_0 * Invert(turn);
+  MethodOptions mo;
+  mo.max_keypoints = 1024;
+  auto learned = MakeMethod("fastmapglue", mo), sift = MakeMethod("sift", mo);
+  RegistrationOptions o;
+  o.ransac.model = "affine";
+  o.ransac.threshold = 5;
+  const std::vector<EnsembleMember> members{{learned.get(), o, nullptr}, {sift.get(), o, nullptr}};
+  const EnsembleResult e = RegisterEnsemble(members, image0, image1);
+  ASSERT_EQ(e.candidates.size(), 2u);
+  for (const auto& c : e.candidates)
+    std::cout << "[ensemble] " << c.method << ": " << c.agreeing << " of " << c.matches << " agree, log10 NFA "
+              << c.log10_nfa << ", structure score " << c.score << "\n";
+  EXPECT_EQ(e.candidates[e.winner].method, "sift");
+  ASSERT_TRUE(e.best.homography.success) << e.best.homography.failure;
+  EXPECT_LT(MeanCornerError(e.best.homography.H, truth, image0.size()), 3.0);
 }
 
 TEST(Ensemble, VerificationScoreSeparatesRightFromWrong) {

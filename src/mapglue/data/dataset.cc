@@ -33,17 +33,6 @@ namespace fs = std::filesystem;
 
 constexpr const char* kKnownKinds = "srif, nirvis, mapdata, aligned, suffix, csv";
 
-std::vector<std::string> Split(const std::string& s, char sep) {
-  std::vector<std::string> out;
-  std::string::size_type start = 0;
-  while (true) {
-    const auto pos = s.find(sep, start);
-    out.push_back(s.substr(start, pos == std::string::npos ? std::string::npos : pos - start));
-    if (pos == std::string::npos) return out;
-    start = pos + 1;
-  }
-}
-
 bool IsImageFile(const fs::path& p) {
   static const std::set<std::string> kExts = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp"};
   return kExts.count(ToLower(p.extension().string())) > 0;

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <limits>
 
+#include "mapglue/core/error.h"
+
 namespace mapglue {
 
 double MeanCornerError(const Homography& estimate, const Homography& truth, const cv::Size& size) {
@@ -52,6 +54,24 @@ std::vector<double> ReprojectionErrors(const Homography& H_1_from_0, const std::
 
 int CountBelow(const std::vector<double>& errors, double threshold) {
   return static_cast<int>(std::count_if(errors.begin(), errors.end(), [&](double e) { return e < threshold; }));
+}
+
+double Log10MatchNfa(int n, int k, double threshold, const cv::Size& size, double tests) {
+  Require(n >= 0 && k >= 0 && k <= n, "match NFA: need 0 <= k <= n, got k = ", k, ", n = ", n);
+  Require(threshold > 0 && size.area() > 0 && tests >= 1, "match NFA: threshold, image size and tests must be positive");
+  if (k == 0) return std::log10(tests);
+  const double p = std::min(1.0, CV_PI * threshold * threshold / size.area());
+  if (p >= 1) return std::log10(tests);
+  // The binomial tail in logs, each term scaled by the largest.
+  const auto log_term = [&](int i) {
+    return std::lgamma(n + 1.0) - std::lgamma(i + 1.0) - std::lgamma(n - i + 1.0) + i * std::log(p) +
+           (n - i) * std::log1p(-p);
+  };
+  double top = log_term(k);
+  for (int i = k + 1; i <= n; ++i) top = std::max(top, log_term(i));
+  double sum = 0;
+  for (int i = k; i <= n; ++i) sum += std::exp(log_term(i) - top);
+  return std::log10(tests) + (top + std::log(sum)) / std::log(10.0);
 }
 
 }  // namespace mapglue

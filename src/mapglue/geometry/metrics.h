@@ -24,4 +24,11 @@ std::vector<double> ReprojectionErrors(const Homography& H_1_from_0, const std::
 // How many of `errors` are below `threshold` (strictly).
 int CountBelow(const std::vector<double>& errors, double threshold);
 
+// log10 of the number of false alarms of `k` of `n` matches agreeing with one model within
+// `threshold` px in an image of `size`, when `tests` models were tried: a match that carries no
+// information lands within the threshold with probability p = pi threshold^2 / area, so
+// NFA = tests * P[Binomial(n, p) >= k]. Comparable across match sets of different sizes (an
+// ensemble's members); below 0 is meaningful, and the lower the stronger. 0 when k is 0.
+double Log10MatchNfa(int n, int k, double threshold, const cv::Size& size, double tests = 1);
+
 }  // namespace mapglue

@@ -1,12 +1,14 @@
 #include "mapglue/pipeline/pipeline.h"
 
 #include <cmath>
+#include <limits>
 #include <opencv2/imgproc.hpp>
 #include <utility>
 
 #include "mapglue/align/structure.h"
 #include "mapglue/core/error.h"
 #include "mapglue/core/timer.h"
+#include "mapglue/geometry/metrics.h"
 
 namespace mapglue {
 
@@ -203,7 +205,7 @@ double VerifyRegistration(PairResult* result, const Image& image0, const Image& 
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1) {
   Require(!members.empty(), "an ensemble needs at least one method");
   EnsembleResult out;
-  double best_score = -2;
+  double best_nfa = std::numeric_limits<double>::infinity();
   for (size_t i = 0; i < members.size(); ++i) {
     const EnsembleMember& m = members[i];
     Require(m.method != nullptr, "ensemble member ", i, " has no method");
@@ -221,10 +223,15 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     c.inliers = r.homography.num_inliers;
     c.rotation_deg = r.rotation_deg;
     c.score = members.size() > 1 ? VerificationScore(r, image0, image1) : (c.success ? 0.0 : -1.0);
+    if (c.success) {
+      const double threshold = m.options.ransac.threshold;
+      for (double e : ReprojectionErrors(r.homography.H, r.points0, r.points1)) c.agreeing += e < threshold;
+      c.log10_nfa = Log10MatchNfa(c.matches, c.agreeing, threshold, image1.rgb.size());
+    }
     c.seconds = watch.seconds();
     out.candidates.push_back(c);
-    if (i == 0 || (c.success && c.score > best_score)) {
-      if (c.success) best_score = c.score;
+    if (i == 0 || (c.success && c.log10_nfa < best_nfa)) {
+      if (c.success) best_nfa = c.log10_nfa;
       out.best = std::move(r);
       out.winner = i;
     }

@@ -103,7 +103,9 @@ struct EnsembleCandidate {
   bool success = false;
   int matches = 0, inliers = 0;
   double rotation_deg = 0;
-  double score = -1;  // VerificationScore
+  double score = -1;       // VerificationScore
+  int agreeing = 0;        // matches within the member's RANSAC threshold of the final H
+  double log10_nfa = 0;    // Log10MatchNfa of `agreeing` of `matches` (0 without H)
   double seconds = 0;
 };
 
@@ -114,7 +116,11 @@ struct EnsembleResult {
 };
 
 // Registers the pair with every member (RegisterFeatures, refinement as each member's options
-// say) and keeps the successful registration with the highest VerificationScore.
+// say) and keeps the successful registration whose matches are the least likely to agree with
+// its final H by chance (lowest Log10MatchNfa at the member's RANSAC threshold). The structure
+// score (VerificationScore, still reported) picked the learned member's wrong estimates at large
+// rotations; on the NIR-VIS-RS validation cells this rule scores like picking the better member
+// by the truth (README, Registration).
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1);
 
 // Refines result->homography.H (which maps `image0` pixels to `image1` pixels: when the images
