@@ -10,6 +10,7 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
+#include "mapglue/core/runtime.h"
 #include "mapglue/data/synthetic.h"
 #include "mapglue/geometry/homography.h"
 #include "mapglue/pipeline/model.h"
@@ -131,6 +132,28 @@ TEST(ImageMatcher, OptionsAreChecked) {
   o = Sift(100);
   o.method = "nope";
   EXPECT_THROW(ImageMatcher{o}, Error);
+  o = Sift(100);
+  o.threads = -2;
+  EXPECT_THROW(ImageMatcher{o}, Error);
+}
+
+// A C++ caller gets the CLI's thread settings without calling InitRuntime; -1 leaves them.
+TEST(ImageMatcher, SetsTheProcessThreads) {
+  const auto torch_threads = [] {
+    for (const auto& [key, value] : RuntimeInfo())
+      if (key == "torch threads") return value.substr(0, value.find(' '));
+    return std::string("?");
+  };
+  MatchOptions o = Sift(100);
+  o.threads = 1;
+  { ImageMatcher one(o); }
+  EXPECT_EQ(torch_threads(), "1");
+  o.threads = 2;
+  { ImageMatcher two(o); }
+  EXPECT_EQ(torch_threads(), "2");
+  o.threads = -1;
+  { ImageMatcher untouched(o); }
+  EXPECT_EQ(torch_threads(), "2");
 }
 
 TEST(ImageFromMat, ConvertsEveryLayoutLoadImageReads) {

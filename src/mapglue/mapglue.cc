@@ -5,6 +5,7 @@
 #include <utility>
 
 #include "mapglue/core/json_util.h"
+#include "mapglue/core/runtime.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/data/dataset.h"
 #include "mapglue/geometry/homography.h"
@@ -17,6 +18,7 @@ void MatchOptions::Check() const {
   Require(refine_max_side > 0, "refine_max_side must be > 0, got ", refine_max_side);
   ransac.Check();
   verify.Check();
+  Require(threads >= -1, "threads must be >= -1 (0: the CLI's default, -1: leave the process's), got ", threads);
 }
 
 namespace {
@@ -127,6 +129,7 @@ std::string MatchesCsv(const MatchResult& r) {
 
 ImageMatcher::ImageMatcher(MatchOptions options) : options_(std::move(options)) {
   options_.Check();
+  if (options_.threads >= 0) InitRuntime(options_.threads);
   methods_ = MakeMethods(options_.method, options_.model);
   for (const auto& m : methods_) members_.push_back({m.get(), ResolveRegistration(options_, m->name()), nullptr});
 }

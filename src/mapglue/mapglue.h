@@ -63,6 +63,10 @@ struct MatchOptions {
   int refine_max_side = 4096;
   // What a success must show beyond RANSAC finding a model.
   VerifyOptions verify;
+  // Threads of libtorch, OpenMP and OpenCV for the whole process, set when an ImageMatcher is
+  // built (InitRuntime): 0 takes $MAPGLUE_THREADS or every core, as the CLI and the Python module
+  // do (results depend a little on the thread count); N > 0 sets N; -1 leaves the process's settings.
+  int threads = 0;
   void Check() const;
 };
 
@@ -101,7 +105,7 @@ nlohmann::json ToJson(const MatchResult& result);
 // The matches as `mapglue match` writes matches.csv: x0,y0,x1,y1,score,inlier in input pixels.
 std::string MatchesCsv(const MatchResult& result);
 
-// Builds the method(s) once (loading model files), then registers pairs. One Match or Extract
+// Builds the method(s) once (loading model files; setting options.threads), then registers pairs. One Match or Extract
 // runs at a time per instance (calls from several threads are serialised).
 class ImageMatcher {
  public:

@@ -10,13 +10,14 @@
 
 namespace mapglue {
 
-// Loads the network's weights from `file` under `prefix` (strict). Features must carry 256-d (or
+// Loads the network's weights from `file` under `prefix` (strict; a mapglue model file keeps them
+// under "matcher.", a file of the matcher alone under ""). Features must carry 256-d (or
 // config.input_dim) float descriptors; semantic descriptors are used for the semantic graph when
 // both feature sets have them and the config enables it.
-// precision: "fp32", "bf16" or "auto" (bf16 on CPUs with AMX / AVX512-BF16).
+// precision: "fp32", "bf16" or "auto" (bf16 on CPUs with AMX / AVX512-BF16), as MethodOptions.
 std::unique_ptr<Matcher> MakeLearnedMatcher(const MatcherConfig& config, const SafeTensors& file,
-                                            const std::string& prefix, const std::string& device = "cpu",
-                                            const std::string& precision = "fp32");
+                                            const std::string& prefix = "matcher.",
+                                            const std::string& device = "cpu", const std::string& precision = "auto");
 
 // Whether this CPU has native bfloat16 arithmetic (AMX-BF16 or AVX512-BF16).
 bool CpuHasBFloat16();
