@@ -1,5 +1,5 @@
 // Extraction speed of SES and SuperPoint (K = 2048) at 512x512 and 640x640 beside OpenCV SIFT on
-// the same image, with the share of SES's saliency map + adaptive NMS against the CNN, and the
+// the same image, fp32 and bf16, with the share of SES's saliency map + adaptive NMS against the CNN, and the
 // process's peak memory. Weights are random (speed does not depend on their values).
 //   ./build/bench/bench_extract [--benchmark_filter=...]
 #include <sys/resource.h>
@@ -20,12 +20,13 @@
 namespace mapglue {
 namespace {
 
-void BM_SuperPoint(benchmark::State& state, bool ses) {
+void BM_SuperPoint(benchmark::State& state, bool ses, const char* precision) {
   InitRuntime();
   const Image image = bench::AerialScene({static_cast<int>(state.range(0)), static_cast<int>(state.range(0))});
   SuperPointOptions o;
   o.weights = bench::RandomWeights<SuperPointNet>("superpoint");
   o.keypoints.ses = ses;
+  o.precision = precision;
   o.max_keypoints = 2048;
   SuperPointExtractor extractor(o);
   double cnn = 0, saliency = 0, select = 0;
@@ -56,8 +57,11 @@ void BM_Sift(benchmark::State& state) {
 }
 
 BENCHMARK(BM_Sift)->Arg(512)->Arg(640)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_SuperPoint, superpoint, false)->Arg(512)->Arg(640)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(BM_SuperPoint, ses, true)->Arg(512)->Arg(640)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_SuperPoint, superpoint, false, "fp32")->Arg(512)->Arg(640)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_SuperPoint, ses, true, "fp32")->Arg(512)->Arg(640)->Unit(benchmark::kMillisecond);
+// bf16 convolutions, channels-last (SuperPointOptions::precision; the models' "auto" on CPUs with
+// AVX512-BF16 or AMX).
+BENCHMARK_CAPTURE(BM_SuperPoint, ses_bf16, true, "bf16")->Arg(512)->Arg(640)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace mapglue

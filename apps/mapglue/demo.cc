@@ -29,7 +29,7 @@ class DemoCommand : public Command {
                                                "overlay.png and result.json");
     sub->add_option("--out", out_, "Output folder")->capture_default_str();
     sub->add_option("--method", method_,
-                    "Matching method (default: fastmapglue when its trained weights are installed, else sift)");
+                    "Matching method (default: fastmapglue+sift when fastmapglue's weights are installed, else sift)");
     sub->add_option("--seed", seed_, "Seed of the scene and of the transform")->capture_default_str();
     sub->add_option("--reference", reference_,
                     "What the warped aerial image is matched against: the map render (cross-modal) or a "
@@ -57,7 +57,7 @@ class DemoCommand : public Command {
     const Image image1 = ImageFromRgb(reference, "synthetic " + reference_);
     const Homography truth = Invert(t.H);  // map pixels = aerial pixels before the warp
 
-    if (method_.empty()) method_ = DefaultModelPath("fastmapglue").empty() ? "sift" : "fastmapglue";
+    if (method_.empty()) method_ = DefaultModelPath("fastmapglue").empty() ? "sift" : MatchOptions().method;
     options_.method = method_;
     options_.max_side = 0;  // matched as generated
     flags_.Apply(&options_);

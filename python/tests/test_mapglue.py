@@ -211,7 +211,7 @@ class ArrayTest(unittest.TestCase):
 
 
 class RealPairTest(unittest.TestCase):
-    def test_fastmapglue_matches_the_cli(self):
+    def test_default_matches_the_cli(self):
         """Matcher()'s defaults are `mapglue match`'s: the same images give the same homography."""
         path0, path1 = need_pair()
         if not CLI:
@@ -233,6 +233,8 @@ class RealPairTest(unittest.TestCase):
             del j["seconds"]
             if j["refinement"]:
                 del j["refinement"]["seconds"]
+            for c in (j.get("ensemble") or {}).get("candidates", []):
+                del c["seconds"]
         assert_same_json(self, mine, cli)
         np.testing.assert_allclose(r.points0, csv[:, 0:2], atol=1e-3)
         np.testing.assert_allclose(r.points1, csv[:, 2:4], atol=1e-3)

@@ -1,6 +1,6 @@
 // The library's entry point: two images in, their registration out, in the images' own pixels.
 //
-//   mapglue::ImageMatcher matcher;                        // fastmapglue, `mapglue match`'s defaults
+//   mapglue::ImageMatcher matcher;                        // fastmapglue+sift, `mapglue match`'s defaults
 //   mapglue::MatchResult r = matcher.Match("a.png", "b.tif");
 //   if (r.success) std::cout << r.H << "\n";                // maps a.png's pixels to b.tif's
 //
@@ -42,8 +42,11 @@ inline RansacOptions RegistrationRansac() {
 
 struct MatchOptions {
   // A name of MethodNames(), or several joined by '+' ("fastmapglue+sift": every member registers
-  // the pair and the best verified registration is kept).
-  std::string method = "fastmapglue";
+  // the pair and the registration whose matches agree with it best is kept, RegisterEnsemble).
+  // The default: on the validation pairs it scores at or above its better member at every level
+  // (NIR-VIS-RS, where SIFT is ahead at large rotations) and equals fastmapglue where SIFT finds
+  // nothing (SRIF Optical-Map), for SIFT's fraction of the time.
+  std::string method = "fastmapglue+sift";
   // Keypoints per image, device, precision and model files (weights "" = the installed model).
   MethodOptions model;
   // The images are scaled down (never up) to this longer side for matching; 0: matched as given.

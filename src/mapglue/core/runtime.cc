@@ -37,6 +37,22 @@ void InitRuntime(int threads) {
   cv::setNumThreads(threads);
 }
 
+bool CpuHasBFloat16() {
+  static const bool has = [] {
+    std::ifstream cpuinfo("/proc/cpuinfo");
+    std::string line;
+    while (std::getline(cpuinfo, line))
+      if (line.rfind("flags", 0) == 0)
+        return line.find(" amx_bf16") != std::string::npos || line.find(" avx512_bf16") != std::string::npos;
+    return false;
+  }();
+  return has;
+}
+
+bool UsesBFloat16(const std::string& precision, bool on_cpu) {
+  return precision == "bf16" || (precision == "auto" && on_cpu && CpuHasBFloat16());
+}
+
 namespace {
 // The BLAS line of libtorch's build configuration ("BLAS_INFO=open", ...).
 std::string TorchBlas() {

@@ -12,6 +12,13 @@ std::string Version();
 // means: $MAPGLUE_THREADS when set, else every core. Safe to call more than once.
 void InitRuntime(int threads = 0);
 
+// Whether this CPU has native bfloat16 arithmetic (AMX-BF16 or AVX512-BF16, from /proc/cpuinfo).
+bool CpuHasBFloat16();
+
+// Whether a network runs in bfloat16 for a precision option ("fp32", "bf16" or "auto": bf16 on
+// CPUs with native bf16 arithmetic, fp32 elsewhere and on GPUs).
+bool UsesBFloat16(const std::string& precision, bool on_cpu);
+
 // Lines of "key: value" describing versions, threads, BLAS and devices (for `mapglue info`).
 std::vector<std::pair<std::string, std::string>> RuntimeInfo();
 

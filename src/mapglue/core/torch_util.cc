@@ -2,6 +2,8 @@
 
 #include "mapglue/core/torch_util.h"
 
+#include <ATen/autocast_mode.h>
+
 #include <cstring>
 #include <set>
 
@@ -157,6 +159,24 @@ torch::Tensor PointsToTensor(const std::vector<cv::Point2f>& points) {
   torch::Tensor t = torch::empty({static_cast<int64_t>(points.size()), 2}, torch::kFloat32);
   if (!points.empty()) std::memcpy(t.data_ptr<float>(), points.data(), points.size() * sizeof(cv::Point2f));
   return t;
+}
+
+CpuAutocast::CpuAutocast(bool on) : on_(on) {
+  if (!on_) return;
+  at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+  at::autocast::set_cpu_enabled(true);
+}
+
+CpuAutocast::~CpuAutocast() {
+  if (!on_) return;
+  at::autocast::set_cpu_enabled(false);
+  at::autocast::clear_cache();
+}
+
+void ToChannelsLast(torch::nn::Module& module) {
+  torch::NoGradGuard no_grad;
+  for (auto& p : module.parameters())
+    if (p.dim() == 4) p.set_data(p.contiguous(torch::MemoryFormat::ChannelsLast));
 }
 
 }  // namespace mapglue

@@ -37,6 +37,22 @@ torch::Tensor RgbToTensor(const cv::Mat& rgb);
 // [1, 3, H, W] RGB in [0, 1] to [1, 1, H, W] gray: 0.299 R + 0.587 G + 0.114 B, in float32.
 torch::Tensor RgbToGray(const torch::Tensor& rgb);
 
+// CPU autocast to bfloat16 while alive (convolutions and linear layers run in bf16); nothing when off.
+class CpuAutocast {
+ public:
+  explicit CpuAutocast(bool on);
+  ~CpuAutocast();
+  CpuAutocast(const CpuAutocast&) = delete;
+  CpuAutocast& operator=(const CpuAutocast&) = delete;
+
+ private:
+  bool on_;
+};
+
+// The 4-d parameters of `module` (convolution weights) in channels-last layout, which oneDNN's
+// CPU convolutions run faster on; inputs follow with .contiguous(torch::MemoryFormat::ChannelsLast).
+void ToChannelsLast(torch::nn::Module& module);
+
 // [N, D] float32 tensor <-> CV_32F Mat (copies).
 cv::Mat TensorToMat(const torch::Tensor& tensor);
 torch::Tensor MatToTensor(const cv::Mat& mat);

@@ -5,6 +5,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/runtime.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/features/superpoint.h"
@@ -15,12 +16,15 @@ void SuperPointOptions::Check() const {
   keypoints.Check();
   Require(max_keypoints > 0, "max keypoints must be > 0, got ", max_keypoints);
   Require(max_side >= 0, "max side must be >= 0, got ", max_side);
+  Require(precision == "auto" || precision == "fp32" || precision == "bf16",
+          "SuperPoint precision must be auto, fp32 or bf16, got '", precision, "'");
 }
 
 struct SuperPointExtractor::Impl {
   SuperPointOptions options;
   SuperPointNet net;
   torch::Device device{torch::kCPU};
+  bool bf16 = false;  // the CNN under CPU autocast, its weights channels-last
 };
 
 namespace {
@@ -41,6 +45,8 @@ SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options, const
   LoadStateDict(*impl_->net, file, options.prefix);
   impl_->net->eval();
   impl_->net->to(impl_->device);
+  impl_->bf16 = impl_->device.is_cpu() && UsesBFloat16(options.precision, true);
+  if (impl_->bf16) ToChannelsLast(*impl_->net);
 }
 
 SuperPointExtractor::~SuperPointExtractor() = default;
@@ -68,9 +74,16 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   }
   Require(rgb.cols >= 8 && rgb.rows >= 8, Name(), ": image ", image.source, " is smaller than 8x8 px");
   const torch::Tensor gray = RgbToGray(RgbToTensor(rgb)).to(impl_->device);
-  auto [scores_b, descriptors_b] = impl_->net->forward(gray);
-  const torch::Tensor scores = scores_b[0].to(torch::kCPU);
-  const torch::Tensor descriptors = descriptors_b.to(torch::kCPU);
+  torch::Tensor logits, raw;
+  {
+    // Only the convolutions in bf16; the softmax and the normalisation run in fp32 below.
+    CpuAutocast autocast(impl_->bf16);
+    const torch::Tensor x = impl_->net->Encode(impl_->bf16 ? gray.contiguous(torch::MemoryFormat::ChannelsLast) : gray);
+    logits = impl_->net->DetectorLogits(x).to(torch::kFloat32).contiguous();
+    raw = impl_->net->RawDescriptors(x).to(torch::kFloat32).contiguous();
+  }
+  const torch::Tensor scores = CellScores(logits)[0].to(torch::kCPU);
+  const torch::Tensor descriptors = NormalizeDescriptors(raw).to(torch::kCPU);
   times_.cnn = watch.seconds();
 
   watch.reset();

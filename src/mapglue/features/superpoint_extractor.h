@@ -18,6 +18,9 @@ struct SuperPointOptions {
   int max_keypoints = 2048;       // top K by score (fewer when there are fewer candidates)
   int max_side = 0;               // network input longer side (0 = the image as given)
   std::string device = "cpu";
+  // The CNN's arithmetic: fp32, bf16 (convolutions under CPU autocast, channels-last), or auto
+  // (bf16 on CPUs with AMX or AVX512-BF16). Selection and outputs stay fp32.
+  std::string precision = "fp32";
   void Check() const;
 };
 

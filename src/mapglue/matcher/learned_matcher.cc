@@ -6,6 +6,7 @@
 #include <string>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/runtime.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/matcher/mapglue_net.h"
 
@@ -20,7 +21,7 @@ class LearnedMatcher : public Matcher {
       : net_(config), device_(ParseDevice(device)) {
     LoadStateDict(*net_, file, prefix);
     net_->eval();
-    net_->SetBFloat16(precision == "bf16" || (precision == "auto" && device_.is_cpu() && CpuHasBFloat16()));
+    net_->SetBFloat16(UsesBFloat16(precision, device_.is_cpu()));
     net_->to(device_);
   }
 
@@ -77,18 +78,6 @@ std::unique_ptr<Matcher> MakeLearnedMatcher(const MatcherConfig& config, const S
                                             const std::string& prefix, const std::string& device,
                                             const std::string& precision) {
   return std::make_unique<LearnedMatcher>(config, file, prefix, device, precision);
-}
-
-bool CpuHasBFloat16() {
-  static const bool has = [] {
-    std::ifstream cpuinfo("/proc/cpuinfo");
-    std::string line;
-    while (std::getline(cpuinfo, line))
-      if (line.rfind("flags", 0) == 0)
-        return line.find(" amx_bf16") != std::string::npos || line.find(" avx512_bf16") != std::string::npos;
-    return false;
-  }();
-  return has;
 }
 
 }  // namespace mapglue

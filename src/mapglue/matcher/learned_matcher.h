@@ -19,7 +19,4 @@ std::unique_ptr<Matcher> MakeLearnedMatcher(const MatcherConfig& config, const S
                                             const std::string& prefix = "matcher.",
                                             const std::string& device = "cpu", const std::string& precision = "auto");
 
-// Whether this CPU has native bfloat16 arithmetic (AMX-BF16 or AVX512-BF16).
-bool CpuHasBFloat16();
-
 }  // namespace mapglue

@@ -118,6 +118,7 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
   superpoint.prefix = "superpoint.";
   superpoint.max_keypoints = options.max_keypoints;
   superpoint.device = options.device;
+  superpoint.precision = options.precision;
   std::unique_ptr<Extractor> extractor = std::make_unique<SuperPointExtractor>(superpoint, file);
   if (config.semantic) {
     Require(!options.semantic_weights.empty(), "model '", config.name, "' (", path, ") needs MobileSAM's image ",

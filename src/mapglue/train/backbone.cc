@@ -1,26 +1,13 @@
 #include "mapglue/train/backbone.h"
 
-#include <ATen/autocast_mode.h>
-
 #include <tuple>
 
+#include "mapglue/core/torch_util.h"
 #include "mapglue/train/loss.h"
 
 namespace F = torch::nn::functional;
 
 namespace mapglue {
-
-CpuAutocast::CpuAutocast(bool on) : on_(on) {
-  if (!on_) return;
-  at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
-  at::autocast::set_cpu_enabled(true);
-}
-
-CpuAutocast::~CpuAutocast() {
-  if (!on_) return;
-  at::autocast::set_cpu_enabled(false);
-  at::autocast::clear_cache();
-}
 
 BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16) {
   CpuAutocast autocast(bf16);

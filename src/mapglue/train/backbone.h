@@ -14,18 +14,6 @@
 
 namespace mapglue {
 
-// CPU autocast to bfloat16 while alive (convolutions and linear layers run in bf16).
-class CpuAutocast {
- public:
-  explicit CpuAutocast(bool on);
-  ~CpuAutocast();
-  CpuAutocast(const CpuAutocast&) = delete;
-  CpuAutocast& operator=(const CpuAutocast&) = delete;
-
- private:
-  bool on_;
-};
-
 // Dense outputs of SuperPoint with the detector logits kept (for the auxiliary losses).
 struct BackboneOutput {
   torch::Tensor logits;       // [B, 65, H/8, W/8] float32

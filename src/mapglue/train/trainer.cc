@@ -16,6 +16,7 @@
 #include "mapglue/core/error.h"
 #include "mapglue/core/files.h"
 #include "mapglue/core/progress.h"
+#include "mapglue/core/runtime.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/eval/benchmark.h"
@@ -260,7 +261,7 @@ void Trainer::Impl::InitNetworks() {
     matcher->InitForTraining(config.loss.descriptor_temperature);
   sp->to(device);
   matcher->to(device);
-  bf16 = device.is_cpu() && (config.precision == "bf16" || (config.precision == "auto" && CpuHasBFloat16()));
+  bf16 = device.is_cpu() && UsesBFloat16(config.precision, true);
   if (config.teacher.enabled()) {
     teacher = LoadAlike(config.teacher.weights, config.teacher.kind);
     teacher->to(device);
