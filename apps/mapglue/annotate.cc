@@ -144,7 +144,11 @@ class AnnotateCommand : public Command {
   Homography RunCoarse(const std::string& out) {
     std::vector<double> geotransform;
     if (!ref_.empty()) geotransform = ReadGeotransform(ref_);
-    const auto points = ReadControlPoints(points_, geotransform);
+    bool qgis = false;
+    const auto points = ReadControlPoints(points_, geotransform, &qgis);
+    Require(!qgis || !ref_.empty(), points_, ": a QGIS .points file holds map coordinates (mapX, mapY), not "
+            "pixels: give --ref, the reference image, whose geotransform turns them into its pixels (for an "
+            "ungeoreferenced reference, QGIS's pixel coordinates of it are used)");
     CoarseResult r = EstimateCoarse(points, coarse_options_);
     const auto outside = PointsOutside(points, src_.empty() ? cv::Size() : RasterSize(src_),
                                        ref_.empty() ? cv::Size() : RasterSize(ref_));

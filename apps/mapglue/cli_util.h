@@ -2,7 +2,6 @@
 #pragma once
 
 #include <CLI/CLI.hpp>
-#include <filesystem>
 #include <string>
 
 #include "mapglue/mapglue.h"
@@ -42,14 +41,5 @@ struct RegistrationFlags {
   // The flags that are not bound directly, into `options`.
   void Apply(MatchOptions* options) const { options->refine = refine == "on"; }
 };
-
-// Starts an output set in `dir`: removes an earlier run's result.json and overlay.png first, so
-// that, with result.json written last, a reader never sees one run's result beside another's
-// pictures (result.json present = the set is whole).
-inline void BeginOutputSet(const std::filesystem::path& dir) {
-  std::filesystem::create_directories(dir);
-  std::filesystem::remove(dir / "result.json");
-  std::filesystem::remove(dir / "overlay.png");
-}
 
 }  // namespace mapglue::cli

@@ -68,11 +68,15 @@ class DemoCommand : public Command {
                                    : std::numeric_limits<double>::infinity();
 
     const std::filesystem::path dir(out_);
-    BeginOutputSet(dir);
-    SaveImage((dir / "matches.png").string(), DrawMatches(image0.rgb, image1.rgb, matched.points0, matched.points1,
-                                                          matched.homography.inliers, flags_.draw_outliers));
+    OutputSet set(out_, {"matches.png", "overlay.png", "result.json"});  // result.json last (core/files.h)
+    set.Write("matches.png", [&](const std::string& path) {
+      SaveImage(path, DrawMatches(image0.rgb, image1.rgb, matched.points0, matched.points1, matched.homography.inliers,
+                                  flags_.draw_outliers));
+    });
     if (r.success)  // a failure gets no overlay (drawn with the true H it would look registered)
-      SaveImage((dir / "overlay.png").string(), CheckerboardOverlay(image0.rgb, image1.rgb, matched.homography.H));
+      set.Write("overlay.png", [&](const std::string& path) {
+        SaveImage(path, CheckerboardOverlay(image0.rgb, image1.rgb, matched.homography.H));
+      });
     // `mapglue match`'s result, and the scene's truth.
     nlohmann::json result = ToJson(r);
     result["seed"] = seed_;
@@ -82,7 +86,8 @@ class DemoCommand : public Command {
     result["H_1_from_0_true"] = HomographyJson(truth);
     result["rotations"] = r.rotations;
     result["corner_error_px"] = NumberOrNull(error);
-    WriteTextAtomically((dir / "result.json").string(), result.dump(2) + "\n");
+    set.Write("result.json", [&](const std::string& path) { WriteTextAtomically(path, result.dump(2) + "\n"); });
+    set.Finish();
 
     std::cout << "demo: " << method_ << " matched a " << scene_.size.width << "x" << scene_.size.height
               << " aerial image, warped by a Normal transform (rotation " << std::round(t.rotation_deg)

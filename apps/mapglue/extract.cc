@@ -64,7 +64,6 @@ class ExtractCommand : public Command {
       file.tensors["semantic"] =
           TensorData::FromFloat(std::vector<float>(s, s + f.semantic.total()), {n, f.semantic.cols});
       if (dense_) file.tensors["semantic_dense"] = embedding.dense;
-      file.metadata["semantic_weights"] = semantic_.weights;
     }
     if (dense_) {
       file.tensors["scores_dense"] = dense.scores;
@@ -86,6 +85,7 @@ class ExtractCommand : public Command {
                                                 {"detection_threshold", options_.keypoints.detection_threshold},
                                                 {"remove_borders", options_.keypoints.remove_borders}}
                                      .dump()}};
+    if (!f.semantic.empty()) file.metadata["semantic_weights"] = semantic_.weights;
     WriteSafetensors(out_, file);
     std::cout << "extract: " << n << " keypoints (" << method_ << ") from " << image_ << " in "
               << t.cnn + t.saliency + t.select << " s (cnn " << t.cnn << ", saliency " << t.saliency << ", nms "

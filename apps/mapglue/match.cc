@@ -51,17 +51,20 @@ class MatchCommand : public Command {
     ImageMatcher matcher(options_);
     MatchResult r = matcher.Match(path0_, path1_);
     const PairResult& matched = r.registration;
-    const std::filesystem::path dir(out_);
-    BeginOutputSet(dir);
-    WriteTextAtomically((dir / "matches.csv").string(), MatchesCsv(r));
-    SaveImage((dir / "matches.png").string(), DrawMatches(r.matched0.rgb, r.matched1.rgb, matched.points0,
-                                                          matched.points1, matched.homography.inliers,
-                                                          flags_.draw_outliers));
+    // result.json last: present, it says the set beside it is whole (core/files.h).
+    OutputSet set(out_, {"matches.csv", "matches.png", "overlay.png", "result.json"});
+    set.Write("matches.csv", [&](const std::string& path) { WriteTextAtomically(path, MatchesCsv(r)); });
+    set.Write("matches.png", [&](const std::string& path) {
+      SaveImage(path, DrawMatches(r.matched0.rgb, r.matched1.rgb, matched.points0, matched.points1,
+                                  matched.homography.inliers, flags_.draw_outliers));
+    });
     if (r.success)
-      SaveImage((dir / "overlay.png").string(),
-                CheckerboardOverlay(r.matched0.rgb, r.matched1.rgb, matched.homography.H));
+      set.Write("overlay.png", [&](const std::string& path) {
+        SaveImage(path, CheckerboardOverlay(r.matched0.rgb, r.matched1.rgb, matched.homography.H));
+      });
     r.seconds.total = total.seconds();  // with the model loading and the pictures
-    WriteTextAtomically((dir / "result.json").string(), ToJson(r).dump(2) + "\n");
+    set.Write("result.json", [&](const std::string& path) { WriteTextAtomically(path, ToJson(r).dump(2) + "\n"); });
+    set.Finish();
     const std::string& method = options_.method;
     if (!options_.model.semantic_weights.empty())
       std::cout << "match: semantic descriptors from " << options_.model.semantic_weights << "\n";

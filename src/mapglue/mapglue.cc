@@ -5,6 +5,7 @@
 #include <utility>
 
 #include "mapglue/core/json_util.h"
+#include "mapglue/core/runtime.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/data/dataset.h"
 #include "mapglue/geometry/homography.h"
@@ -77,7 +78,7 @@ nlohmann::json ToJson(const MatchResult& r) {
       {"image1", r.source1},
       {"method", o.method},
       {"success", r.success},
-      {"H_1_from_0", HomographyJson(r.H)},
+      {"H_1_from_0", r.success ? HomographyJson(r.H) : nlohmann::json(nullptr)},
       {"keypoints", {p.features0.size(), p.features1.size()}},
       {"matches", p.matches.size()},
       {"inliers", r.num_inliers},
@@ -96,7 +97,8 @@ nlohmann::json ToJson(const MatchResult& r) {
         {"total", r.seconds.total}}},
       {"options",
        {{"method", o.method},
-        {"model", o.model.weights},
+        {"model", r.model.empty() ? nlohmann::json(nullptr) : nlohmann::json(r.model)},
+        {"threads", r.threads},
         {"semantic_weights", o.model.semantic_weights},
         {"max_keypoints", o.model.max_keypoints},
         {"max_side", o.max_side},
@@ -195,6 +197,8 @@ MatchResult ImageMatcher::Run(Load load) {
   out.method = winner.name();
   out.extractor = winner.extractor().Name();
   out.matcher = winner.matcher().Name();
+  out.model = winner.model_file();
+  out.threads = Threads();
   out.rotations = members_.front().options.rotations;
   out.source0 = image0.source;
   out.source1 = image1.source;
@@ -225,15 +229,17 @@ Features ImageMatcher::Extract(const Image& image) {
 }
 
 nlohmann::json MethodOptionsJson(const std::vector<std::unique_ptr<Method>>& members, const MethodOptions& options) {
-  std::string extractors, matchers;
+  std::string extractors, matchers, models;
   for (const auto& m : members) {
     extractors += (extractors.empty() ? "" : "+") + m->extractor().Name();
     matchers += (matchers.empty() ? "" : "+") + m->matcher().Name();
+    if (!m->model_file().empty()) models += (models.empty() ? "" : "+") + m->model_file();
   }
   return {{"extractor", extractors},
           {"matcher", matchers},
           {"max_keypoints", options.max_keypoints},
-          {"weights", options.weights},
+          {"weights", models},  // the files run (the installed default when none was given)
+          {"threads", Threads()},
           {"semantic_weights", options.semantic_weights},
           {"device", options.device},
           {"precision", options.precision}};

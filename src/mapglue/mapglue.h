@@ -73,7 +73,7 @@ struct MatchSeconds {
 struct MatchResult {
   bool success = false;
   std::string failure;                  // why not, when !success
-  Homography H = Homography::eye();     // H_1_from_0: image0 pixels to image1 pixels (kept on failure)
+  Homography H = Homography::eye();     // H_1_from_0: image0 pixels to image1 pixels (result.json: null on failure)
   std::vector<cv::Point2d> points0, points1;  // [M] matched keypoints, input image pixels
   std::vector<float> scores;                  // [M] match confidence, higher is better
   std::vector<uint8_t> inliers;               // [M] 1 for an inlier of H (all 0 without H)
@@ -93,6 +93,8 @@ struct MatchResult {
   MatchOptions options;
   int rotations = 1;
   std::string extractor, matcher;
+  std::string model;  // the model file the winner ran ("" for a classical method)
+  int threads = 1;    // libtorch's threads (results can depend on them)
 };
 
 // The result as `mapglue match` writes it to result.json (keys sorted; non-finite numbers null).

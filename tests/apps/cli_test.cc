@@ -2,12 +2,15 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdio>
+#include <functional>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
+#include "mapglue/core/files.h"
 #include "mapglue/core/safetensors.h"
 #include "mapglue/data/synthetic.h"
 #include "mapglue/io/image.h"
@@ -342,6 +345,183 @@ TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
                              &out),
             1);
   EXPECT_NE(out.find("no-sam.safetensors"), std::string::npos) << out;
+}
+
+TEST(Cli, ResultsSayWhatRanAndRefuseWhatCannotRun) {
+  const std::string dir = test::TempDir("cli-honest");
+  SceneOptions scene;
+  scene.size = {320, 240};
+  const SyntheticScene s = GenerateScene(scene);
+  SaveImage(dir + "/a.png", s.aerial);
+  cv::Mat shifted;
+  cv::warpAffine(s.aerial, shifted, cv::Mat(cv::Matx23d(1, 0, 6, 0, 1, 4)), s.aerial.size());
+  SaveImage(dir + "/b.png", shifted);
+  SaveImage(dir + "/black.png", cv::Mat(240, 320, CV_8UC3, cv::Scalar::all(0)));
+  const std::string a = dir + "/a.png ", b = dir + "/b.png ";
+  std::string out;
+
+  // A failure has no homography: null, not the identity; a classical method ran no model file.
+  ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/black.png " + dir + "/black.png --method sift --out " + dir + "/f"),
+                             &out),
+            0)
+      << out;
+  auto result = ReadJson(dir + "/f/result.json");
+  EXPECT_FALSE(result["success"].get<bool>());
+  EXPECT_TRUE(result["H_1_from_0"].is_null()) << result["H_1_from_0"];
+  EXPECT_TRUE(result["options"]["model"].is_null());
+  EXPECT_GE(result["options"]["threads"].get<int>(), 1);
+
+  // An ablation of Table V runs from a model file under its own name; one needing semantic
+  // descriptors the model was not trained with is refused.
+  const std::string model = InitialModel(dir, "fastmapglue");
+  ASSERT_EQ(test::RunCommand(Cli("match " + a + b + "--method fastmapglue-superpoint --model " + model +
+                                 " --max-keypoints 128 --out " + dir + "/ablation"),
+                             &out),
+            0)
+      << out;
+  result = ReadJson(dir + "/ablation/result.json");
+  EXPECT_EQ(result["options"]["extractor"], "superpoint");  // plain NMS, not SES
+  EXPECT_EQ(result["options"]["model"], model);
+  EXPECT_EQ(test::RunCommand(Cli("match " + a + b + "--method mapglue-nograph --model " + model + " --out " + dir + "/x"),
+                             &out),
+            1)
+      << out;
+  EXPECT_NE(out.find("needs semantic descriptors"), std::string::npos) << out;
+  // A semantic encoder that does not exist is refused, whatever the method.
+  EXPECT_EQ(test::RunCommand(Cli("match " + a + b + "--method fastmapglue --model " + model + " --semantic " + dir +
+                                 "/nonexistent.safetensors --out " + dir + "/x"),
+                             &out),
+            1)
+      << out;
+  EXPECT_NE(out.find("nonexistent.safetensors"), std::string::npos) << out;
+  // The installed default weights are recorded by their path.
+  const std::string installed = DefaultModelPath("fastmapglue");
+  if (!installed.empty()) {
+    ASSERT_EQ(test::RunCommand(Cli("match " + a + b + "--method fastmapglue --max-keypoints 128 --rotations 1 --out " +
+                                   dir + "/installed"),
+                               &out),
+              0)
+        << out;
+    EXPECT_EQ(ReadJson(dir + "/installed/result.json")["options"]["model"], installed);
+  }
+  // extract takes a model file's SuperPoint (the superpoint. prefix), as eval's ses-mnn does.
+  ASSERT_EQ(test::RunCommand(Cli("extract " + dir + "/a.png --weights " + model + " --max-keypoints 64 --out " + dir +
+                                 "/kp.safetensors"),
+                             &out),
+            0)
+      << out;
+  EXPECT_GT(ReadSafetensors(dir + "/kp.safetensors").at("keypoints").shape[0], 0);
+
+  // MAPGLUE_THREADS must be a number.
+  EXPECT_EQ(test::RunCommand("MAPGLUE_THREADS=abc " + Cli("info"), &out), 1) << out;
+  EXPECT_NE(out.find("MAPGLUE_THREADS"), std::string::npos) << out;
+  EXPECT_EQ(test::RunCommand("MAPGLUE_THREADS=0 " + Cli("info"), &out), 1) << out;
+
+  // A csv: row without the 9 numbers is an aligned pair, evaluated like the others.
+  std::ofstream(dir + "/list.csv") << "a.png,a.png\nb.png,b.png,1,0,0,0,1,0,0,0,1\n";
+  EXPECT_EQ(test::RunCommand(Cli("eval --dataset csv:" + dir +
+                                 "/list.csv --method sift --difficulty easy --repeats 1 --quiet"),
+                             &out),
+            0)
+      << out;
+
+  // QGIS .points hold map coordinates: without --ref (the reference that converts them) refused.
+  std::ofstream points(dir + "/gcp.points");
+  points << "mapX,mapY,sourceX,sourceY,enable,dX,dY,residual\n";
+  for (int i = 0; i < 8; ++i)
+    points << 500000 + 10 * i << "," << 4000000 - 7 * (i % 3) << "," << 10 * i + 5 << "," << -(7 * (i % 3) + 5)
+           << ",1,0,0,0\n";
+  points.close();
+  EXPECT_EQ(test::RunCommand(Cli("annotate coarse --points " + dir + "/gcp.points --out " + dir + "/H.json"), &out), 1)
+      << out;
+  EXPECT_NE(out.find("--ref"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(dir + "/H.json"));
+}
+
+// A training configuration over two synthetic pairs in `dir`/set; `extra` adds or overrides keys.
+std::string TrainConfigFile(const std::string& dir, int size, const nlohmann::json& extra) {
+  std::string out;
+  if (!fs::exists(dir + "/set/aerial"))
+    EXPECT_EQ(test::RunCommand(Cli("synth --out " + dir + "/set --count 2 --width 320 --height 256"), &out), 0) << out;
+  nlohmann::json c = {
+      {"data",
+       {{"sources", {{{"spec", "aligned:" + dir + "/set/map," + dir + "/set/aerial"}, {"weight", 1}, {"pairs", "1-2"}}}},
+        {"size", size},
+        {"workers", 1}}},
+      {"model", {{"name", "fastmapglue"}, {"matcher", {{"n_layers", 2}, {"descriptor_dim", 64}}}}},
+      {"keypoints", 128},
+      {"batch_size", 2},
+      {"micro_batch", 1},
+      {"steps", 3},
+      {"val_every", 0}};
+  c.merge_patch(extra);
+  const std::string path = dir + "/config-" + std::to_string(std::hash<std::string>()(extra.dump())) + ".json";
+  std::ofstream(path) << c.dump(1);
+  return path;
+}
+
+TEST(Cli, TrainStopsWithinSecondsOfSigtermAndRefusesBadRuns) {
+  const std::string dir = test::TempDir("cli-train");
+  fs::remove_all(dir + "/run");
+  std::string out;
+  // Steps of several seconds (bigger views, more keypoints, four pairs a step): SIGTERM during the
+  // second one must end the run well before that step would end, with the first step's checkpoint.
+  const std::string slow = TrainConfigFile(
+      dir, 384, {{"keypoints", 1024}, {"batch_size", 6}, {"steps", 1000}, {"checkpoint_every", 1000}});
+  const std::string script = "M=" + std::string(MAPGLUE_CLI) + "; R=" + dir + "/run; $M train --config " + slow +
+                             " --out $R > " + dir + "/train.log 2>&1 & pid=$!; "
+                             "for i in $(seq 3000); do [ -f $R/log.csv ] && [ $(wc -l < $R/log.csv) -ge 2 ] && break; "
+                             "sleep 0.1; done; sleep 1; t0=$(date +%s%N); kill -TERM $pid; wait $pid; rc=$?; "
+                             "t1=$(date +%s%N); echo rc=$rc ms=$(( (t1 - t0) / 1000000 ))";
+  ASSERT_EQ(test::RunCommand("bash -c '" + script + "'", &out), 0) << out;
+  int rc = -1, ms = -1;
+  ASSERT_EQ(std::sscanf(out.substr(out.find("rc=")).c_str(), "rc=%d ms=%d", &rc, &ms), 2) << out;
+  std::ifstream log(dir + "/run/log.csv");
+  std::string header, first;
+  std::getline(log, header), std::getline(log, first);
+  int rows = 1;
+  for (std::string line; std::getline(log, line);) ++rows;
+  // log.csv: step,loss,...,grad_norm,seconds,...: the 11th field is the step's time.
+  std::vector<std::string> fields;
+  std::stringstream row(first);
+  for (std::string f; std::getline(row, f, ',');) fields.push_back(f);
+  ASSERT_GE(fields.size(), 11u) << first;
+  const double step_seconds = std::stod(fields[10]);
+  EXPECT_EQ(rc, 0) << out;
+  EXPECT_LT(ms, std::max(2500.0, 500 * step_seconds)) << "a step takes " << step_seconds << " s";
+  std::ifstream text(dir + "/train.log");
+  const std::string printed((std::istreambuf_iterator<char>(text)), std::istreambuf_iterator<char>());
+  EXPECT_NE(printed.find("stopped by signal at step " + std::to_string(rows)), std::string::npos) << printed;
+  ASSERT_TRUE(fs::exists(dir + "/run/checkpoint.pt"));
+
+  // --resume with a truncated checkpoint: the file named, exit 1.
+  fs::create_directories(dir + "/cut");
+  fs::copy_file(dir + "/run/config.json", dir + "/cut/config.json", fs::copy_options::overwrite_existing);
+  {
+    const std::vector<char> bytes = ReadFileBytes(dir + "/run/checkpoint.pt");
+    std::ofstream(dir + "/cut/checkpoint.pt", std::ios::binary).write(bytes.data(), bytes.size() / 2);
+  }
+  EXPECT_EQ(test::RunCommand(Cli("train --resume --out " + dir + "/cut"), &out), 1) << out;
+  EXPECT_NE(out.find("checkpoint.pt: truncated or corrupt checkpoint"), std::string::npos) << out;
+
+  // --out a file; a config naming an unknown model or a fractional step count.
+  std::ofstream(dir + "/afile") << "x";
+  const std::string quick = TrainConfigFile(dir, 96, nlohmann::json::object());
+  EXPECT_EQ(test::RunCommand(Cli("train --config " + quick + " --out " + dir + "/afile"), &out), 1) << out;
+  EXPECT_NE(out.find("is a file"), std::string::npos) << out;
+  const std::string foo = TrainConfigFile(dir, 96, {{"model", {{"name", "foo"}}}});
+  EXPECT_EQ(test::RunCommand(Cli("train --config " + foo + " --out " + dir + "/foo"), &out), 1) << out;
+  EXPECT_NE(out.find("model.name 'foo' (known: fastmapglue"), std::string::npos) << out;
+  const std::string fraction = TrainConfigFile(dir, 96, {{"steps", 2.5}});
+  EXPECT_EQ(test::RunCommand(Cli("train --config " + fraction + " --out " + dir + "/fraction"), &out), 1) << out;
+  EXPECT_NE(out.find("'steps' must be an integer"), std::string::npos) << out;
+
+  // A divergent run (lr 1e308) ends with a message naming the step, not libtorch's trace.
+  fs::remove_all(dir + "/diverged");
+  const std::string divergent = TrainConfigFile(dir, 96, {{"lr", 1e308}});
+  EXPECT_EQ(test::RunCommand(Cli("train --config " + divergent + " --out " + dir + "/diverged"), &out), 1) << out;
+  EXPECT_NE(out.find("training diverged at step "), std::string::npos) << out;
+  EXPECT_EQ(out.find("Exception raised from"), std::string::npos) << out;
 }
 
 TEST(Cli, MapGlueWithSemanticWeightsRunsAndSaysWhichItUses) {

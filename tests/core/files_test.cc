@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <csignal>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
@@ -80,6 +81,58 @@ TEST(Files, ReadFileBytesErrorsNameThePath) {
   }
   WriteTextAtomically(dir + "/empty.bin", "");
   EXPECT_TRUE(ReadFileBytes(dir + "/empty.bin").empty());
+}
+
+TEST(OutputSet, RemovesAnEarlierRunsFilesAndWritesInOrder) {
+  const std::string dir = test::TempDir("output-set");
+  for (const char* name : {"a.txt", "b.txt", "result.json", "mine.txt"}) WriteTextAtomically(dir + "/" + name, "old");
+  {
+    OutputSet set(dir, {"a.txt", "b.txt", "result.json"});
+    EXPECT_FALSE(fs::exists(dir + "/a.txt"));
+    EXPECT_FALSE(fs::exists(dir + "/result.json"));
+    EXPECT_TRUE(fs::exists(dir + "/mine.txt"));  // not a file of the set
+    set.Write("a.txt", [](const std::string& path) { WriteTextAtomically(path, "new"); });
+    set.Write("result.json", [](const std::string& path) { WriteTextAtomically(path, "{}"); });
+    set.Finish();
+    EXPECT_THROW(set.Path("other.txt"), Error);
+  }
+  EXPECT_EQ(ReadText(dir + "/a.txt"), "new");
+  EXPECT_FALSE(fs::exists(dir + "/b.txt"));  // this run did not write it: the old one is gone too
+  EXPECT_EQ(ReadText(dir + "/result.json"), "{}");
+}
+
+TEST(OutputSetDeathTest, ASignalWhileWritingLeavesNoneOfTheSet) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const std::string dir = test::TempDir("output-set-signal");
+  WriteTextAtomically(dir + "/result.json", "old");
+  // SIGTERM after the first file: the process ends by it, and neither file of the new set, nor the
+  // old result.json, is left.
+  EXPECT_EXIT(
+      {
+        OutputSet set(dir, {"matches.csv", "result.json"});
+        set.Write("matches.csv", [](const std::string& path) { WriteTextAtomically(path, "x0\n"); });
+        std::raise(SIGTERM);  // held: the write goes on
+        set.Write("result.json", [](const std::string& path) { WriteTextAtomically(path, "{}"); });
+        std::exit(0);
+      },
+      testing::KilledBySignal(SIGTERM), "");
+  EXPECT_FALSE(fs::exists(dir + "/matches.csv"));
+  EXPECT_FALSE(fs::exists(dir + "/result.json"));
+  // A signal during the last write: the set is whole, then the process ends.
+  EXPECT_EXIT(
+      {
+        OutputSet set(dir, {"matches.csv", "result.json"});
+        set.Write("matches.csv", [](const std::string& path) { WriteTextAtomically(path, "x0\n"); });
+        set.Write("result.json", [](const std::string& path) {
+          WriteTextAtomically(path, "{}");
+          std::raise(SIGTERM);
+        });
+        set.Finish();
+        std::exit(0);
+      },
+      testing::KilledBySignal(SIGTERM), "");
+  EXPECT_TRUE(fs::exists(dir + "/matches.csv"));
+  EXPECT_TRUE(fs::exists(dir + "/result.json"));
 }
 
 }  // namespace

@@ -128,7 +128,6 @@ TEST(DatasetReal, SrifOpticalMapHas150PairsInNumericOrder) {
     EXPECT_EQ(ds.pairs[i].name, "Optical-Map/pair" + n);
     EXPECT_EQ(fs::path(ds.pairs[i].path0).filename(), "pair" + n + "_1.jpg");
     EXPECT_EQ(fs::path(ds.pairs[i].path1).filename(), "pair" + n + "_2.jpg");
-    EXPECT_TRUE(ds.pairs[i].has_ground_truth);
   }
   // Optical-Map is aligned: identity stays identity in 0-based pixels.
   ExpectNear(ds.pairs[4].H_1_from_0, Homography::eye());
@@ -300,7 +299,6 @@ TEST(DatasetMapdata, ReadsWithAndWithoutGroundTruth) {
   EXPECT_EQ(ds.pairs[2].name, "010/1");
   ExpectNear(ds.pairs[0].H_1_from_0, Translation(4, 5));
   // No H_R_from_L.txt: the pair is aligned.
-  EXPECT_TRUE(ds.pairs[1].has_ground_truth);
   ExpectNear(ds.pairs[1].H_1_from_0, Homography::eye());
   EXPECT_EQ(fs::path(ds.pairs[2].path1).filename(), "R.tif");
 
@@ -380,11 +378,10 @@ TEST(DatasetCsv, RowsWithAndWithoutGroundTruth) {
   const Dataset ds = OpenDataset("csv:" + (dir / "list.csv").string());
   ASSERT_EQ(ds.pairs.size(), 2u);
   EXPECT_EQ(ds.pairs[0].path0, (dir / "imgs/a0.png").string());
-  EXPECT_TRUE(ds.pairs[0].has_ground_truth);
   ExpectNear(ds.pairs[0].H_1_from_0, Translation(7, -2));
   EXPECT_EQ(ds.pairs[1].path0, (dir / "b0.jpg").string());
   EXPECT_EQ(ds.pairs[1].path1, abs1.string());
-  EXPECT_FALSE(ds.pairs[1].has_ground_truth);
+  ExpectNear(ds.pairs[1].H_1_from_0, Homography::eye());  // no numbers: an aligned pair
 }
 
 TEST(DatasetCsv, ErrorsNameFileAndLine) {

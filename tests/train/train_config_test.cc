@@ -111,6 +111,21 @@ TEST(ConfigJson, UnknownKeysAndWrongTypesNameTheKey) {
   EXPECT_NE(e.find("JSON object"), std::string::npos) << e;
 }
 
+TEST(ConfigJson, IntegersMustBeWholeAndInRangeAndModelNamesKnown) {
+  std::string e = ErrorOf([] { TrainConfig::FromJson({{"steps", 2.5}}); });
+  EXPECT_NE(e.find("'steps' must be an integer, not 2.5"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson({{"data", {{"workers", 1e12}}}}); });
+  EXPECT_NE(e.find("data.workers"), std::string::npos) << e;
+  EXPECT_NE(e.find("out of range"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson({{"seed", -1}}); });  // unsigned
+  EXPECT_NE(e.find("'seed' = -1 is out of range"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson({{"steps", "10"}}); });
+  EXPECT_NE(e.find("'steps' must be an integer, not string"), std::string::npos) << e;
+  EXPECT_EQ(TrainConfig::FromJson({{"steps", 20.0}}).optimizer.steps, 20);  // a whole float is a whole number
+  e = ErrorOf([] { TrainConfig::FromJson({{"model", {{"name", "foo"}}}}); });
+  EXPECT_NE(e.find("unknown model.name 'foo' (known: fastmapglue, mapglue"), std::string::npos) << e;
+}
+
 TEST(ConfigJson, AGivenModelIsReadOverModelConfigDefaults) {
   // As a model file's config: keys the object lacks take ModelConfig's defaults, not fastmapglue's.
   const TrainConfig c = TrainConfig::FromJson({{"model", {{"name", "fastmapglue"}}}});

@@ -56,7 +56,8 @@ std::vector<std::string> PointsOutside(const std::vector<ControlPoint>& points, 
   return warnings;
 }
 
-std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::vector<double>& ref_geotransform) {
+std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::vector<double>& ref_geotransform,
+                                            bool* qgis_file) {
   std::ifstream in(path);
   Require(in.good(), path, ": cannot open the control-point file");
   Require(ref_geotransform.empty() || ref_geotransform.size() == 6, "a geotransform has 6 numbers, got ",
@@ -119,6 +120,7 @@ std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::
     points.push_back(p);
   }
   Require(!points.empty(), path, ": no control points found");
+  if (qgis_file) *qgis_file = qgis;
   return points;
 }
 

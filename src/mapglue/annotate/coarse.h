@@ -28,8 +28,11 @@ struct ControlPoint {
 //    pixel corner (col, row) is gt[0] + col gt[1] + row gt[2], gt[3] + col gt[4] + row gt[5]; then
 //    x_ref = col - 0.5, y_ref = row - 0.5); without one they are taken as QGIS pixel coordinates of
 //    an ungeoreferenced reference, like the source: x_ref = mapX - 0.5, y_ref = -mapY - 0.5.
+// `qgis`, when given, tells whether the file was a QGIS one (whose mapX/mapY mean nothing as pixels
+// of a georeferenced reference without its geotransform: the caller may refuse it then).
 // Throws Error naming the file and line on malformed input or when no point is found.
-std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::vector<double>& ref_geotransform = {});
+std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::vector<double>& ref_geotransform = {},
+                                            bool* qgis = nullptr);
 
 // Warnings for points outside an image of the given size (an empty size is not checked).
 std::vector<std::string> PointsOutside(const std::vector<ControlPoint>& points, const cv::Size& src_size,

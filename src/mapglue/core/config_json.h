@@ -22,6 +22,9 @@
 // (`data.sources[].spec`); the callers that read a file add its name.
 #pragma once
 
+#include <cmath>
+#include <cstdint>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <string>
@@ -64,6 +67,34 @@ const char* Expected() {
     return "a string";
   } else {
     return "a value of another type";
+  }
+}
+
+// An integer field takes a whole number in its type's range: 2.5 is not read as 2, nor -1 as a
+// huge unsigned value (2.0 is accepted: some JSON writers give every number a fraction).
+template <class T>
+void ReadInteger(const nlohmann::json& j, const std::string& path, const std::string& what, T* value) {
+  using Limits = std::numeric_limits<T>;
+  bool whole = j.is_number_integer(), fits = false;
+  if (j.is_number_unsigned()) {
+    fits = j.get<uint64_t>() <= static_cast<uint64_t>(Limits::max());
+  } else if (j.is_number_integer()) {
+    const int64_t i = j.get<int64_t>();
+    fits = i < 0 ? Limits::is_signed && i >= static_cast<int64_t>(Limits::min())
+                 : static_cast<uint64_t>(i) <= static_cast<uint64_t>(Limits::max());
+  } else if (j.is_number_float()) {
+    const double d = j.get<double>();
+    whole = std::isfinite(d) && d == std::floor(d);
+    fits = d >= static_cast<double>(Limits::min()) && d < static_cast<double>(Limits::max()) + 1.0;
+  }
+  Require(whole, what, ": '", path, "' must be an integer, not ", j.is_number() ? j.dump() : j.type_name());
+  Require(fits, what, ": '", path, "' = ", j.dump(), " is out of range");
+  if (j.is_number_unsigned()) {
+    *value = static_cast<T>(j.get<uint64_t>());
+  } else if (j.is_number_integer()) {
+    *value = static_cast<T>(j.get<int64_t>());
+  } else {
+    *value = static_cast<T>(j.get<double>());
   }
 }
 
@@ -120,6 +151,8 @@ void Read(const nlohmann::json& j, const std::string& path, const std::string& w
       elements.push_back(std::move(element));
     }
     *value = std::move(elements);
+  } else if constexpr (std::is_integral_v<T> && !std::is_same_v<T, bool>) {
+    ReadInteger(j, path, what, value);
   } else {
     try {
       j.get_to(*value);  // nlohmann's conversions (a number for a bool field is an error, a bool for a number is not)

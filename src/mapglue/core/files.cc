@@ -2,7 +2,9 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <csignal>
 #include <filesystem>
 #include <fstream>
 
@@ -57,6 +59,63 @@ void WriteTextAtomically(const std::string& path, const std::string& text) {
     out.close();
     if (!out) Fail(path, ": write failed (disk full?)");
   });
+}
+
+namespace {
+volatile std::sig_atomic_t g_output_signal = 0;
+void HoldSignal(int signal) {
+  g_output_signal = signal;
+}
+}  // namespace
+
+OutputSet::OutputSet(const std::string& dir, std::vector<std::string> names) : dir_(dir), names_(std::move(names)) {
+  std::error_code ec;
+  fs::create_directories(dir_, ec);
+  if (ec) Fail(dir_, ": cannot create folder: ", ec.message());
+  Require(fs::is_directory(dir_), dir_, ": not a folder");
+  g_output_signal = 0;
+  old_int_ = std::signal(SIGINT, HoldSignal);
+  old_term_ = std::signal(SIGTERM, HoldSignal);
+  for (const auto& name : names_) {
+    fs::remove(Path(name), ec);
+    if (ec) Fail(Path(name), ": cannot remove the file of an earlier run: ", ec.message());
+  }
+}
+
+OutputSet::~OutputSet() {
+  std::signal(SIGINT, old_int_);
+  std::signal(SIGTERM, old_term_);
+}
+
+std::string OutputSet::Path(const std::string& name) const {
+  Require(std::find(names_.begin(), names_.end(), name) != names_.end(), "OutputSet: ", name,
+          " is not a file of the set");
+  return (fs::path(dir_) / name).string();
+}
+
+void OutputSet::ActOnSignal() {
+  const int signal = g_output_signal;
+  if (signal == 0) return;
+  std::signal(SIGINT, old_int_);
+  std::signal(SIGTERM, old_term_);
+  std::raise(signal);  // the default action ends the process; a handler of the caller's runs
+}
+
+void OutputSet::Write(const std::string& name, const std::function<void(const std::string& path)>& write) {
+  const std::string path = Path(name);
+  if (g_output_signal != 0) {
+    std::error_code ec;
+    for (const auto& done : written_) fs::remove(Path(done), ec);
+    written_.clear();
+    ActOnSignal();
+    Fail(dir_, ": interrupted by signal ", static_cast<int>(g_output_signal), " before ", name);
+  }
+  write(path);
+  written_.push_back(name);
+}
+
+void OutputSet::Finish() {
+  ActOnSignal();
 }
 
 }  // namespace mapglue

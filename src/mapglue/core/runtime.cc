@@ -4,6 +4,7 @@
 #include <torch/torch.h>
 
 #include <ATen/Parallel.h>
+#include <cerrno>
 #include <cstdlib>
 #include <fstream>
 #include <mutex>
@@ -12,6 +13,7 @@
 #include <sstream>
 #include <thread>
 
+#include "mapglue/core/error.h"
 #include "mapglue_build_info.h"
 
 
@@ -22,7 +24,15 @@ std::string Version() { return MAPGLUE_VERSION; }
 void InitRuntime(int threads) {
   if (threads <= 0) {
     const char* env = std::getenv("MAPGLUE_THREADS");
-    threads = env ? std::atoi(env) : 0;
+    threads = 0;
+    if (env && *env) {
+      char* end = nullptr;
+      errno = 0;
+      const long n = std::strtol(env, &end, 10);
+      Require(*end == '\0' && errno == 0 && n >= 1 && n <= 4096, "MAPGLUE_THREADS must be a whole number of threads ",
+              "from 1 to 4096 (unset: every core), not '", env, "'");
+      threads = static_cast<int>(n);
+    }
     if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   }
   torch::set_num_threads(threads);
@@ -36,6 +46,8 @@ void InitRuntime(int threads) {
   });
   cv::setNumThreads(threads);
 }
+
+int Threads() { return torch::get_num_threads(); }
 
 namespace {
 // The BLAS line of libtorch's build configuration ("BLAS_INFO=open", ...).

@@ -9,7 +9,7 @@
 //   nirvis   GT_{i}.txt: 3x3 rows, 0-based, VIS_{i} -> NIR_TF_{i}.
 //   mapdata  NNN/k/H_R_from_L.txt: 3x3 rows, 0-based, L -> R. When the file is absent the pair is
 //            taken as aligned (identity ground truth); the annotation tool always writes it.
-//   aligned, suffix: identity. csv: optional 9 numbers row-major, 0-based.
+//   aligned, suffix: identity. csv: optional 9 numbers row-major, 0-based (without: aligned).
 #include "mapglue/data/dataset.h"
 
 #include <algorithm>
@@ -331,9 +331,7 @@ void ReadCsv(const fs::path& file, const std::string& spec, Dataset* ds) {
         Require(ParseNumber(fields[2 + i], &v[i]), where, ": field ", 3 + i, " ('", fields[2 + i],
                 "') is not a number");
       pair.H_1_from_0 = FromRowMajor(v, where);
-    } else {
-      pair.has_ground_truth = false;
-    }
+    }  // else an aligned pair, like mapdata's without an H file
     ds->pairs.push_back(pair);
   }
 }

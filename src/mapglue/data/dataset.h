@@ -14,9 +14,9 @@ struct ImagePair {
   std::string name;    // unique within the dataset, e.g. "Optical-Map/pair5"
   std::string path0;   // the source image (the one the benchmark warps)
   std::string path1;   // the reference image
-  // Maps pixels of image0 to pixels of image1 (0-based, full-resolution files).
+  // Maps pixels of image0 to pixels of image1 (0-based, full-resolution files); identity for an
+  // aligned pair (aligned:, suffix:, a mapdata pair without H file, a csv row without numbers).
   Homography H_1_from_0 = Homography::eye();
-  bool has_ground_truth = true;
 };
 
 struct Dataset {

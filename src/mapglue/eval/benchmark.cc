@@ -157,9 +157,6 @@ EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec,
   Require(!methods.empty(), "the benchmark needs a method");
   options.Check();
   Require(!dataset.pairs.empty(), dataset_spec, ": no pairs to evaluate");
-  for (const auto& pair : dataset.pairs)
-    Require(pair.has_ground_truth, dataset_spec, ": pair ", pair.name, " has no ground truth; the benchmark needs ",
-            "aligned pairs or a homography for each pair");
   EvalReport report;
   for (const Method* m : methods) report.method += (report.method.empty() ? "" : "+") + m->name();
   report.dataset = dataset_spec;

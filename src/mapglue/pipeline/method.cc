@@ -1,5 +1,6 @@
 #include "mapglue/pipeline/method.h"
 
+#include <filesystem>
 #include <functional>
 #include <utility>
 
@@ -18,10 +19,17 @@ void MethodOptions::Check() const {
   Require(device == "cpu" || device == "cuda", "device must be cpu or cuda, got '", device, "'");
   Require(precision == "auto" || precision == "fp32" || precision == "bf16",
           "precision must be auto, fp32 or bf16, got '", precision, "'");
+  Require(weights.empty() || std::filesystem::is_regular_file(weights), weights, ": no such model file");
+  Require(semantic_weights.empty() || std::filesystem::is_regular_file(semantic_weights), semantic_weights,
+          ": no such file (the semantic descriptors' MobileSAM image encoder)");
 }
 
-Method::Method(std::string name, std::unique_ptr<Extractor> extractor, std::unique_ptr<Matcher> matcher)
-    : name_(std::move(name)), extractor_(std::move(extractor)), matcher_(std::move(matcher)) {}
+Method::Method(std::string name, std::unique_ptr<Extractor> extractor, std::unique_ptr<Matcher> matcher,
+               std::string model_file)
+    : name_(std::move(name)),
+      model_file_(std::move(model_file)),
+      extractor_(std::move(extractor)),
+      matcher_(std::move(matcher)) {}
 
 namespace {
 
@@ -48,7 +56,7 @@ std::unique_ptr<Method> SuperPointMnn(const std::string& name, bool ses, const M
   sp.max_keypoints = options.max_keypoints;
   sp.device = options.device;
   return std::make_unique<Method>(name, std::make_unique<SuperPointExtractor>(sp, file),
-                                  MakeNearestNeighbourMatcher({0.0, true}));
+                                  MakeNearestNeighbourMatcher({0.0, true}), options.weights);
 }
 
 const std::vector<std::pair<std::string, Factory>>& Registry() {

@@ -24,13 +24,16 @@ struct MethodOptions {
 
 class Method {
  public:
-  Method(std::string name, std::unique_ptr<Extractor> extractor, std::unique_ptr<Matcher> matcher);
+  // `model_file`: the weights file it runs ("" for a classical method).
+  Method(std::string name, std::unique_ptr<Extractor> extractor, std::unique_ptr<Matcher> matcher,
+         std::string model_file = "");
   const std::string& name() const { return name_; }
+  const std::string& model_file() const { return model_file_; }
   Extractor& extractor() { return *extractor_; }
   Matcher& matcher() { return *matcher_; }
 
  private:
-  std::string name_;
+  std::string name_, model_file_;
   std::unique_ptr<Extractor> extractor_;
   std::unique_ptr<Matcher> matcher_;
 };

@@ -28,7 +28,7 @@ namespace mapglue {
 void ModelConfig::Check() const {
   keypoints.Check();
   matcher.Check();
-  Require(!name.empty(), "model config: empty name");
+  RequireOneOf(name, Names(), "model.name");
 }
 
 nlohmann::json ModelConfig::ToJson() const {
@@ -105,6 +105,23 @@ void WriteInitialModel(const std::string& path, const ModelConfig& config, uint6
   WriteSafetensors(path, file);
 }
 
+ModelConfig AblationOf(const ModelConfig& trained, const std::string& name, const std::string& path) {
+  if (name == trained.name) return trained;
+  const ModelConfig row = ModelConfig::Named(name);
+  Require(row.semantic == trained.semantic, "method '", name, "' ", row.semantic ? "needs" : "has no",
+          " semantic descriptors, but ", path, " holds a '", trained.name, "' model trained ",
+          trained.semantic ? "with" : "without", " them (its ablations: ",
+          trained.semantic ? "mapglue, mapglue-superpoint, mapglue-nograph, mapglue-nograph-superpoint"
+                           : "fastmapglue, fastmapglue-superpoint",
+          ")");
+  ModelConfig c = trained;
+  c.name = name;
+  c.keypoints.ses = row.keypoints.ses;
+  c.matcher.intra_graph = row.matcher.intra_graph;
+  c.matcher.semantic_graph = row.matcher.semantic_graph;
+  return c;
+}
+
 std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodOptions& options) {
   options.Check();
   const std::string path = options.weights.empty() ? DefaultModelPath(name) : options.weights;
@@ -112,7 +129,7 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
           "share/mapglue/weights of the installation or weights/ of the source tree); give a model file ",
           "(the weights option), or choose a classical method: sift, orb, akaze");
   const SafeTensors file = ReadSafetensors(path);
-  const ModelConfig config = ReadModelConfig(file);
+  const ModelConfig config = AblationOf(ReadModelConfig(file), name, path);
   SuperPointOptions superpoint;
   superpoint.keypoints = config.keypoints;
   superpoint.prefix = "superpoint.";
@@ -129,7 +146,7 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
     extractor = std::make_unique<SemanticExtractor>(std::move(extractor), semantic);
   }
   auto matcher = MakeLearnedMatcher(config.matcher, file, "matcher.", options.device, options.precision);
-  return std::make_unique<Method>(config.name, std::move(extractor), std::move(matcher));
+  return std::make_unique<Method>(name, std::move(extractor), std::move(matcher), path);
 }
 
 }  // namespace mapglue

@@ -54,6 +54,12 @@ std::string SuperPointPrefix(const SafeTensors& file);
 // the program or in the source tree. "" when there are none.
 std::string DefaultModelPath(const std::string& name);
 
+// The configuration that runs `trained` (a model file's, `path`) as method `name`: the same when
+// `name` is its own; a row of Table V of it otherwise (SES or SuperPoint NMS, graphs on or off, on
+// the same weights). Error when the row needs semantic descriptors the model was not trained with,
+// or the model has them and the row not (the weights of its fusion would go unused).
+ModelConfig AblationOf(const ModelConfig& trained, const std::string& name, const std::string& path);
+
 // A model file with freshly initialised weights (seeded): the start of training, and tests.
 void WriteInitialModel(const std::string& path, const ModelConfig& config, uint64_t seed);
 

@@ -1,6 +1,7 @@
 #include "mapglue/train/data.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -40,8 +41,6 @@ TrainData::TrainData(const DataOptions& options, uint64_t seed) : options_(optio
     }
     d = SelectPairs(d, ranges);
     Require(!d.pairs.empty(), "train data: no pairs selected from ", s.spec);
-    for (const auto& p : d.pairs)
-      Require(p.has_ground_truth, "train data: pair ", p.name, " of ", s.spec, " has no ground truth");
     datasets_.push_back(std::move(d));
     weights_.push_back(s.weight);
   }
@@ -179,7 +178,10 @@ void BatchQueue::Work() {
     TrainBatch batch;
     std::string error;
     try {
-      batch = data_.MakeBatch(step, batch_size_);
+      for (int i = 0; i < batch_size_; ++i) {
+        if (stop_) return;  // the consumer is gone: a batch of large images takes seconds
+        batch.push_back(data_.MakeSample(step, i));
+      }
     } catch (const std::exception& e) {
       error = e.what();
     }
@@ -192,9 +194,13 @@ void BatchQueue::Work() {
   }
 }
 
-TrainBatch BatchQueue::Next() {
+TrainBatch BatchQueue::Next(const std::function<bool()>& stopped) {
   std::unique_lock<std::mutex> lock(mutex_);
-  changed_.wait(lock, [&] { return !error_.empty() || ready_.count(next_to_take_) > 0; });
+  const auto ready = [&] { return !error_.empty() || ready_.count(next_to_take_) > 0; };
+  while (!ready()) {
+    if (stopped && stopped()) return {};
+    changed_.wait_for(lock, std::chrono::milliseconds(50));
+  }
   Require(error_.empty(), "train data: ", error_);
   TrainBatch batch = std::move(ready_[next_to_take_]);
   ready_.erase(next_to_take_++);

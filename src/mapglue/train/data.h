@@ -4,7 +4,9 @@
 // sees exactly the data an uninterrupted one would.
 #pragma once
 
+#include <atomic>
 #include <condition_variable>
+#include <functional>
 #include <cstdint>
 #include <map>
 #include <mutex>
@@ -124,7 +126,8 @@ class BatchQueue {
   ~BatchQueue();
   BatchQueue(const BatchQueue&) = delete;
   BatchQueue& operator=(const BatchQueue&) = delete;
-  TrainBatch Next();
+  // The next batch; an empty one when `stopped` (polled while waiting) becomes true first.
+  TrainBatch Next(const std::function<bool()>& stopped = nullptr);
 
  private:
   void Work();
@@ -135,7 +138,7 @@ class BatchQueue {
   int64_t next_to_make_, next_to_take_;
   std::map<int64_t, TrainBatch> ready_;
   std::string error_;
-  bool stop_ = false;
+  std::atomic<bool> stop_{false};  // read by the workers between samples
   std::vector<std::thread> threads_;
 };
 

@@ -38,6 +38,63 @@ void OnSignal(int) {
   g_stop = 1;
 }
 
+// Thrown inside a step (between its parts, from a gradient hook during backward, or while waiting
+// for data) once SIGINT/SIGTERM has arrived: the step is abandoned, nothing is updated.
+struct StepInterrupted {};
+void StopPoint() {
+  if (g_stop) throw StepInterrupted();
+}
+
+// SIGINT and SIGTERM set g_stop while this lives; the previous handlers come back after.
+class StopSignals {
+ public:
+  StopSignals() : int_(std::signal(SIGINT, OnSignal)), term_(std::signal(SIGTERM, OnSignal)) { g_stop = 0; }
+  ~StopSignals() {
+    std::signal(SIGINT, int_);
+    std::signal(SIGTERM, term_);
+  }
+  StopSignals(const StopSignals&) = delete;
+  StopSignals& operator=(const StopSignals&) = delete;
+
+ private:
+  using Handler = void (*)(int);
+  Handler int_, term_;
+};
+
+// Reads checkpoint.pt (`path`) into `ar`; a missing file, or one libtorch cannot read (truncated,
+// not a checkpoint), is an Error naming it.
+void LoadArchive(const std::string& path, torch::serialize::InputArchive* ar, const torch::Device& device) {
+  Require(fs::is_regular_file(path), "train: no checkpoint ", path, " to resume from");
+  try {
+    ar->load_from(path, device);
+  } catch (const c10::Error&) {
+    Fail(path, ": truncated or corrupt checkpoint (not a checkpoint.pt that mapglue train wrote)");
+  }
+}
+
+// Reads `key` of a loaded checkpoint into `module` (or the optimiser): a missing or mis-shaped entry
+// is an Error naming the file.
+template <class Loadable>
+void LoadEntry(torch::serialize::InputArchive& ar, const char* key, Loadable& target, const std::string& path) {
+  try {
+    torch::serialize::InputArchive part;
+    ar.read(key, part);
+    target.load(part);
+  } catch (const c10::Error&) {
+    Fail(path, ": truncated or corrupt checkpoint (its '", key, "' does not load into this run's configuration)");
+  }
+}
+
+int64_t LoadStep(torch::serialize::InputArchive& ar, const std::string& path) {
+  try {
+    torch::Tensor s;
+    ar.read("step", s);
+    return s.item<int64_t>();
+  } catch (const c10::Error&) {
+    Fail(path, ": truncated or corrupt checkpoint (no step)");
+  }
+}
+
 torch::Tensor ToImageTensor(const cv::Mat& gray) {
   cv::Mat c = gray.isContinuous() ? gray : gray.clone();
   return torch::from_blob(c.data, {1, 1, c.rows, c.cols}, torch::kFloat32).clone();
@@ -131,6 +188,13 @@ struct Trainer::Impl {
   // the matcher's in two groups.
   void InitOptimizer();
   void LoadCheckpoint(const std::string& path);
+  // Whether every parameter that learns is finite (a divergent update is not).
+  bool ParametersFinite() const {
+    for (const auto* params : {&sp_params, &matcher_params})
+      for (const auto& p : *params)
+        if (!torch::isfinite(p).all().item<bool>()) return false;
+    return true;
+  }
 };
 
 std::vector<torch::Tensor> Trainer::Impl::MatcherLayers(const ViewKeypoints& views, int64_t b, int64_t width,
@@ -160,6 +224,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const torch::Tensor image = torch::cat(images, 0).to(device);  // [2b, 1, S, S]: views 0 then views 1
   const int64_t S = image.size(2), W = image.size(3);
   const BackboneOutput dense = RunBackbone(*sp, image, bf16);
+  StopPoint();
   TeacherTargets taught;
   if (teacher)
     taught =
@@ -167,8 +232,10 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const ViewKeypoints views = TrainingKeypoints(dense, image, c.model.keypoints, c.keypoints);
   const std::vector<torch::Tensor>& kps = views.keypoints;
   const bool run_matcher = w.matcher > 0;
+  StopPoint();
   const std::vector<torch::Tensor> layer_log_p =
       run_matcher ? MatcherLayers(views, b, W, S) : std::vector<torch::Tensor>();
+  StopPoint();
 
   // The losses of each pair, weighted, summed in this order; detector targets from the ground truth.
   const GroundTruthOptions gto{w.positive_threshold, w.negative_threshold};
@@ -178,6 +245,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const cv::Size size(static_cast<int>(W), static_cast<int>(S));
   for (int64_t i = 0; i < b; ++i) {
     const int64_t m = kps[i].size(0), n = kps[b + i].size(0);
+    StopPoint();
     const Homography& h = batch[begin + i].H_1_from_0;
     const GroundTruth gt = ComputeGroundTruth(kps[i].cpu(), kps[b + i].cpu(), h, size, size, gto);
     const torch::Tensor positives = gt.positives.to(device), negative = gt.negative.to(device);
@@ -224,18 +292,12 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
 }
 
 void Trainer::Impl::LoadCheckpoint(const std::string& path) {
-  Require(fs::exists(path), "train: no checkpoint ", path, " to resume from");
-  torch::serialize::InputArchive ar, a_sp, a_m, a_opt;
-  ar.load_from(path, device);
-  ar.read("superpoint", a_sp);
-  ar.read("matcher", a_m);
-  ar.read("optimizer", a_opt);
-  sp->load(a_sp);
-  matcher->load(a_m);
-  adam->load(a_opt);
-  torch::Tensor s;
-  ar.read("step", s);
-  step = s.item<int64_t>();
+  torch::serialize::InputArchive ar;
+  LoadArchive(path, &ar, device);
+  LoadEntry(ar, "superpoint", *sp, path);
+  LoadEntry(ar, "matcher", *matcher, path);
+  LoadEntry(ar, "optimizer", *adam, path);
+  step = LoadStep(ar, path);
   saved_step = step;
 }
 
@@ -292,6 +354,10 @@ void Trainer::Impl::InitOptimizer() {
   for (size_t i = 0; i < prefix_used.size(); ++i)
     Require(prefix_used[i] > 0, "train: trainable prefix '", config.init.trainable[i],
             "' names no parameter (names look like superpoint.convPa or matcher.transformers.0)");
+  // Backward checks for a stop signal as each parameter's gradient arrives, so that SIGTERM ends
+  // even a long step within a layer's time.
+  for (auto* params : {&sp_params, &matcher_params})
+    for (auto& p : *params) p.register_hook([](const torch::Tensor&) { StopPoint(); });
   const OptimizerOptions& o = config.optimizer;
   std::vector<torch::optim::OptimizerParamGroup> groups;
   groups.emplace_back(sp_params, std::make_unique<torch::optim::AdamOptions>(o.lr));
@@ -303,6 +369,8 @@ Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool res
     : impl_(std::make_unique<Impl>()) {
   Impl& t = *impl_;
   t.dir = out_dir;
+  Require(!fs::exists(out_dir) || fs::is_directory(out_dir), "train: ", out_dir,
+          " is a file, not a run folder (give a new folder, or a run's to resume)");
   t.device = ParseDevice(device);
   t.config = resume ? ReadRunConfig(out_dir) : config;
   t.config.Check();
@@ -337,7 +405,8 @@ StepStats Trainer::Step() {
   const OptimizerOptions& o = t.config.optimizer;
   Stopwatch watch;
   if (!t.queue) t.queue = std::make_unique<BatchQueue>(*t.data, o.batch_size, t.step);
-  const TrainBatch batch = t.queue->Next();
+  const TrainBatch batch = t.queue->Next([] { return g_stop != 0; });
+  StopPoint();
   t.sp->train();
   t.matcher->train();
   t.adam->zero_grad();
@@ -348,8 +417,12 @@ StepStats Trainer::Step() {
   static_cast<torch::optim::AdamOptions&>(groups.at(1).options()).lr(s.lr * o.matcher_lr_scale);
   for (size_t begin = 0; begin < batch.size(); begin += o.micro_batch) {
     const size_t end = std::min(batch.size(), begin + static_cast<size_t>(o.micro_batch));
-    t.MicroLoss(batch, begin, end, &s).backward();
+    StopPoint();
+    const torch::Tensor loss = t.MicroLoss(batch, begin, end, &s);
+    // A loss without a graph (no keypoint left, e.g. after a divergent update) has no gradient.
+    if (loss.requires_grad()) loss.backward();
   }
+  StopPoint();
   // Each network is clipped on its own: the matcher's gradient, large while it is young, must not
   // set the backbone's clip factor. grad_norm is the norm of both before clipping.
   double squares = 0;
@@ -366,13 +439,19 @@ StepStats Trainer::Step() {
   }
   const double norm = std::sqrt(squares);
   s.grad_norm = norm;
+  const double n = static_cast<double>(batch.size());
+  const double loss = s.loss / n;
+  Require(std::isfinite(loss), "train: training diverged at step ", t.step + 1, " (loss ", loss,
+          "); the checkpoint of step ", t.saved_step, " is kept: lower lr, or raise warmup_steps or grad_clip");
   if (std::isfinite(norm)) {
     t.adam->step();
   } else {
     std::fprintf(stderr, "\ntrain: step %" PRId64 ": non-finite gradient, update skipped\n", t.step + 1);
   }
+  Require(t.ParametersFinite(), "train: training diverged at step ", t.step + 1, " (loss ", loss,
+          ", the update made weights infinite or NaN); the checkpoint of step ", t.saved_step,
+          " is kept: lower lr, or raise warmup_steps or grad_clip");
   ++t.step;
-  const double n = static_cast<double>(batch.size());
   s.step = t.step;
   s.loss /= n, s.pos /= n, s.neg /= n, s.fp /= n, s.fn /= n, s.detector /= n, s.descriptor /= n, s.dense /= n,
       s.positives /= n, s.teacher_descriptor /= n, s.teacher_detector /= n;
@@ -455,15 +534,20 @@ std::string Trainer::Validate() {
 void Trainer::Run() {
   Impl& t = *impl_;
   const TrainConfig& c = t.config;
-  g_stop = 0;
-  auto old_int = std::signal(SIGINT, OnSignal);
-  auto old_term = std::signal(SIGTERM, OnSignal);
+  const StopSignals signals;
   Progress progress("train", c.optimizer.steps);
   if (t.step > 0) progress.Advance(t.step);
   Stopwatch watch;
   StepStats s;
   while (t.step < c.optimizer.steps && !g_stop) {
-    s = Step();
+    try {
+      s = Step();
+    } catch (...) {
+      // A stop signal abandons the step (the exception is StepInterrupted, or whatever libtorch made
+      // of it in backward); anything else is a real error.
+      if (!g_stop) throw;
+      break;
+    }
     char status[320];
     const int len = std::snprintf(
         status, sizeof status,
@@ -478,9 +562,7 @@ void Trainer::Run() {
     if (c.max_seconds > 0 && watch.seconds() > c.max_seconds) break;
   }
   if (t.saved_step != t.step) SaveCheckpoint();
-  progress.Finish(g_stop ? "stopped by signal, checkpoint written" : "done");
-  std::signal(SIGINT, old_int);
-  std::signal(SIGTERM, old_term);
+  progress.Finish(g_stop ? "stopped by signal at step " + std::to_string(t.step) + ", checkpoint written" : "done");
 }
 
 void ExportCheckpoint(const std::string& run_dir, const std::string& model_path, bool half) {
@@ -488,17 +570,12 @@ void ExportCheckpoint(const std::string& run_dir, const std::string& model_path,
   SuperPointNet sp;
   MapGlueNet matcher(config.model.matcher);
   const std::string path = (fs::path(run_dir) / "checkpoint.pt").string();
-  Require(fs::exists(path), "train: no checkpoint in ", run_dir);
-  torch::serialize::InputArchive ar, a_sp, a_m;
-  ar.load_from(path);
-  ar.read("superpoint", a_sp);
-  ar.read("matcher", a_m);
-  sp->load(a_sp);
-  matcher->load(a_m);
-  torch::Tensor s;
-  ar.read("step", s);
+  torch::serialize::InputArchive ar;
+  LoadArchive(path, &ar, torch::kCPU);
+  LoadEntry(ar, "superpoint", *sp, path);
+  LoadEntry(ar, "matcher", *matcher, path);
   ExportNets(*sp, *matcher, config.model, model_path, half,
-             "trained by mapglue train, step " + std::to_string(s.item<int64_t>()));
+             "trained by mapglue train, step " + std::to_string(LoadStep(ar, path)));
 }
 
 }  // namespace mapglue
