@@ -1,6 +1,6 @@
 // libFuzzer target: the configuration readers (core/config_json.h) on arbitrary JSON, through the
-// structs that use them: TrainConfig (every nested group: model, data, sources) and MatcherConfig
-// (read and checked). A bad value must be an Error naming the key, never a crash or another
+// structs that use them: TrainConfig (every nested group: model, data, sources), ModelConfig and
+// MatcherConfig (read and checked). A bad value must be an Error naming the key, never a crash or another
 // exception; what reads must write back to JSON that reads to the same.
 #include <cstddef>
 #include <cstdint>
@@ -9,6 +9,7 @@
 #include "mapglue/core/config_json.h"
 #include "mapglue/core/error.h"
 #include "mapglue/matcher/matcher_config.h"
+#include "mapglue/pipeline/model.h"
 #include "mapglue/train/train_config.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
@@ -34,6 +35,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   }
   try {
     (void)MatcherConfig::FromJson(j);
+  } catch (const Error&) {
+  }
+  try {
+    (void)ModelConfig::FromJson(j);
   } catch (const Error&) {
   }
   return 0;

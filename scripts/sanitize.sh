@@ -12,8 +12,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 build=${MAPGLUE_ASAN_BUILD_DIR:-build-asan}
 jobs=${MAPGLUE_JOBS:-$(nproc)}
-flags="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g1"
-cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DMAPGLUE_BUILD_PYTHON=OFF -DMAPGLUE_BUILD_BENCH=OFF \
+# -O1 (the build type "Sanitize" adds no flags of its own): quicker to build, and assertions on.
+flags="-O1 -g1 -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer"
+cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Sanitize -DMAPGLUE_BUILD_PYTHON=OFF -DMAPGLUE_BUILD_BENCH=OFF \
   -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" >/dev/null
 cmake --build "$build" --target mapglue_tests mapglue_cli -j"$jobs"
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=0:halt_on_error=1:abort_on_error=0:detect_stack_use_after_return=0}

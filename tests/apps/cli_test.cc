@@ -30,6 +30,17 @@ nlohmann::json ReadJson(const std::string& path) {
   return nlohmann::json::parse(in);
 }
 
+// dir/a.png, a 320 x 240 synthetic aerial image, and dir/b.png, it shifted by (dx, dy) px.
+void WriteShiftedPair(const std::string& dir, double dx, double dy) {
+  SceneOptions scene;
+  scene.size = {320, 240};
+  const SyntheticScene s = GenerateScene(scene);
+  cv::Mat shifted;
+  cv::warpAffine(s.aerial, shifted, cv::Mat(cv::Matx23d(1, 0, dx, 0, 1, dy)), s.aerial.size());
+  SaveImage(dir + "/a.png", s.aerial);
+  SaveImage(dir + "/b.png", shifted);
+}
+
 TEST(Cli, InfoPrintsVersionsThreadsAndDevices) {
   std::string out;
   ASSERT_EQ(test::RunCommand(Cli("info"), &out), 0) << out;
@@ -114,13 +125,7 @@ TEST(Cli, AFailedMatchLeavesNoPictureOfAnEarlierSuccess) {
   // A registered pair, then two black images into the same folder: the second result is a
   // failure ("not verified" or no homography), and the first run's overlay is gone.
   const std::string dir = test::TempDir("cli-stale");
-  SceneOptions scene;
-  scene.size = {320, 240};
-  const SyntheticScene s = GenerateScene(scene);
-  cv::Mat shifted;
-  cv::warpAffine(s.aerial, shifted, cv::Mat(cv::Matx23d(1, 0, 6, 0, 1, 4)), s.aerial.size());
-  SaveImage(dir + "/a.png", s.aerial);
-  SaveImage(dir + "/b.png", shifted);
+  WriteShiftedPair(dir, 6, 4);
   SaveImage(dir + "/black.png", cv::Mat(240, 320, CV_8UC3, cv::Scalar::all(0)));
   std::string out;
   ASSERT_EQ(test::RunCommand(Cli("match " + dir + "/a.png " + dir + "/b.png --method sift --out " + dir + "/o"), &out),
@@ -251,13 +256,7 @@ std::string InitialModel(const std::string& dir, const std::string& name) {
 
 TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
   const std::string dir = test::TempDir("cli-match");
-  SceneOptions scene;
-  scene.size = {320, 240};
-  const SyntheticScene s = GenerateScene(scene);
-  SaveImage(dir + "/a.png", s.aerial);
-  cv::Mat shifted;
-  cv::warpAffine(s.aerial, shifted, cv::Mat(cv::Matx23d(1, 0, 12, 0, 1, -7)), s.aerial.size());
-  SaveImage(dir + "/b.png", shifted);
+  WriteShiftedPair(dir, 12, -7);
 
   std::string out;
   // A classical method: the translation must come back, in the input images' pixels. First with
@@ -349,13 +348,7 @@ TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
 
 TEST(Cli, ResultsSayWhatRanAndRefuseWhatCannotRun) {
   const std::string dir = test::TempDir("cli-honest");
-  SceneOptions scene;
-  scene.size = {320, 240};
-  const SyntheticScene s = GenerateScene(scene);
-  SaveImage(dir + "/a.png", s.aerial);
-  cv::Mat shifted;
-  cv::warpAffine(s.aerial, shifted, cv::Mat(cv::Matx23d(1, 0, 6, 0, 1, 4)), s.aerial.size());
-  SaveImage(dir + "/b.png", shifted);
+  WriteShiftedPair(dir, 6, 4);
   SaveImage(dir + "/black.png", cv::Mat(240, 320, CV_8UC3, cv::Scalar::all(0)));
   const std::string a = dir + "/a.png ", b = dir + "/b.png ";
   std::string out;
@@ -441,8 +434,9 @@ TEST(Cli, ResultsSayWhatRanAndRefuseWhatCannotRun) {
 // A training configuration over two synthetic pairs in `dir`/set; `extra` adds or overrides keys.
 std::string TrainConfigFile(const std::string& dir, int size, const nlohmann::json& extra) {
   std::string out;
-  if (!fs::exists(dir + "/set/aerial"))
+  if (!fs::exists(dir + "/set/aerial")) {
     EXPECT_EQ(test::RunCommand(Cli("synth --out " + dir + "/set --count 2 --width 320 --height 256"), &out), 0) << out;
+  }
   nlohmann::json c = {
       {"data",
        {{"sources", {{{"spec", "aligned:" + dir + "/set/map," + dir + "/set/aerial"}, {"weight", 1}, {"pairs", "1-2"}}}},

@@ -102,7 +102,6 @@ TEST(OutputSet, RemovesAnEarlierRunsFilesAndWritesInOrder) {
 }
 
 TEST(OutputSetDeathTest, ASignalWhileWritingLeavesNoneOfTheSet) {
-  GTEST_FLAG_SET(death_test_style, "threadsafe");
   const std::string dir = test::TempDir("output-set-signal");
   WriteTextAtomically(dir + "/result.json", "old");
   // SIGTERM after the first file: the process ends by it, and neither file of the new set, nor the

@@ -149,9 +149,9 @@ TEST(Benchmark, SiftOnRealNirVisiblePairs) {
   EXPECT_GT(r.summary[0].correct[0], 30.0);
 }
 
-TEST(Benchmark, RejectsPairsWithoutGroundTruthAndBadOptions) {
+TEST(Benchmark, RejectsMissingImagesAndBadOptions) {
   Dataset d;
-  d.pairs.push_back({"x", "a.png", "b.png", Homography::eye(), false});
+  d.pairs.push_back({"x", "no-such-a.png", "no-such-b.png"});
   auto sift = MakeMethod("sift");
   EXPECT_THROW(RunBenchmark(d, "csv:list.csv", *sift, Quick()), Error);
   EvalOptions o = Quick();

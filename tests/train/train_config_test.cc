@@ -98,7 +98,7 @@ TEST(TrainConfig, NestedGroupsKeepTheirFlatKeys) {
 TEST(ConfigJson, UnknownKeysAndWrongTypesNameTheKey) {
   std::string e = ErrorOf([] { TrainConfig::FromJson({{"data", {{"size", "big"}}}}); });
   EXPECT_NE(e.find("data.size"), std::string::npos) << e;
-  EXPECT_NE(e.find("number"), std::string::npos) << e;
+  EXPECT_NE(e.find("an integer"), std::string::npos) << e;
   e = ErrorOf([] { TrainConfig::FromJson({{"model", {{"matcher", {{"n_layer", 3}}}}}}); });
   EXPECT_NE(e.find("model.matcher.n_layer"), std::string::npos) << e;
   e = ErrorOf([] { TrainConfig::FromJson({{"data", {{"sources", {{{"spec", "a"}, {"weigth", 1}}}}}}}); });

@@ -142,6 +142,46 @@ TEST(Trainer, ResumeContinuesExactlyAndExportLoads) {
   EXPECT_NO_THROW(MakeLearnedMethod("fastmapglue", mo));
 }
 
+TEST(Trainer, DivergenceAndBadRunFoldersAreClearErrors) {
+  // lr 1e308: the first update sends weights to the limits of float; the run ends with a message
+  // naming the step, and the checkpoint (of step 0 here: none was written) is not overwritten.
+  TrainConfig c = TinyConfig();
+  c.optimizer.lr = 1e308;
+  const std::string dir = test::TempDir("train_diverge");
+  fs::remove_all(dir);
+  {
+    Trainer trainer(c, dir, false);
+    try {
+      for (int i = 0; i < 4; ++i) trainer.Step();
+      ADD_FAILURE() << "no divergence reported";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("training diverged at step "), std::string::npos) << e.what();
+    }
+  }
+  // A truncated checkpoint is named as such.
+  const std::string run = test::TempDir("train_truncated");
+  fs::remove_all(run);
+  {
+    Trainer trainer(TinyConfig(), run, false);
+    trainer.Step();
+    trainer.SaveCheckpoint();
+  }
+  const std::string checkpoint = run + "/checkpoint.pt";
+  fs::resize_file(checkpoint, fs::file_size(checkpoint) / 2);
+  try {
+    Trainer resumed(TinyConfig(), run, true);
+    ADD_FAILURE() << "a truncated checkpoint was resumed";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(checkpoint + ": truncated or corrupt checkpoint"), std::string::npos)
+        << e.what();
+  }
+  EXPECT_THROW(ExportCheckpoint(run, run + "/m.safetensors"), Error);
+  // A file where the run folder should be.
+  const std::string file = test::TempDir("train_file") + "/not-a-folder";
+  std::ofstream(file) << "x";
+  EXPECT_THROW(Trainer(TinyConfig(), file, false), Error);
+}
+
 // The tensors of a run's current weights, by name (F32).
 std::map<std::string, torch::Tensor> RunWeights(Trainer& trainer, const std::string& dir) {
   trainer.SaveCheckpoint();

@@ -3,6 +3,8 @@
 // keypoints, input size) are in SuperPointOptions. Torch-free.
 #pragma once
 
+#include "mapglue/core/error.h"
+
 namespace mapglue {
 
 struct KeypointConfig {
@@ -12,7 +14,12 @@ struct KeypointConfig {
   double r_min = 1.0, r_max = 7.0;  // SES radius limits of Eq. 2
   double detection_threshold = 0.0005;
   int remove_borders = 4;  // px
-  void Check() const;
+  void Check() const {
+    Require(nms_radius >= 0, "NMS radius must be >= 0, got ", nms_radius);
+    Require(alpha > 0, "SES alpha must be > 0, got ", alpha);
+    Require(r_min >= 0 && r_min <= r_max, "SES radii must satisfy 0 <= r_min <= r_max, got ", r_min, ", ", r_max);
+    Require(remove_borders >= 0, "border must be >= 0, got ", remove_borders);
+  }
   // The JSON key of every field (core/config_json.h).
   template <class Self, class Visit>
   static void Fields(Self& self, Visit&& visit) {

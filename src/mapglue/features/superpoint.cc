@@ -159,13 +159,6 @@ std::pair<torch::Tensor, torch::Tensor> SelectKeypoints(const torch::Tensor& sco
   return {xy, values};
 }
 
-void KeypointConfig::Check() const {
-  Require(nms_radius >= 0, "NMS radius must be >= 0, got ", nms_radius);
-  Require(alpha > 0, "SES alpha must be > 0, got ", alpha);
-  Require(r_min >= 0 && r_min <= r_max, "SES radii must satisfy 0 <= r_min <= r_max, got ", r_min, ", ", r_max);
-  Require(remove_borders >= 0, "border must be >= 0, got ", remove_borders);
-}
-
 SelectedKeypoints DetectKeypoints(const torch::Tensor& scores, const torch::Tensor& gray, const KeypointConfig& config,
                                   double threshold, int max_keypoints) {
   SelectedKeypoints out;

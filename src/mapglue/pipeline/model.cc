@@ -6,12 +6,10 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 
-#include "mapglue/core/config_json.h"
 #include "mapglue/core/error.h"
-#include "mapglue/core/names.h"
 #include "mapglue/core/search_dirs.h"
-#include "mapglue_build_info.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/features/superpoint.h"
 #include "mapglue/features/superpoint_extractor.h"
@@ -24,54 +22,6 @@
 namespace fs = std::filesystem;
 
 namespace mapglue {
-
-void ModelConfig::Check() const {
-  keypoints.Check();
-  matcher.Check();
-  RequireOneOf(name, Names(), "model.name");
-}
-
-nlohmann::json ModelConfig::ToJson() const {
-  return ConfigToJson(*this);
-}
-
-ModelConfig ModelConfig::FromJson(const nlohmann::json& j) {
-  return CheckedConfigFromJson<ModelConfig>(j, "model config");
-}
-
-std::vector<std::string> ModelConfig::Names() {
-  return {"fastmapglue", "mapglue", "fastmapglue-superpoint", "mapglue-superpoint", "mapglue-nograph",
-          "mapglue-nograph-superpoint"};
-}
-
-ModelConfig ModelConfig::Named(const std::string& name) {
-  RequireOneOf(name, Names(), "model");
-  ModelConfig c;
-  c.name = name;
-  c.semantic = name.rfind("mapglue", 0) == 0;
-  c.keypoints.ses = name.find("superpoint") == std::string::npos;
-  const bool graphs = name.find("nograph") == std::string::npos;
-  c.matcher.intra_graph = graphs;
-  c.matcher.semantic_graph = graphs && c.semantic;
-  c.matcher.semantic_dim = c.semantic ? 256 : 0;
-  return c;
-}
-
-ModelConfig ReadModelConfig(const SafeTensors& file) {
-  const auto it = file.metadata.find("mapglue_config");
-  Require(it != file.metadata.end(), file.source, ": not a mapglue model (no 'mapglue_config' metadata)");
-  try {
-    return ModelConfig::FromJson(nlohmann::json::parse(it->second));
-  } catch (const nlohmann::json::exception& e) {
-    Fail(file.source, ": bad mapglue_config: ", e.what());
-  } catch (const Error& e) {
-    Fail(file.source, ": ", e.what());
-  }
-}
-
-std::string SuperPointPrefix(const SafeTensors& file) {
-  return file.metadata.count("mapglue_config") ? "superpoint." : "";
-}
 
 std::string DefaultModelPath(const std::string& name) {
   std::vector<fs::path> dirs;
@@ -103,23 +53,6 @@ void WriteInitialModel(const std::string& path, const ModelConfig& config, uint6
   file.metadata["mapglue_config"] = config.ToJson().dump();
   file.metadata["note"] = "initial weights (seed " + std::to_string(seed) + "), not trained";
   WriteSafetensors(path, file);
-}
-
-ModelConfig AblationOf(const ModelConfig& trained, const std::string& name, const std::string& path) {
-  if (name == trained.name) return trained;
-  const ModelConfig row = ModelConfig::Named(name);
-  Require(row.semantic == trained.semantic, "method '", name, "' ", row.semantic ? "needs" : "has no",
-          " semantic descriptors, but ", path, " holds a '", trained.name, "' model trained ",
-          trained.semantic ? "with" : "without", " them (its ablations: ",
-          trained.semantic ? "mapglue, mapglue-superpoint, mapglue-nograph, mapglue-nograph-superpoint"
-                           : "fastmapglue, fastmapglue-superpoint",
-          ")");
-  ModelConfig c = trained;
-  c.name = name;
-  c.keypoints.ses = row.keypoints.ses;
-  c.matcher.intra_graph = row.matcher.intra_graph;
-  c.matcher.semantic_graph = row.matcher.semantic_graph;
-  return c;
 }
 
 std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodOptions& options) {

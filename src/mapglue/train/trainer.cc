@@ -440,7 +440,8 @@ StepStats Trainer::Step() {
   const double norm = std::sqrt(squares);
   s.grad_norm = norm;
   const double n = static_cast<double>(batch.size());
-  const double loss = s.loss / n;
+  // Every term of the objective (the matcher's may be off): one that is not finite is divergence.
+  const double loss = (s.loss + s.detector + s.descriptor + s.dense + s.teacher_descriptor + s.teacher_detector) / n;
   Require(std::isfinite(loss), "train: training diverged at step ", t.step + 1, " (loss ", loss,
           "); the checkpoint of step ", t.saved_step, " is kept: lower lr, or raise warmup_steps or grad_clip");
   if (std::isfinite(norm)) {
