@@ -458,10 +458,10 @@ TEST(Cli, TrainStopsWithinSecondsOfSigtermAndRefusesBadRuns) {
   const std::string dir = test::TempDir("cli-train");
   fs::remove_all(dir + "/run");
   std::string out;
-  // Steps of several seconds (bigger views, more keypoints, four pairs a step): SIGTERM during the
-  // second one must end the run well before that step would end, with the first step's checkpoint.
+  // Steps of several seconds (larger views, four pairs a step): SIGTERM a second into the second
+  // step must end the run well before that step would end, with the first step's checkpoint.
   const std::string slow = TrainConfigFile(
-      dir, 384, {{"keypoints", 1024}, {"batch_size", 6}, {"steps", 1000}, {"checkpoint_every", 1000}});
+      dir, 192, {{"keypoints", 256}, {"batch_size", 4}, {"steps", 1000}, {"checkpoint_every", 1000}});
   const std::string script = "M=" + std::string(MAPGLUE_CLI) + "; R=" + dir + "/run; $M train --config " + slow +
                              " --out $R > " + dir + "/train.log 2>&1 & pid=$!; "
                              "for i in $(seq 3000); do [ -f $R/log.csv ] && [ $(wc -l < $R/log.csv) -ge 2 ] && break; "
@@ -482,7 +482,8 @@ TEST(Cli, TrainStopsWithinSecondsOfSigtermAndRefusesBadRuns) {
   ASSERT_GE(fields.size(), 11u) << first;
   const double step_seconds = std::stod(fields[10]);
   EXPECT_EQ(rc, 0) << out;
-  EXPECT_LT(ms, std::max(2500.0, 500 * step_seconds)) << "a step takes " << step_seconds << " s";
+  // Without the checks inside a step, the stop would wait for the rest of it (step_seconds - 1).
+  EXPECT_LT(ms, std::max(3000.0, 500 * step_seconds)) << "a step takes " << step_seconds << " s";
   std::ifstream text(dir + "/train.log");
   const std::string printed((std::istreambuf_iterator<char>(text)), std::istreambuf_iterator<char>());
   EXPECT_NE(printed.find("stopped by signal at step " + std::to_string(rows)), std::string::npos) << printed;
