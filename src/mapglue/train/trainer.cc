@@ -52,6 +52,7 @@ class StopSignals {
   ~StopSignals() {
     std::signal(SIGINT, int_);
     std::signal(SIGTERM, term_);
+    g_stop = 0;  // a later Step or LossOn (outside Run) is not stopped by this run's signal
   }
   StopSignals(const StopSignals&) = delete;
   StopSignals& operator=(const StopSignals&) = delete;
