@@ -327,21 +327,18 @@ SafeTensors ReadTorchCheckpoint(const std::string& path) {
             ": not a zip checkpoint (a PyTorch file from before 1.6? load it with torch.load and save it again "
             "with torch.save)");
   }
-  std::unique_ptr<caffe2::serialize::PyTorchStreamReader> reader;
-  try {
-    reader = std::make_unique<caffe2::serialize::PyTorchStreamReader>(path);
-  } catch (const c10::Error& e) {
-    Fail(path, ": not a readable PyTorch zip checkpoint (", e.what_without_backtrace(), ")");
-  }
-  Require(reader->hasRecord("data.pkl"), path, ": the zip has no data.pkl (a TorchScript archive?)");
-  auto [ptr, bytes] = reader->getRecord("data.pkl");
-  const auto* begin = static_cast<const uint8_t*>(ptr.get());
-  Unpickler unpickler(path, reader.get(), std::vector<uint8_t>(begin, begin + bytes));
+  // libtorch's zip reader throws c10::Error on a corrupt archive (a bad header, a CRC that does not
+  // match), when it opens the file and when it reads a record (data.pkl here, a storage in Run).
   ValuePtr root;
   try {
+    caffe2::serialize::PyTorchStreamReader reader(path);
+    Require(reader.hasRecord("data.pkl"), path, ": the zip has no data.pkl (a TorchScript archive?)");
+    auto [ptr, bytes] = reader.getRecord("data.pkl");
+    const auto* begin = static_cast<const uint8_t*>(ptr.get());
+    Unpickler unpickler(path, &reader, std::vector<uint8_t>(begin, begin + bytes));
     root = unpickler.Run();
   } catch (const c10::Error& e) {
-    Fail(path, ": ", e.what_without_backtrace());
+    Fail(path, ": not a readable PyTorch zip checkpoint (", e.what_without_backtrace(), ")");
   }
   Require(root->kind == Value::Kind::kDict, path, ": the checkpoint holds no dict of tensors");
   SafeTensors out;
