@@ -4,7 +4,6 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-#include <algorithm>
 #include <filesystem>
 #include <fstream>
 
@@ -81,15 +80,14 @@ TEST(TorchCheckpoint, ErrorsNameTheFileAndTheProblem) {
   ints.insert("epoch", 3);
   WriteBytes(dir + "/ints.pth", torch::pickle_save(c10::IValue(ints)));
   ExpectReadError(dir + "/ints.pth", "'epoch' is not a tensor");
-  // A data.pkl whose bytes no longer match the zip's CRC (found by fuzz/torch_checkpoint_fuzz.cc):
-  // libtorch's error when the record is read becomes an Error naming the file.
+  // data.pkl's local zip header corrupted (its central directory entry intact, so the zip opens;
+  // found by fuzz/torch_checkpoint_fuzz.cc): libtorch's error when the record is read becomes an
+  // Error naming the file.
   std::vector<char> bytes = torch::pickle_save(c10::IValue(ints));
-  const std::string sig = "PK\x03\x04";
-  const auto next = std::search(bytes.begin() + 1, bytes.end(), sig.begin(), sig.end());  // the record after data.pkl
-  ASSERT_NE(next, bytes.end());
-  *(next - 1) ^= 0x5a;  // the last byte of data.pkl
-  WriteBytes(dir + "/crc.pth", bytes);
-  ExpectReadError(dir + "/crc.pth", "not a readable PyTorch zip checkpoint");
+  ASSERT_EQ(std::string(bytes.data(), 4), std::string("PK\x03\x04", 4));  // data.pkl's header comes first
+  bytes[3] ^= 0x5a;
+  WriteBytes(dir + "/header.pth", bytes);
+  ExpectReadError(dir + "/header.pth", "not a readable PyTorch zip checkpoint");
 }
 
 TEST(TorchCheckpoint, ReadsTheAlikeCheckpoints) {
