@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 
@@ -88,6 +89,15 @@ TEST(TorchCheckpoint, ErrorsNameTheFileAndTheProblem) {
   bytes[3] ^= 0x5a;
   WriteBytes(dir + "/header.pth", bytes);
   ExpectReadError(dir + "/header.pth", "not a readable PyTorch zip checkpoint");
+  // A directory entry claiming 4 GB for a record of a tiny file: refused before libtorch would
+  // allocate it (the fuzzer's second finding).
+  bytes = torch::pickle_save(c10::IValue(ints));
+  const std::string central("PK\x01\x02", 4);
+  const auto entry = std::search(bytes.begin(), bytes.end(), central.begin(), central.end());
+  ASSERT_NE(entry, bytes.end());
+  for (int i = 0; i < 4; ++i) *(entry + 24 + i) = static_cast<char>(i == 3 ? 0xfa : 0);  // uncompressed size
+  WriteBytes(dir + "/huge.pth", bytes);
+  ExpectReadError(dir + "/huge.pth", "claims 4194304000 bytes");
 }
 
 TEST(TorchCheckpoint, ReadsTheAlikeCheckpoints) {

@@ -3,6 +3,8 @@
 #include <caffe2/serialize/inline_container.h>
 #include <torch/torch.h>
 
+#include <algorithm>
+#include <cstdint>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -315,6 +317,48 @@ void Flatten(const ValuePtr& dict, const std::string& prefix, const std::string&
   }
 }
 
+// Refuses a zip whose central directory claims a record larger than the file can hold, before
+// libtorch allocates that size (a 613-byte file claiming 4 GB; found by the fuzzer). Records are
+// stored uncompressed by torch.save; a compressed one may expand at most 1032 times (deflate's
+// limit). Leaves zip64 sizes and a missing directory to libtorch's own checks.
+void CheckRecordSizes(const std::string& path) {
+  const uint64_t file_size = std::filesystem::file_size(path);
+  std::ifstream in(path, std::ios::binary);
+  auto read = [&](uint64_t offset, uint64_t n) {
+    std::vector<unsigned char> b(static_cast<size_t>(n));
+    in.seekg(static_cast<std::streamoff>(offset));
+    in.read(reinterpret_cast<char*>(b.data()), static_cast<std::streamsize>(n));
+    Require(in.good(), path, ": truncated zip (cannot read its directory)");
+    return b;
+  };
+  auto le = [](const unsigned char* p, int n) {
+    uint64_t v = 0;
+    for (int i = n - 1; i >= 0; --i) v = (v << 8) | p[i];
+    return v;
+  };
+  const uint64_t tail_size = std::min<uint64_t>(file_size, 22 + 65535);
+  const std::vector<unsigned char> tail = read(file_size - tail_size, tail_size);
+  int64_t eocd = -1;
+  for (int64_t i = static_cast<int64_t>(tail.size()) - 22; i >= 0 && eocd < 0; --i)
+    if (le(&tail[static_cast<size_t>(i)], 4) == 0x06054b50) eocd = i;
+  if (eocd < 0) return;
+  const uint64_t dir_size = le(&tail[static_cast<size_t>(eocd) + 12], 4);
+  const uint64_t dir_offset = le(&tail[static_cast<size_t>(eocd) + 16], 4);
+  if (dir_offset == 0xFFFFFFFF || dir_size == 0xFFFFFFFF) return;  // zip64
+  Require(dir_offset + dir_size <= file_size, path, ": truncated or corrupt zip (its directory lies past the end)");
+  const std::vector<unsigned char> dir = read(dir_offset, dir_size);
+  for (size_t p = 0; p + 46 <= dir.size() && le(&dir[p], 4) == 0x02014b50;) {
+    const uint64_t method = le(&dir[p + 10], 2), packed = le(&dir[p + 20], 4), size = le(&dir[p + 24], 4);
+    const size_t name = static_cast<size_t>(le(&dir[p + 28], 2));
+    const bool zip64 = packed == 0xFFFFFFFF || size == 0xFFFFFFFF;
+    const uint64_t limit = method == 0 ? file_size : 1032 * std::min(packed, file_size) + 1024;
+    Require(zip64 || size <= limit, path, ": truncated or corrupt zip (record '",
+            std::string(reinterpret_cast<const char*>(&dir[p + 46]), std::min(name, dir.size() - p - 46)),
+            "' claims ", size, " bytes in a file of ", file_size, ")");
+    p += 46 + name + static_cast<size_t>(le(&dir[p + 30], 2)) + static_cast<size_t>(le(&dir[p + 32], 2));
+  }
+}
+
 }  // namespace
 
 SafeTensors ReadTorchCheckpoint(const std::string& path) {
@@ -329,6 +373,7 @@ SafeTensors ReadTorchCheckpoint(const std::string& path) {
   }
   // libtorch's zip reader throws c10::Error on a corrupt archive (a bad header, a CRC that does not
   // match), when it opens the file and when it reads a record (data.pkl here, a storage in Run).
+  CheckRecordSizes(path);
   ValuePtr root;
   try {
     caffe2::serialize::PyTorchStreamReader reader(path);
