@@ -98,7 +98,7 @@ TEST(TrainConfig, NestedGroupsKeepTheirFlatKeys) {
 TEST(ConfigJson, UnknownKeysAndWrongTypesNameTheKey) {
   std::string e = ErrorOf([] { TrainConfig::FromJson({{"data", {{"size", "big"}}}}); });
   EXPECT_NE(e.find("data.size"), std::string::npos) << e;
-  EXPECT_NE(e.find("number"), std::string::npos) << e;
+  EXPECT_NE(e.find("an integer"), std::string::npos) << e;
   e = ErrorOf([] { TrainConfig::FromJson({{"model", {{"matcher", {{"n_layer", 3}}}}}}); });
   EXPECT_NE(e.find("model.matcher.n_layer"), std::string::npos) << e;
   e = ErrorOf([] { TrainConfig::FromJson({{"data", {{"sources", {{{"spec", "a"}, {"weigth", 1}}}}}}}); });
@@ -109,6 +109,21 @@ TEST(ConfigJson, UnknownKeysAndWrongTypesNameTheKey) {
   EXPECT_NE(e.find("keypoints.radius"), std::string::npos) << e;
   e = ErrorOf([] { TrainConfig::FromJson(nlohmann::json::array()); });
   EXPECT_NE(e.find("JSON object"), std::string::npos) << e;
+}
+
+TEST(ConfigJson, IntegersMustBeWholeAndInRangeAndModelNamesKnown) {
+  std::string e = ErrorOf([] { TrainConfig::FromJson({{"steps", 2.5}}); });
+  EXPECT_NE(e.find("'steps' must be an integer, not 2.5"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson({{"data", {{"workers", 1e12}}}}); });
+  EXPECT_NE(e.find("data.workers"), std::string::npos) << e;
+  EXPECT_NE(e.find("out of range"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson({{"seed", -1}}); });  // unsigned
+  EXPECT_NE(e.find("'seed' = -1 is out of range"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson({{"steps", "10"}}); });
+  EXPECT_NE(e.find("'steps' must be an integer, not string"), std::string::npos) << e;
+  EXPECT_EQ(TrainConfig::FromJson({{"steps", 20.0}}).optimizer.steps, 20);  // a whole float is a whole number
+  e = ErrorOf([] { TrainConfig::FromJson({{"model", {{"name", "foo"}}}}); });
+  EXPECT_NE(e.find("unknown model.name 'foo' (known: fastmapglue, mapglue"), std::string::npos) << e;
 }
 
 TEST(ConfigJson, AGivenModelIsReadOverModelConfigDefaults) {

@@ -6,12 +6,10 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 
-#include "mapglue/core/config_json.h"
 #include "mapglue/core/error.h"
-#include "mapglue/core/names.h"
 #include "mapglue/core/search_dirs.h"
-#include "mapglue_build_info.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/features/superpoint.h"
 #include "mapglue/features/superpoint_extractor.h"
@@ -24,54 +22,6 @@
 namespace fs = std::filesystem;
 
 namespace mapglue {
-
-void ModelConfig::Check() const {
-  keypoints.Check();
-  matcher.Check();
-  Require(!name.empty(), "model config: empty name");
-}
-
-nlohmann::json ModelConfig::ToJson() const {
-  return ConfigToJson(*this);
-}
-
-ModelConfig ModelConfig::FromJson(const nlohmann::json& j) {
-  return CheckedConfigFromJson<ModelConfig>(j, "model config");
-}
-
-std::vector<std::string> ModelConfig::Names() {
-  return {"fastmapglue", "mapglue", "fastmapglue-superpoint", "mapglue-superpoint", "mapglue-nograph",
-          "mapglue-nograph-superpoint"};
-}
-
-ModelConfig ModelConfig::Named(const std::string& name) {
-  RequireOneOf(name, Names(), "model");
-  ModelConfig c;
-  c.name = name;
-  c.semantic = name.rfind("mapglue", 0) == 0;
-  c.keypoints.ses = name.find("superpoint") == std::string::npos;
-  const bool graphs = name.find("nograph") == std::string::npos;
-  c.matcher.intra_graph = graphs;
-  c.matcher.semantic_graph = graphs && c.semantic;
-  c.matcher.semantic_dim = c.semantic ? 256 : 0;
-  return c;
-}
-
-ModelConfig ReadModelConfig(const SafeTensors& file) {
-  const auto it = file.metadata.find("mapglue_config");
-  Require(it != file.metadata.end(), file.source, ": not a mapglue model (no 'mapglue_config' metadata)");
-  try {
-    return ModelConfig::FromJson(nlohmann::json::parse(it->second));
-  } catch (const nlohmann::json::exception& e) {
-    Fail(file.source, ": bad mapglue_config: ", e.what());
-  } catch (const Error& e) {
-    Fail(file.source, ": ", e.what());
-  }
-}
-
-std::string SuperPointPrefix(const SafeTensors& file) {
-  return file.metadata.count("mapglue_config") ? "superpoint." : "";
-}
 
 std::string DefaultModelPath(const std::string& name) {
   std::vector<fs::path> dirs;
@@ -112,7 +62,7 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
           "share/mapglue/weights of the installation or weights/ of the source tree); give a model file ",
           "(the weights option), or choose a classical method: sift, orb, akaze");
   const SafeTensors file = ReadSafetensors(path);
-  const ModelConfig config = ReadModelConfig(file);
+  const ModelConfig config = AblationOf(ReadModelConfig(file), name, path);
   SuperPointOptions superpoint;
   superpoint.keypoints = config.keypoints;
   superpoint.prefix = "superpoint.";
@@ -130,7 +80,7 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
     extractor = std::make_unique<SemanticExtractor>(std::move(extractor), semantic);
   }
   auto matcher = MakeLearnedMatcher(config.matcher, file, "matcher.", options.device, options.precision);
-  return std::make_unique<Method>(config.name, std::move(extractor), std::move(matcher));
+  return std::make_unique<Method>(name, std::move(extractor), std::move(matcher), path);
 }
 
 }  // namespace mapglue
