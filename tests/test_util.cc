@@ -2,6 +2,9 @@
 
 #include "mapglue_build_info.h"
 
+#include <gdal.h>
+#include <ogr_srs_api.h>
+#include <cpl_string.h>
 #include <unistd.h>
 
 #include <array>
@@ -97,6 +100,43 @@ Homography PerturbCorners(const Homography& h, const cv::Size& size, double px, 
     b.emplace_back(static_cast<float>(q.x + px * std::cos(t)), static_cast<float>(q.y + px * std::sin(t)));
   }
   return Homography(cv::getPerspectiveTransform(a, b).ptr<double>());
+}
+
+std::string EpsgWkt(int epsg) {
+  OGRSpatialReferenceH srs = OSRNewSpatialReference(nullptr);
+  std::string wkt;
+  if (OSRImportFromEPSG(srs, epsg) == OGRERR_NONE) {
+    char* text = nullptr;
+    if (OSRExportToWkt(srs, &text) == OGRERR_NONE && text) wkt = text;
+    CPLFree(text);
+  }
+  OSRDestroySpatialReference(srs);
+  EXPECT_FALSE(wkt.empty()) << "no WKT for EPSG:" << epsg;
+  return wkt;
+}
+
+void WriteGeoTiff(const std::string& path, const cv::Mat& image, const std::vector<double>& geotransform, int epsg,
+                  bool tiled) {
+  ASSERT_TRUE(image.type() == CV_8UC3 || image.type() == CV_8UC1) << "WriteGeoTiff: 8-bit RGB or gray only";
+  GDALAllRegister();
+  char** options = nullptr;
+  if (tiled) options = CSLSetNameValue(options, "TILED", "YES");
+  const int bands = image.channels();
+  GDALDatasetH ds = GDALCreate(GDALGetDriverByName("GTiff"), path.c_str(), image.cols, image.rows, bands, GDT_Byte,
+                               options);
+  CSLDestroy(options);
+  ASSERT_NE(ds, nullptr) << path << ": " << CPLGetLastErrorMsg();
+  if (geotransform.size() == 6) {
+    std::vector<double> gt = geotransform;
+    GDALSetGeoTransform(ds, gt.data());
+  }
+  if (epsg) GDALSetProjection(ds, EpsgWkt(epsg).c_str());
+  int band_list[3] = {1, 2, 3};
+  const CPLErr err = GDALDatasetRasterIO(ds, GF_Write, 0, 0, image.cols, image.rows, const_cast<uchar*>(image.data),
+                                         image.cols, image.rows, GDT_Byte, bands, band_list, bands,
+                                         static_cast<int>(image.step[0]), 1);
+  GDALClose(ds);
+  ASSERT_EQ(err, CE_None) << path << ": " << CPLGetLastErrorMsg();
 }
 
 }  // namespace mapglue::test

@@ -5,6 +5,7 @@
 
 #include <random>
 #include <string>
+#include <vector>
 
 #include "mapglue/core/safetensors.h"
 #include "mapglue/geometry/homography.h"
@@ -25,6 +26,13 @@ std::string AbsentFromShared(const std::string& relative);
 std::string TempDir(const std::string& name);
 // Runs a shell command, returns its exit status; stdout+stderr go to *output when non-null.
 int RunCommand(const std::string& command, std::string* output = nullptr);
+
+// Writes an 8-bit RGB (CV_8UC3) or gray image as a GeoTIFF with the geotransform (GDAL order) and
+// the CRS of `epsg` (0: none), tiled when `tiled`; fails the test on error.
+void WriteGeoTiff(const std::string& path, const cv::Mat& image, const std::vector<double>& geotransform, int epsg,
+                  bool tiled = false);
+// The WKT of an EPSG code (GDAL/PROJ).
+std::string EpsgWkt(int epsg);
 
 // h moved by displacing the four corners of an image of `size` (their images under h) by exactly
 // `px` in directions drawn from `rng`.

@@ -15,6 +15,7 @@ int main(int argc, char** argv) {
 
   std::vector<std::unique_ptr<Command>> commands;
   commands.push_back(MakeMatchCommand());
+  commands.push_back(MakeRegisterCommand());
   commands.push_back(MakeInfoCommand());
   commands.push_back(MakeEvalCommand());
   commands.push_back(MakeDemoCommand());

@@ -139,14 +139,19 @@ MatchResult ImageMatcher::Match(const std::string& path0, const std::string& pat
 }
 
 MatchResult ImageMatcher::Match(const Image& image0, const Image& image1) {
-  return Run([&](int max_side) {
-    return std::make_pair(ResizeToMaxSide(image0, max_side), ResizeToMaxSide(image1, max_side));
-  });
+  // In-memory images count as given: refined once more only when matching scaled them down.
+  const std::pair<cv::Size, cv::Size> given(image0.size(), image1.size());
+  return Run(
+      [&](int max_side) {
+        return std::make_pair(ResizeToMaxSide(image0, max_side), ResizeToMaxSide(image1, max_side));
+      },
+      &given);
 }
 
-// `load(max_side)` gives the two images scaled to at most max_side (0: as given).
+// `load(max_side)` gives the two images scaled to at most max_side (0: as given); `given` (when
+// non-null) the sizes of the inputs, which are otherwise the files' (original_size).
 template <typename Load>
-MatchResult ImageMatcher::Run(Load load) {
+MatchResult ImageMatcher::Run(Load load, const std::pair<cv::Size, cv::Size>* given) {
   std::lock_guard<std::mutex> lock(mutex_);
   Stopwatch total;
   MatchResult out;
@@ -161,7 +166,9 @@ MatchResult ImageMatcher::Run(Load load) {
   // Back to the input images' pixels: undo the loading resize.
   const Homography s0 = image0.from_original, s1 = image1.from_original;
   Homography h_full = Normalize(Invert(s1) * r.homography.H * s0);
-  const bool scaled = image0.size() != image0.original_size || image1.size() != image1.original_size;
+  const cv::Size input0 = given ? given->first : image0.original_size;
+  const cv::Size input1 = given ? given->second : image1.original_size;
+  const bool scaled = image0.size() != input0 || image1.size() != input1;
   if (registration.refine && r.homography.success && scaled) {
     // Once more at the input resolution (up to refine_max_side), from the matched one's result.
     const auto [full0, full1] = load(options_.refine_max_side);

@@ -16,6 +16,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "mapglue/core/error.h"
@@ -122,7 +123,7 @@ class ImageMatcher {
 
  private:
   template <typename Load>
-  MatchResult Run(Load load);
+  MatchResult Run(Load load, const std::pair<cv::Size, cv::Size>* given = nullptr);
 
   MatchOptions options_;
   std::vector<std::unique_ptr<Method>> methods_;

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 #include <numeric>
+#include <sstream>
 #include <opencv2/calib3d.hpp>
 
 #include "mapglue/core/error.h"
@@ -120,6 +121,31 @@ std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::
   }
   Require(!points.empty(), path, ": no control points found");
   return points;
+}
+
+std::string QgisPointsText(const std::vector<ControlPoint>& points, const std::vector<double>& ref_geotransform,
+                           const std::string& wkt, const std::vector<cv::Point2d>& residuals) {
+  Require(ref_geotransform.empty() || ref_geotransform.size() == 6, "a geotransform has 6 numbers, got ",
+          ref_geotransform.size());
+  Require(residuals.empty() || residuals.size() == points.size(), "QgisPointsText: ", residuals.size(),
+          " residuals for ", points.size(), " points");
+  std::ostringstream out;
+  out.precision(15);
+  if (!wkt.empty()) out << "#CRS: " << wkt << "\n";
+  out << "mapX,mapY,sourceX,sourceY,enable,dX,dY,residual\n";
+  for (size_t i = 0; i < points.size(); ++i) {
+    const double col = points[i].ref.x + 0.5, row = points[i].ref.y + 0.5;
+    double mx = col, my = -row;
+    if (!ref_geotransform.empty()) {
+      const auto& g = ref_geotransform;
+      mx = g[0] + col * g[1] + row * g[2];
+      my = g[3] + col * g[4] + row * g[5];
+    }
+    const cv::Point2d d = residuals.empty() ? cv::Point2d() : residuals[i];
+    out << mx << "," << my << "," << points[i].src.x + 0.5 << "," << -(points[i].src.y + 0.5) << ",1," << d.x << ","
+        << d.y << "," << std::hypot(d.x, d.y) << "\n";
+  }
+  return out.str();
 }
 
 void CoarseOptions::Check() const {

@@ -31,6 +31,15 @@ struct ControlPoint {
 // Throws Error naming the file and line on malformed input or when no point is found.
 std::vector<ControlPoint> ReadControlPoints(const std::string& path, const std::vector<double>& ref_geotransform = {});
 
+// The inverse of ReadControlPoints for a QGIS Georeferencer `.points` file: a first line
+// `#CRS: <wkt>` when `wkt` is non-empty, the header mapX,mapY,sourceX,sourceY,enable,dX,dY,residual
+// and one enabled row per point, with the same conventions (map coordinates from
+// `ref_geotransform`, or QGIS pixel coordinates of the reference without one). `residuals`
+// (empty, or one per point: the fitted position minus the reference position, reference pixels)
+// fill dX, dY and residual; they are 0 otherwise.
+std::string QgisPointsText(const std::vector<ControlPoint>& points, const std::vector<double>& ref_geotransform = {},
+                           const std::string& wkt = "", const std::vector<cv::Point2d>& residuals = {});
+
 // Warnings for points outside an image of the given size (an empty size is not checked).
 std::vector<std::string> PointsOutside(const std::vector<ControlPoint>& points, const cv::Size& src_size,
                                        const cv::Size& ref_size);

@@ -2,7 +2,9 @@
 
 #include <cpl_error.h>
 #include <gdal.h>
+#include <gdal_alg.h>
 
+#include <algorithm>
 #include <filesystem>
 
 #include "mapglue/core/error.h"
@@ -21,6 +23,67 @@ std::vector<double> ReadGeotransform(const std::string& path) {
   CPLPopErrorHandler();
   if (!ok) gt.clear();
   return gt;
+}
+
+cv::Point2d Georeference::ToMap(const cv::Point2d& pixel) const {
+  Require(valid(), "ToMap: no geotransform");
+  const double c = pixel.x + 0.5, r = pixel.y + 0.5;  // GDAL's pixel corners
+  const auto& g = geotransform;
+  return {g[0] + c * g[1] + r * g[2], g[3] + c * g[4] + r * g[5]};
+}
+
+cv::Point2d Georeference::ToPixel(const cv::Point2d& map) const {
+  std::vector<double> inv;
+  Require(valid() && InvertGeotransform(geotransform, &inv), "ToPixel: the geotransform is not invertible");
+  return {inv[0] + map.x * inv[1] + map.y * inv[2] - 0.5, inv[3] + map.x * inv[4] + map.y * inv[5] - 0.5};
+}
+
+Georeference ReadGeoreference(const std::string& path) {
+  Georeference g;
+  g.geotransform = ReadGeotransform(path);
+  if (!g.valid()) return g;
+  GDALAllRegister();
+  CPLPushErrorHandler(CPLQuietErrorHandler);
+  GDALDatasetH ds = GDALOpen(path.c_str(), GA_ReadOnly);
+  if (ds) {
+    const char* wkt = GDALGetProjectionRef(ds);
+    if (wkt) g.wkt = wkt;
+    GDALClose(ds);
+  }
+  CPLPopErrorHandler();
+  return g;
+}
+
+std::vector<cv::Point2d> PixelsThroughGeoreference(const std::string& from, const std::string& to,
+                                                   const std::vector<cv::Point2d>& pixels) {
+  if (!ReadGeoreference(from).valid() || !ReadGeoreference(to).valid()) return {};
+  GDALAllRegister();
+  CPLPushErrorHandler(CPLQuietErrorHandler);
+  GDALDatasetH a = GDALOpen(from.c_str(), GA_ReadOnly), b = GDALOpen(to.c_str(), GA_ReadOnly);
+  void* transformer = a && b ? GDALCreateGenImgProjTransformer2(a, b, nullptr) : nullptr;
+  std::vector<cv::Point2d> out;
+  if (transformer) {
+    const int n = static_cast<int>(pixels.size());
+    std::vector<double> x(n), y(n), z(n, 0.0);
+    std::vector<int> ok(n, 0);
+    for (int i = 0; i < n; ++i) {
+      x[i] = pixels[i].x + 0.5;
+      y[i] = pixels[i].y + 0.5;
+    }
+    GDALGenImgProjTransform(transformer, FALSE, n, x.data(), y.data(), z.data(), ok.data());
+    if (std::all_of(ok.begin(), ok.end(), [](int v) { return v != 0; }))
+      for (int i = 0; i < n; ++i) out.emplace_back(x[i] - 0.5, y[i] - 0.5);
+    GDALDestroyGenImgProjTransformer(transformer);
+  }
+  if (a) GDALClose(a);
+  if (b) GDALClose(b);
+  CPLPopErrorHandler();
+  return out;
+}
+
+void LimitGdalCache(int64_t bytes) {
+  Require(bytes > 0, "LimitGdalCache: bytes must be > 0");
+  GDALSetCacheMax64(bytes);
 }
 
 bool InvertGeotransform(const std::vector<double>& geotransform, std::vector<double>* inverse) {

@@ -1,0 +1,130 @@
+// Registration of an image (SRC) to a reference raster (REF) of any size, for GIS work: a coarse
+// match at reduced resolution, fine matches on full-resolution tiles, control points from every
+// tile and one robust global model (homography, affine, polynomial), everything read by windows.
+//
+//   mapglue::Registrar registrar(match_options, register_options);
+//   mapglue::RegisterResult r = registrar.Register("map.png", "ortho.tif");
+//   if (r.success) r.fit.model.Forward(src_pixel);  // -> REF pixel; r.ref_georef.ToMap(...) -> map
+//
+// Pixels are 0-based with the origin at the centre of the top-left pixel (the library's
+// convention); the georeferenced writers convert to GDAL's corner convention. This header does
+// not include libtorch or GDAL.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "mapglue/geometry/gcp_model.h"
+#include "mapglue/io/raster.h"
+#include "mapglue/mapglue.h"
+
+namespace mapglue {
+
+struct RegisterOptions {
+  // The global model: homography, affine, poly2 or poly3 (GcpTransformNames()).
+  std::string transform = "homography";
+  // The coarse match reads both images with their longer side at most this (decimated GDAL reads,
+  // overviews when present: a huge raster is never decoded whole).
+  int coarse_side = 1024;
+  // When SRC has a georeferencing of its own, REF is searched only within SRC's footprint widened
+  // by this many REF pixels; < 0: a quarter of the footprint's longer side, at least 256 px.
+  double search_margin = -1;
+  // The fine stage runs when the coarse match saw either image reduced; tiles are this many
+  // pixels on a side at the matching resolution (the coarser of SRC's and REF's).
+  bool fine = true;
+  int tile_size = 1024;
+  // At most this many tiles (a larger grid is thinned evenly).
+  int max_tiles = 64;
+  // The REF window of a tile covers the footprint the coarse model predicts plus this margin
+  // (pixels at the matching resolution).
+  double tile_margin = 64;
+  // A tile is rejected when its correction of the coarse model moves a tile corner by more than
+  // this (pixels at the matching resolution): a wrong local match, not a refinement.
+  double max_tile_shift = 48;
+  // Control points per tile: a grid x grid lattice over the tile through its refined model
+  // (coarse_grid x coarse_grid over SRC when only the coarse match ran).
+  int grid = 3;
+  int coarse_grid = 5;
+  // A control point is an inlier of the global model within this many REF pixels; 0: 3 pixels
+  // of the matching resolution.
+  double gcp_threshold = 0;
+  // GDAL's block cache, MiB (bounds the memory of windowed reads).
+  int gdal_cache_mb = 256;
+  void Check() const;
+};
+
+struct RegisterTile {
+  cv::Rect src_window;         // SRC pixels
+  cv::Rect ref_window;         // REF pixels read for it (empty when not read)
+  double scale = 1;            // matching pixels per SRC pixel
+  bool used = false;
+  std::string reason;          // why it was rejected
+  int matches = 0, inliers = 0;
+  double verification_score = -1;
+  double shift_px = 0;         // largest corner move of its correction, matching pixels
+  int num_points = 0;          // control points it gave
+  double seconds = 0;
+};
+
+struct RegisterPoint {
+  cv::Point2d src, ref;        // SRC and REF pixels
+  int tile = -1;               // index into RegisterResult::tiles; -1: from the coarse match
+  cv::Point2d residual;        // model(src) - ref, REF pixels
+  bool inlier = false;
+};
+
+struct RegisterSeconds {
+  double coarse = 0, fine = 0, fit = 0, total = 0;
+};
+
+struct RegisterResult {
+  bool success = false;
+  std::string failure;  // why not, when !success
+  std::string src, ref;
+  cv::Size src_size, ref_size;
+  Georeference src_georef, ref_georef;
+  bool searched_by_georef = false;  // the search window came from SRC's own georeferencing
+  cv::Rect search_window;           // REF pixels the coarse match saw
+  MatchResult coarse;               // H maps SRC pixels to REF pixels
+  double ref_px_per_src_px = 1;     // local scale of the coarse model at SRC's centre
+  bool fine_stage = false;          // the tiles ran
+  std::vector<RegisterTile> tiles;
+  std::vector<RegisterPoint> points;
+  GcpFitResult fit;                 // the global model, fitted to `points`
+  double gcp_threshold = 0;         // resolved, REF pixels
+  RegisterSeconds seconds;
+  RegisterOptions options;
+};
+
+// report.json: the model in pixels and (with a georeferenced REF) map units, each control point
+// with its residual in pixels and map units, RMS, tiles used and rejected, timings, options.
+nlohmann::json RegisterReportJson(const RegisterResult& result);
+
+// Reports what it is doing: a stage name and (for tiles) done / total.
+using RegisterProgress = std::function<void(const std::string& stage, int done, int total)>;
+
+// Registers sources against references. Builds the matchers once (a coarse one with the options'
+// rotation search, a fine one without, both with structure refinement); REF's coarse image is
+// read once per window and reused across sources.
+class Registrar {
+ public:
+  Registrar(const MatchOptions& match, const RegisterOptions& options);
+  const RegisterOptions& options() const { return options_; }
+  // Throws Error naming the file when SRC or REF cannot be read; a registration that fails is a
+  // result with success = false and the reason.
+  RegisterResult Register(const std::string& src, const std::string& ref, const RegisterProgress& progress = {});
+
+ private:
+  const Image& ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size);
+  void FineStage(RegisterResult* r, const RegisterProgress& progress);
+
+  RegisterOptions options_;
+  ImageMatcher coarse_, fine_;
+  std::map<std::string, Image> reference_cache_;  // REF path + window -> its coarse image
+};
+
+}  // namespace mapglue
