@@ -91,6 +91,8 @@ class RegisterCommand : public Command {
     sub->add_option("--gcp-threshold", options_.gcp_threshold,
                     "Inlier threshold of the global fit, REF px (0: 3 px of the matching resolution)")
         ->capture_default_str();
+    sub->add_option("--gdal-cache-mb", options_.gdal_cache_mb, "GDAL's block cache (MiB) for the windowed reads")
+        ->capture_default_str();
     sub->add_option("--outputs", outputs_,
                     "Comma-separated subset of georef.tif,gcps.vrt,gcps.points,overlay.png,matches.png (report.json "
                     "is always written); auto: all, less the georeferenced ones when REF has no georeferencing")

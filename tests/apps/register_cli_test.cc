@@ -20,7 +20,10 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string Cli(const std::string& args) { return std::string(MAPGLUE_CLI) + " " + args; }
+// Without rotation search and with fewer keypoints (the rotations here are within 30 degrees).
+std::string Cli(const std::string& args) {
+  return std::string(MAPGLUE_CLI) + " " + args + " --rotations 1 --max-keypoints 1024";
+}
 
 nlohmann::json ReadJson(const fs::path& path) {
   std::ifstream in(path);

@@ -33,6 +33,15 @@ Homography SrcFromRef(const cv::Size& ref, double deg, double scale, cv::Point2d
   return t;
 }
 
+// The shipped model without rotation search and with fewer keypoints (the tests' rotations are
+// within 30 degrees; a 2-core CPU runs them in seconds).
+MatchOptions Quick() {
+  MatchOptions m;
+  m.rotations = 1;
+  m.model.max_keypoints = 1024;
+  return m;
+}
+
 // Mean distance of SRC's corners under the model and under the truth, REF pixels.
 double CornerError(const GcpModel& model, const Homography& ref_from_src, const cv::Size& src) {
   double e = 0;
@@ -89,7 +98,7 @@ TEST(Register, GeneratedSceneGivesGeoreferencedOutputsWithinAPixel) {
   const GeoCase c = SyntheticCase(dir, {640, 512}, {560, 480}, 17, 0.9, 31, false);
   RegisterOptions o;
   o.transform = "affine";  // the truth is affine: gcps.vrt warped with -order 1 is then exact too
-  Registrar registrar(MatchOptions{}, o);
+  Registrar registrar(Quick(), o);
   const RegisterResult r = registrar.Register(c.src, c.ref);
   ASSERT_TRUE(r.success) << r.failure;
   EXPECT_TRUE(r.ref_georef.valid());
@@ -177,7 +186,7 @@ TEST(Register, GeneratedSceneGivesGeoreferencedOutputsWithinAPixel) {
 TEST(Register, RealOpticalMapPairsWithAnArtificialGeotransform) {
   MAPGLUE_REQUIRE_SHARED(srif, "srif/Optical-Map");
   const std::string dir = test::TempDir("register-srif");
-  Registrar registrar(MatchOptions{}, RegisterOptions{});
+  Registrar registrar(Quick(), RegisterOptions{});
   double sum = 0;
   int n = 0;
   for (int pair : {3, 40, 90}) {
@@ -217,11 +226,11 @@ TEST(Register, LargeImageGoesThroughTheFineTilesAndBeatsTheCoarseMatch) {
   o.coarse_side = 512;
   o.tile_size = 1024;
   o.fine = false;
-  Registrar coarse_only(MatchOptions{}, o);
+  Registrar coarse_only(Quick(), o);
   const RegisterResult a = coarse_only.Register(c.src, c.ref);
   ASSERT_TRUE(a.success) << a.failure;
   o.fine = true;
-  Registrar fine(MatchOptions{}, o);
+  Registrar fine(Quick(), o);
   const RegisterResult b = fine.Register(c.src, c.ref);
   ASSERT_TRUE(b.success) << b.failure;
   EXPECT_TRUE(b.fine_stage);
@@ -241,7 +250,7 @@ TEST(Register, ReferenceWithoutGeoreferencingWorksInPixelsAndRefusesGeorefOutput
   GeoCase c = SyntheticCase(dir, {512, 448}, {480, 420}, 8, 1.05, 5, false);
   const std::string ref_png = dir + "/ref.png";
   SaveImage(ref_png, LoadImage(c.ref).rgb);
-  Registrar registrar(MatchOptions{}, RegisterOptions{});
+  Registrar registrar(Quick(), RegisterOptions{});
   const RegisterResult r = registrar.Register(c.src, ref_png);
   ASSERT_TRUE(r.success) << r.failure;
   EXPECT_FALSE(r.ref_georef.valid());
@@ -270,7 +279,7 @@ TEST(Register, SourceGeoreferencingLimitsTheSearchWindow) {
                                   << g[0] + (offset.x + 0.5) * g[1] << "\n" << g[3] + (offset.y + 0.5) * g[5] << "\n";
   RegisterOptions o;
   o.search_margin = 100;
-  Registrar registrar(MatchOptions{}, o);
+  Registrar registrar(Quick(), o);
   const RegisterResult r = registrar.Register(c.src, c.ref);
   ASSERT_TRUE(r.success) << r.failure;
   EXPECT_TRUE(r.searched_by_georef);

@@ -105,7 +105,8 @@ GeorefTiffInfo WriteGeorefTiff(const std::string& src, const GcpModel& model, co
           " px): the model folds or explodes over SRC");
   ModelTransform to_dst{&model, ref, info.geotransform, {}};
   to_dst.dst_inverse.assign(6, 0.0);
-  GDALInvGeoTransform(info.geotransform.data(), to_dst.dst_inverse.data());
+  Require(GDALInvGeoTransform(info.geotransform.data(), to_dst.dst_inverse.data()) != 0, path,
+          ": the suggested output geotransform is not invertible");
 
   WriteAtomically(path, [&](const std::string& tmp) {
     GDALDriverH gtiff = GDALGetDriverByName("GTiff");
