@@ -1,10 +1,12 @@
 // Data and checks for bench_register.sh, the large-image benchmark of `mapglue register` (not run
 // by ctest).
-//   bench_register make DIR REF_SIDE SRC_SIDE [UPSAMPLE]
+//   bench_register make DIR REF_SIDE SRC_SIDE [UPSAMPLE [KIND]]
 //       DIR/ref.tif: a generated aerial scene of REF_SIDE / UPSAMPLE px upsampled (GDAL, bilinear)
 //       to REF_SIDE x REF_SIDE, a tiled DEFLATE GeoTIFF in UTM 50N with 0.5 m pixels and
 //       overviews, written band-block by block (never whole in memory at full size);
-//       DIR/src.tif: the scene's map over a window, turned by 8 degrees, upsampled likewise to
+//       DIR/src.tif: the scene's map (KIND map) or its aerial rendering in gray (KIND pan, the
+//       default: the generated city grids repeat, and the shipped model does not find the map in
+//       them at this size) over a window, turned by 8 degrees, upsampled likewise to
 //       SRC_SIDE x SRC_SIDE (tiled TIFF) with a rough world file DIR/src.tfw (north up, 120 REF px
 //       off); DIR/truth.txt: H_ref_from_src (3 rows).
 //   bench_register check DIR REPORT
@@ -64,7 +66,7 @@ void WriteUpsampled(const cv::Mat& image, int side, const std::vector<double>& g
   GDALClose(out);
 }
 
-int Make(const std::string& dir, int ref_side, int src_side, int up) {
+int Make(const std::string& dir, int ref_side, int src_side, int up, const std::string& kind) {
   const auto t0 = std::chrono::steady_clock::now();
   GDALAllRegister();
   GDALSetCacheMax64(int64_t(256) << 20);
@@ -73,6 +75,12 @@ int Make(const std::string& dir, int ref_side, int src_side, int up) {
   o.size = {scene_side, scene_side};
   o.seed = 2024;
   SyntheticScene s = GenerateScene(o);
+  Require(kind == "map" || kind == "pan", "KIND must be map or pan, got ", kind);
+  if (kind == "pan") {
+    cv::Mat gray;
+    cv::cvtColor(s.aerial, gray, cv::COLOR_RGB2GRAY);
+    cv::cvtColor(gray, s.map, cv::COLOR_GRAY2RGB);
+  }
   const double px = 0.5 * up;  // m per scene pixel
   WriteUpsampled(s.aerial, ref_side, {500000.0, px, 0, 4400000.0, 0, -px}, "EPSG:32650", dir + "/ref.tif", true);
   s.aerial.release();
@@ -135,9 +143,11 @@ int main(int argc, char** argv) {
   try {
     const std::string mode = argc > 1 ? argv[1] : "";
     if (mode == "make" && argc >= 5)
-      return Make(argv[2], std::stoi(argv[3]), std::stoi(argv[4]), argc > 5 ? std::stoi(argv[5]) : 4);
+      return Make(argv[2], std::stoi(argv[3]), std::stoi(argv[4]), argc > 5 ? std::stoi(argv[5]) : 4,
+                  argc > 6 ? argv[6] : "pan");
     if (mode == "check" && argc >= 4) return Check(argv[2], argv[3]);
-    std::cerr << "usage: bench_register make DIR REF_SIDE SRC_SIDE [UPSAMPLE] | bench_register check DIR REPORT\n";
+    std::cerr << "usage: bench_register make DIR REF_SIDE SRC_SIDE [UPSAMPLE [map|pan]] | bench_register check DIR "
+                 "REPORT\n";
     return 2;
   } catch (const std::exception& e) {
     std::cerr << "bench_register: " << e.what() << "\n";

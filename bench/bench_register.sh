@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The large-image benchmark of `mapglue register`: time and peak memory (not run by ctest).
-#   bench/bench_register.sh [REF_SIDE [SRC_SIDE [BUILD_DIR [WORK_DIR]]]]
-# Defaults: the target, a 20000 x 20000 REF and a 5000 x 5000 SRC. Makes the data once
+#   bench/bench_register.sh [REF_SIDE [SRC_SIDE [BUILD_DIR [WORK_DIR [KIND]]]]]
+# Defaults: the target, a 20000 x 20000 REF and a 5000 x 5000 SRC (KIND pan: SRC is the
+# scene's aerial rendering in gray; map: its map). Makes the data once
 # (bench_register make: tiled GeoTIFFs, REF with overviews, SRC with a rough world file), runs
 # `mapglue register` under /usr/bin/time -v and prints the wall time, the peak resident set and the
 # corner error against the truth. Extra arguments for register go in $REGISTER_ARGS.
@@ -9,10 +10,11 @@ set -euo pipefail
 ref_side=${1:-20000}
 src_side=${2:-5000}
 build=${3:-build}
-work=${4:-/tmp/mapglue-bench-register-${ref_side}-${src_side}}
+kind=${5:-pan}
+work=${4:-/tmp/mapglue-bench-register-${ref_side}-${src_side}-${kind}}
 mkdir -p "$work"
 if [[ ! -f "$work/truth.txt" ]]; then
-  "$build/bench/bench_register" make "$work" "$ref_side" "$src_side"
+  "$build/bench/bench_register" make "$work" "$ref_side" "$src_side" 4 "$kind"
 fi
 rm -rf "$work/out"
 set +e

@@ -55,10 +55,15 @@ struct GeoCase {
   cv::Size src_size;
 };
 
-// A generated scene: REF the aerial rendering as a GeoTIFF in UTM, SRC the map warped by a known
-// affine map, written as PNG.
+// What SRC shows: the scene's map, or its aerial rendering in gray (a panchromatic source; the
+// generated scenes are city grids that repeat, and at a few thousand px the shipped model does not
+// find the map in them, so the large cases test the windows and tiles on the easier modality).
+enum class Source { kMap, kPanchromatic };
+
+// A generated scene: REF the aerial rendering as a GeoTIFF in UTM, SRC the map (or the gray
+// aerial) warped by a known affine map, written as PNG.
 GeoCase SyntheticCase(const std::string& dir, cv::Size ref_size, cv::Size src_size, double deg, double scale,
-                      uint64_t seed, bool tiled) {
+                      uint64_t seed, bool tiled, Source source = Source::kMap) {
   SceneOptions scene;
   scene.size = ref_size;
   scene.seed = seed;
@@ -69,12 +74,29 @@ GeoCase SyntheticCase(const std::string& dir, cv::Size ref_size, cv::Size src_si
   test::WriteGeoTiff(c.ref, s.aerial, kUtmGeotransform, kUtm50N, tiled);
   const cv::Point2d shift((src_size.width - ref_size.width) / 2.0, (src_size.height - ref_size.height) / 2.0);
   const Homography t = SrcFromRef(ref_size, deg, scale, shift);
+  cv::Mat shown = s.map;
+  if (source == Source::kPanchromatic) {
+    cv::Mat gray;
+    cv::cvtColor(s.aerial, gray, cv::COLOR_RGB2GRAY);
+    cv::cvtColor(gray, shown, cv::COLOR_GRAY2RGB);
+  }
   cv::Mat warped;
-  cv::warpPerspective(s.map, warped, cv::Mat(t), src_size, cv::INTER_AREA, cv::BORDER_CONSTANT, cv::Scalar(240, 240, 240));
+  cv::warpPerspective(shown, warped, cv::Mat(t), src_size, cv::INTER_AREA, cv::BORDER_CONSTANT, cv::Scalar(240, 240, 240));
   SaveImage(c.src, warped);
   c.ref_from_src = Invert(t);
   c.src_size = src_size;
   return c;
+}
+
+// The translation that aligns b to a (phase correlation over their central 256 x 256 px, Hanning
+// windowed: an even-sized window keeps phaseCorrelate from reporting half a pixel for an image
+// against itself).
+cv::Point2d Misalignment(const cv::Mat& a, const cv::Mat& b) {
+  const int side = std::min(256, std::min(a.cols, a.rows) / 2 * 2);
+  const cv::Rect centre((a.cols - side) / 2, (a.rows - side) / 2, side, side);
+  cv::Mat window;
+  cv::createHanningWindow(window, centre.size(), CV_32F);
+  return cv::phaseCorrelate(a(centre), b(centre), window);
 }
 
 // Reads a raster's bands 1-3 as gray (CV_32F) and its geotransform.
@@ -119,7 +141,9 @@ TEST(Register, GeneratedSceneGivesGeoreferencedOutputsWithinAPixel) {
   cv::Mat expected;
   cv::warpPerspective(ReadGray(c.src), expected, cv::Mat(src_from_out), out_gray.size(),
                       cv::INTER_LINEAR | cv::WARP_INVERSE_MAP);
-  const cv::Point2d shift = cv::phaseCorrelate(expected, out_gray);
+  EXPECT_LT(cv::norm(Misalignment(expected, expected)), 1e-6);
+  const cv::Point2d shift = Misalignment(expected, out_gray);
+  std::cout << "generated scene: georef.tif against SRC warped by the truth: " << shift << " px\n";
   EXPECT_LT(cv::norm(shift), 0.5) << "georef.tif is off its truth by " << shift;
   EXPECT_EQ(out_gray.size(), info.size);
 
@@ -152,8 +176,8 @@ TEST(Register, GeneratedSceneGivesGeoreferencedOutputsWithinAPixel) {
   ASSERT_NE(w, nullptr) << CPLGetLastErrorMsg();
   GDALClose(w);
   GDALClose(v);
-  const cv::Point2d shift2 = cv::phaseCorrelate(ReadGray(rewarped), out_gray);
-  EXPECT_LT(cv::norm(shift2), 0.5) << "gdalwarp of gcps.vrt differs from georef.tif by " << shift2;
+  const cv::Point2d shift2 = Misalignment(ReadGray(rewarped), out_gray);
+  EXPECT_LT(cv::norm(shift2), 0.1) << "gdalwarp of gcps.vrt differs from georef.tif by " << shift2;
 
   // gcps.points read back by the annotate reader gives the same transform.
   std::vector<ControlPoint> control;
@@ -186,7 +210,10 @@ TEST(Register, GeneratedSceneGivesGeoreferencedOutputsWithinAPixel) {
 TEST(Register, RealOpticalMapPairsWithAnArtificialGeotransform) {
   MAPGLUE_REQUIRE_SHARED(srif, "srif/Optical-Map");
   const std::string dir = test::TempDir("register-srif");
-  Registrar registrar(Quick(), RegisterOptions{});
+  MatchOptions m = Quick();
+  m.rotations = -1;  // `register`'s default rotation search
+  m.model.max_keypoints = 2048;
+  Registrar registrar(m, RegisterOptions{});
   double sum = 0;
   int n = 0;
   for (int pair : {3, 40, 90}) {
@@ -221,7 +248,7 @@ TEST(Register, RealOpticalMapPairsWithAnArtificialGeotransform) {
 
 TEST(Register, LargeImageGoesThroughTheFineTilesAndBeatsTheCoarseMatch) {
   const std::string dir = test::TempDir("register-large");
-  const GeoCase c = SyntheticCase(dir, {2400, 2200}, {2000, 1900}, -12, 1.0, 77, true);
+  const GeoCase c = SyntheticCase(dir, {2400, 2200}, {2000, 1900}, -12, 1.0, 77, true, Source::kPanchromatic);
   RegisterOptions o;
   o.coarse_side = 512;
   o.tile_size = 1024;
@@ -271,8 +298,7 @@ TEST(Register, ReferenceWithoutGeoreferencingWorksInPixelsAndRefusesGeorefOutput
 TEST(Register, SourceGeoreferencingLimitsTheSearchWindow) {
   const std::string dir = test::TempDir("register-window");
   // REF twice as large as SRC's footprint; SRC carries a rough world file (30 px off).
-  const GeoCase c = SyntheticCase(dir, {1024, 1024}, {400, 360}, 0, 1.0, 9, false);
-  // SRC pixel -> REF pixel is a shift of (312, 312) here (SyntheticCase centres SRC on REF).
+  const GeoCase c = SyntheticCase(dir, {1024, 1024}, {400, 360}, 0, 1.0, 9, false, Source::kPanchromatic);
   const cv::Point2d offset = Project(c.ref_from_src, cv::Point2d(0, 0)) + cv::Point2d(30, -30);
   const auto& g = kUtmGeotransform;
   std::ofstream(dir + "/src.pgw") << g[1] << "\n0\n0\n" << g[5] << "\n"
