@@ -63,16 +63,14 @@ cv::Rect BoundingRect(const std::vector<cv::Point2d>& points, double margin) {
   return {static_cast<int>(x0), static_cast<int>(y0), static_cast<int>(x1 - x0) + 1, static_cast<int>(y1 - y0) + 1};
 }
 
-// The rectangle's border sampled (corners and edge points): its footprint under a model.
+// The rectangle's border sampled (corners and edge points), in order around it (a polygon): its
+// footprint under a model.
 std::vector<cv::Point2d> Outline(const cv::Rect2d& r, int per_side = 4) {
   std::vector<cv::Point2d> p;
-  for (int i = 0; i < per_side; ++i) {
-    const double t = static_cast<double>(i) / per_side;
-    p.emplace_back(r.x + t * r.width, r.y);
-    p.emplace_back(r.x + r.width, r.y + t * r.height);
-    p.emplace_back(r.x + (1 - t) * r.width, r.y + r.height);
-    p.emplace_back(r.x, r.y + (1 - t) * r.height);
-  }
+  const cv::Point2d corners[4] = {{r.x, r.y}, {r.x + r.width, r.y}, {r.x + r.width, r.y + r.height}, {r.x, r.y + r.height}};
+  for (int side = 0; side < 4; ++side)
+    for (int i = 0; i < per_side; ++i)
+      p.push_back(corners[side] + (corners[(side + 1) % 4] - corners[side]) * (static_cast<double>(i) / per_side));
   return p;
 }
 
@@ -116,14 +114,16 @@ Registrar::Registrar(const MatchOptions& match, const RegisterOptions& options)
   LimitGdalCache(static_cast<int64_t>(options_.gdal_cache_mb) << 20);
 }
 
-const Image& Registrar::ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size) {
+const Image& Registrar::ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size,
+                                       int max_side) {
   const std::string key = ref + "|" + std::to_string(window.x) + "," + std::to_string(window.y) + "," +
-                          std::to_string(window.width) + "," + std::to_string(window.height);
+                          std::to_string(window.width) + "," + std::to_string(window.height) + "|" +
+                          std::to_string(max_side);
   auto it = reference_cache_.find(key);
   if (it != reference_cache_.end()) return it->second;
   if (reference_cache_.size() >= 4) reference_cache_.clear();
   LoadOptions load;
-  load.max_side = options_.coarse_side;
+  load.max_side = max_side;
   load.max_pixels = 1e12;  // read decimated: the limit is on what would be decoded, not held
   if (window != cv::Rect(cv::Point(), size)) load.window = window;
   return reference_cache_.emplace(key, LoadImage(ref, load)).first->second;
@@ -147,9 +147,12 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
 
   // Where to look in REF: SRC's footprint through both georeferencings, widened.
   r.search_window = ref_rect;
+  double georef_scale = 0;  // REF px per SRC px from the two georeferencings (0: unknown)
   if (r.src_georef.valid() && r.ref_georef.valid()) {
     const auto footprint = PixelsThroughGeoreference(src, ref, Outline(Extent(cv::Rect(cv::Point(), r.src_size))));
     if (!footprint.empty()) {
+      std::vector<cv::Point2f> polygon(footprint.begin(), footprint.end());
+      georef_scale = std::sqrt(cv::contourArea(polygon) / (double(r.src_size.width) * r.src_size.height));
       const cv::Rect box = BoundingRect(footprint, 0);
       const double margin =
           options_.search_margin >= 0 ? options_.search_margin : std::max(256.0, 0.25 * std::max(box.width, box.height));
@@ -165,11 +168,21 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
   // Coarse: both images reduced.
   if (progress) progress("coarse", 0, 1);
   Stopwatch coarse_time;
+  // With both georeferencings, both are read at one ground resolution (the matcher then sees one
+  // scale), the larger of SRC and REF's window at coarse_side; otherwise each at coarse_side.
+  int src_side = options_.coarse_side, ref_side = options_.coarse_side;
+  if (r.searched_by_georef && georef_scale > 0) {
+    const double src_longer = std::max(r.src_size.width, r.src_size.height);
+    const double window_longer = std::max(r.search_window.width, r.search_window.height);
+    const double f = std::min(1.0, options_.coarse_side / std::max(src_longer, window_longer / georef_scale));
+    src_side = std::max(64, static_cast<int>(std::ceil(src_longer * f)));
+    ref_side = std::max(64, static_cast<int>(std::ceil(window_longer * f / georef_scale)));
+  }
   LoadOptions load;
-  load.max_side = options_.coarse_side;
+  load.max_side = std::min(src_side, options_.coarse_side);
   load.max_pixels = 1e12;
   const Image src_coarse = LoadImage(src, load);
-  const Image& ref_coarse = ReferenceImage(ref, r.search_window, r.ref_size);
+  const Image& ref_coarse = ReferenceImage(ref, r.search_window, r.ref_size, std::min(ref_side, options_.coarse_side));
   r.coarse = coarse_.Match(src_coarse, ref_coarse);
   r.seconds.coarse = coarse_time.seconds();
   const Homography& H = r.coarse.H;

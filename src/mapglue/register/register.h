@@ -31,7 +31,8 @@ struct RegisterOptions {
   // overviews when present: a huge raster is never decoded whole).
   int coarse_side = 1024;
   // When SRC has a georeferencing of its own, REF is searched only within SRC's footprint widened
-  // by this many REF pixels; < 0: a quarter of the footprint's longer side, at least 256 px.
+  // by this many REF pixels (< 0: a quarter of the footprint's longer side, at least 256 px), and
+  // both are read for the coarse match at one ground resolution (the larger at coarse_side).
   double search_margin = -1;
   // The fine stage runs when the coarse match saw either image reduced; tiles are this many
   // pixels on a side at the matching resolution (the coarser of SRC's and REF's).
@@ -119,7 +120,7 @@ class Registrar {
   RegisterResult Register(const std::string& src, const std::string& ref, const RegisterProgress& progress = {});
 
  private:
-  const Image& ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size);
+  const Image& ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size, int max_side);
   void FineStage(RegisterResult* r, const RegisterProgress& progress);
 
   RegisterOptions options_;
