@@ -225,7 +225,7 @@ class RegisterCommand : public Command {
                   << ", " << r.seconds.total << " s\n";
       else
         std::cerr << "mapglue: error: " << src << ": registration failed: " << r.failure << "\n";
-    } catch (const Error& e) {
+    } catch (const std::exception& e) {  // Error, and anything else: one source does not stop the batch
       std::cerr << "mapglue: error: " << e.what() << "\n";
       report = {{"src", src}, {"ref", ref_}, {"success", false}, {"failure", e.what()}};
     }
