@@ -35,7 +35,9 @@ if(NOT err MATCHES "default model: ${prefix}/share/mapglue/weights/fastmapglue.s
 endif()
 string(JSON success GET "${out}" success)
 string(JSON method GET "${out}" method)
-if(NOT success OR NOT method STREQUAL "fastmapglue")
+string(JSON winner GET "${out}" ensemble winner)
+# The default is the fastmapglue+sift ensemble; on this map/aerial pair the learned member wins.
+if(NOT success OR NOT method STREQUAL "fastmapglue+sift" OR NOT winner STREQUAL "fastmapglue")
   message(FATAL_ERROR "unexpected result:\n${out}")
 endif()
 # The installed CLI finds the same weights.

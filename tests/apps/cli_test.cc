@@ -272,9 +272,12 @@ TEST(Cli, MatchWritesMatchesHomographyAndPictures) {
   EXPECT_NEAR(result["H_1_from_0"][0][2].get<double>(), 12.0, 1.0);
   EXPECT_NEAR(result["H_1_from_0"][1][2].get<double>(), -7.0, 1.0);
   EXPECT_EQ(result["options"]["max_side"], 160);
-  // Matched at 160 px, refined at the 320 px input: the translation to a fraction of a pixel.
+  // Matched at 160 px, refined at the 320 px input: the translation to a fraction of a pixel. The
+  // refinement keeps its input when that already scores best (on this scene the 1.5 px estimate
+  // is 0.12 px off and the refined one scores 0.001 lower), so what is pinned is that it ran at
+  // the input resolution and the result is within 0.3 px either way.
   ASSERT_TRUE(result["refinement"].is_object()) << result.dump(1);
-  EXPECT_TRUE(result["refinement"]["accepted"].get<bool>()) << result["refinement"].dump();
+  EXPECT_GT(result["refinement"]["samples"].get<int>(), 1000) << result["refinement"].dump();
   EXPECT_NEAR(result["H_1_from_0"][0][2].get<double>(), 12.0, 0.3);
   EXPECT_NEAR(result["H_1_from_0"][1][2].get<double>(), -7.0, 0.3);
   EXPECT_EQ(result["rotation"]["candidates"].size(), 1u);  // classical: no rotation search by default
