@@ -19,9 +19,6 @@ using nlohmann::json;
 namespace mapglue {
 namespace {
 
-json RectJson(const cv::Rect& r) {
-  return {r.x, r.y, r.width, r.height};
-}
 cv::Rect RectFromJson(const json& j) {
   if (!j.is_array() || j.size() != 4) return {};
   return {j[0].get<int>(), j[1].get<int>(), j[2].get<int>(), j[3].get<int>()};

@@ -14,6 +14,9 @@ namespace mapglue {
 inline nlohmann::json NumberOrNull(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
 // A homography (or any 3 x 3 matrix) as three rows of three numbers.
+// [x, y, width, height].
+inline nlohmann::json RectJson(const cv::Rect& r) { return {r.x, r.y, r.width, r.height}; }
+
 inline nlohmann::json HomographyJson(const cv::Matx33d& h) {
   nlohmann::json rows = nlohmann::json::array();
   for (int r = 0; r < 3; ++r) rows.push_back({h(r, 0), h(r, 1), h(r, 2)});

@@ -5,6 +5,7 @@
 #include <utility>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/text.h"
 #include "mapglue/core/names.h"
 #include "mapglue/core/safetensors.h"
 #include "mapglue/features/classical.h"
@@ -92,14 +93,9 @@ std::unique_ptr<Method> MakeMethod(const std::string& name, const MethodOptions&
 
 std::vector<std::unique_ptr<Method>> MakeMethods(const std::string& names, const MethodOptions& options) {
   std::vector<std::unique_ptr<Method>> methods;
-  size_t start = 0;
-  while (true) {
-    const size_t end = names.find('+', start);
-    const std::string name = names.substr(start, end == std::string::npos ? std::string::npos : end - start);
+  for (const std::string& name : Split(names, '+')) {
     Require(!name.empty(), "method '", names, "': an empty name in the '+' list");
     methods.push_back(MakeMethod(name, options));  // the classical methods ignore the weight files
-    if (end == std::string::npos) break;
-    start = end + 1;
   }
   return methods;
 }

@@ -225,7 +225,7 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     c.score = members.size() > 1 ? VerificationScore(r, image0, image1) : (c.success ? 0.0 : -1.0);
     if (c.success) {
       const double threshold = m.options.ransac.threshold;
-      for (double e : ReprojectionErrors(r.homography.H, r.points0, r.points1)) c.agreeing += e < threshold;
+      c.agreeing = CountBelow(ReprojectionErrors(r.homography.H, r.points0, r.points1), threshold);
       c.log10_nfa = Log10MatchNfa(c.matches, c.agreeing, threshold, image1.rgb.size());
     }
     c.seconds = watch.seconds();

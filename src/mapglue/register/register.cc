@@ -103,8 +103,6 @@ int MaxSideFor(const cv::Rect& window, double scale) {
   return std::max(16, static_cast<int>(std::ceil(std::max(window.width, window.height) * scale)));
 }
 
-nlohmann::json RectJson(const cv::Rect& r) { return {r.x, r.y, r.width, r.height}; }
-
 }  // namespace
 
 Registrar::Registrar(const MatchOptions& match, const RegisterOptions& options)
