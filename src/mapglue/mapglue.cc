@@ -27,6 +27,7 @@ namespace {
 RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string& method) {
   RegistrationOptions r;
   r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 4 : 1);
+  r.rotation_stop_nfa = o.rotation_stop_nfa;
   r.ransac = o.ransac;
   r.refine = o.refine;
   r.Check();
@@ -67,6 +68,8 @@ nlohmann::json RotationJson(const PairResult& r) {
                           {"matches", c.matches},
                           {"inliers", c.inliers},
                           {"residual_px", c.residual_px},
+                          {"agreeing", c.agreeing},
+                          {"log10_nfa", c.log10_nfa},
                           {"success", c.success}});
   return {{"angle_deg", r.rotation_deg}, {"candidates", candidates}};
 }
@@ -113,6 +116,7 @@ nlohmann::json ToJson(const MatchResult& r) {
          {{r.matched0.width(), r.matched0.height()}, {r.matched1.width(), r.matched1.height()}}},
         {"ransac", RansacJson(o.ransac)},
         {"rotations", r.rotations},
+        {"rotation_stop_nfa", o.rotation_stop_nfa},
         {"refine", o.refine},
         {"refine_max_side", o.refine_max_side}}}};
   if (!r.success) j["failure"] = r.failure;

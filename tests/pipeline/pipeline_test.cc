@@ -123,6 +123,42 @@ TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
   }
 }
 
+// Every candidate's own estimate is reported in image0's pixels, with the NFA of its matches; the
+// early stop ends the search at the first candidate that reaches it. SIFT is rotation invariant,
+// so on an aerial image against its own turned copy every rotation finds the truth.
+TEST(RotationSearch, CandidatesCarryTheirEstimateAndTheSearchStopsAtAStrongOne) {
+  SceneOptions so;
+  so.seed = 11;
+  const SyntheticScene scene = GenerateScene(so);
+  const Homography T = SimilarityAboutCentre(so.size, 20, 0.95, 6, -4);
+  cv::Mat warped;
+  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
+  const Image image0 = ImageFromRgb(warped), image1 = ImageFromRgb(scene.aerial);
+  const Homography truth = Invert(T);
+  auto sift = MakeMethod("sift", MethodOptions{});
+  RegistrationOptions all;
+  all.rotations = 4;
+  const PairResult full = RegisterPair(*sift, image0, image1, all);
+  ASSERT_EQ(full.rotations.size(), 4u);
+  for (const RotationCandidate& c : full.rotations) {
+    ASSERT_TRUE(c.success) << c.angle_deg;
+    EXPECT_LT(MeanCornerError(c.H, truth, image0.size()), 2.0) << c.angle_deg;
+    EXPECT_GE(c.agreeing, c.inliers / 2) << c.angle_deg;
+    EXPECT_LT(c.log10_nfa, -50) << c.angle_deg;
+  }
+  RegistrationOptions early = all;
+  early.rotation_stop_nfa = -50;
+  const PairResult stopped = RegisterPair(*sift, image0, image1, early);
+  ASSERT_EQ(stopped.rotations.size(), 1u);
+  ASSERT_TRUE(stopped.homography.success);
+  EXPECT_LT(MeanCornerError(stopped.homography.H, truth, image0.size()), 2.0);
+  // A bar no candidate reaches tries them all.
+  early.rotation_stop_nfa = -1e6;
+  EXPECT_EQ(RegisterPair(*sift, image0, image1, early).rotations.size(), 4u);
+  early.rotation_stop_nfa = 1;
+  EXPECT_THROW(early.Check(), Error);
+}
+
 // An ensemble keeps the verified registration: on a map/aerial pair SIFT finds no homography (or a
 // wrong one, which the images do not support) and the learned model does, in either order.
 TEST(Ensemble, KeepsTheRegistrationTheImagesVerify) {

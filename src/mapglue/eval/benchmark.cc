@@ -31,6 +31,7 @@ void EvalOptions::Check() const {
   ransac.Check();
   RegistrationOptions registration;
   registration.rotations = rotations;
+  registration.rotation_stop_nfa = rotation_stop_nfa;
   registration.ransac = ransac;
   registration.Check();
 }
@@ -51,6 +52,15 @@ void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Siz
     points1.push_back({r.points1[i].x, r.points1[i].y});
   }
   std::vector<int> inliers(r.homography.inliers.begin(), r.homography.inliers.end());
+  nlohmann::json rotations = nlohmann::json::array();
+  for (const auto& k : r.rotations)
+    rotations.push_back({{"angle_deg", k.angle_deg},
+                         {"matches", k.matches},
+                         {"inliers", k.inliers},
+                         {"agreeing", k.agreeing},
+                         {"log10_nfa", k.log10_nfa},
+                         {"success", k.success},
+                         {"estimate", HomographyJson(k.H)}});
   const nlohmann::json j = {{"pair", c.pair},
                             {"difficulty", DifficultyName(c.difficulty)},
                             {"repeat", c.repeat},
@@ -61,7 +71,8 @@ void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Siz
                             {"points0", points0},
                             {"points1", points1},
                             {"scores", r.matches.scores},
-                            {"inliers", inliers}};
+                            {"inliers", inliers},
+                            {"rotations", rotations}};
   WriteTextAtomically((std::filesystem::path(dir) / CellFileName(c)).string(), j.dump() + "\n");
 }
 
@@ -90,6 +101,7 @@ CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, con
     m.method = methods[i];
     m.features1 = &features1[i];
     m.options.rotations = options.rotations;
+    m.options.rotation_stop_nfa = options.rotation_stop_nfa;
     m.options.ransac = options.ransac;
     m.options.ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
     m.options.refine = options.refine;
@@ -295,6 +307,7 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"correct_thresholds", o.correct_thresholds},
                   {"ransac", ransac},
                   {"rotations", o.rotations},
+                  {"rotation_stop_nfa", o.rotation_stop_nfa},
                   {"refine", o.refine}};
   json summary = json::object();
   for (const auto& s : report.summary) {

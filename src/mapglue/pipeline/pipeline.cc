@@ -51,14 +51,25 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
   }
   r.times.estimate =
       TimeSeconds([&] { r.homography = EstimateHomography(r.points0, r.points1, ransac, r.matches.scores); });
-  r.rotations.push_back({0.0, static_cast<int>(r.matches.size()), r.homography.num_inliers, r.homography.residual_px,
-                         r.homography.success});
+  RotationCandidate c;
+  c.matches = static_cast<int>(r.matches.size());
+  c.inliers = r.homography.num_inliers;
+  c.residual_px = r.homography.residual_px;
+  c.success = r.homography.success;
+  if (c.success && r.features1.image_size.area() > 0) {
+    c.H = r.homography.H;
+    c.agreeing = CountBelow(ReprojectionErrors(c.H, r.points0, r.points1), ransac.threshold);
+    c.log10_nfa = Log10MatchNfa(c.matches, c.agreeing, ransac.threshold, r.features1.image_size);
+  }
+  r.rotations.push_back(c);
   return r;
 }
 
 void RegistrationOptions::Check() const {
   Require(rotations == 1 || rotations == 2 || rotations == 4 || rotations == 8,
           "rotations must be 1, 2, 4 or 8, got ", rotations);
+  Require(rotation_stop_nfa <= 0, "the rotation search's stopping log10 NFA must be <= 0 (0: never stop early), got ",
+          rotation_stop_nfa);
   ransac.Check();
   refine_options.Check();
 }
@@ -135,9 +146,13 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     }
     PairResult r = MatchFeatures(method, std::move(f0), features1, options.ransac);
     times.extract0 += extract, times.match += r.times.match, times.estimate += r.times.estimate;
-    r.rotations.front().angle_deg = angle;
-    candidates.push_back(r.rotations.front());
+    RotationCandidate& c = r.rotations.front();
+    c.angle_deg = angle;
+    if (c.success) c.H = Normalize(r.homography.H * R);
+    candidates.push_back(c);
+    const bool stop = options.rotation_stop_nfa < 0 && c.success && c.log10_nfa <= options.rotation_stop_nfa;
     if (k == 0 || Better(r.homography, best.homography)) best = std::move(r), best_rotation = R, best_angle = angle;
+    if (stop) break;
   }
   // Back into image0's pixels: H_1_from_0 = H_1_from_turned * R_turned_from_0.
   const Homography back = Invert(best_rotation);

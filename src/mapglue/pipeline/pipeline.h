@@ -22,6 +22,9 @@ struct RotationCandidate {
   int matches = 0, inliers = 0;
   double residual_px = 0;  // RMS over the inliers (0 when no homography was found)
   bool success = false;
+  int agreeing = 0;        // matches within the RANSAC threshold of H
+  double log10_nfa = 0;    // Log10MatchNfa of `agreeing` of `matches` (0 without H)
+  Homography H = Homography::eye();  // this candidate's estimate in image0's own pixels (unrefined)
 };
 
 struct PairResult {
@@ -47,6 +50,10 @@ struct RegistrationOptions {
   // counter-clockwise as displayed) about its centre, each copy matched against image1's features,
   // and the hypothesis with the most inliers wins (ties: the lower inlier residual). 1, 2, 4 or 8.
   int rotations = 1;
+  // The search stops at the first candidate whose matches agree with its H at least this strongly
+  // (RotationCandidate::log10_nfa <= rotation_stop_nfa), in the order k = 0, 1, ...; 0 never
+  // stops early.
+  double rotation_stop_nfa = 0;
   RansacOptions ransac;
   // Structure refinement of the winner's H (RefineRegistration on the images given), accepted
   // only when the structure agreement of the two images rises (align/refine_homography.h).
