@@ -17,7 +17,7 @@ struct RegistrationFlags {
     sub->add_option("--rotations", options->rotations,
                     "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); default 4 for learned "
                     "methods, 1 for classical ones");
-    sub->add_option("--rotation-stop-nfa", options->rotation_stop_nfa,
+    sub->add_option("--stop-nfa", options->stop_nfa,
                     "Rotation search: stop at the first rotation whose matches reach this log10 NFA (0: try all)")
         ->capture_default_str();
     sub->add_option("--ransac-sampler", options->ransac.sampler,

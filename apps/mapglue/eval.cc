@@ -58,7 +58,7 @@ class EvalCommand : public Command {
     sub->add_option("--rotations", options_.rotations,
                     "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); 1 is the paper's protocol")
         ->capture_default_str();
-    sub->add_option("--rotation-stop-nfa", options_.rotation_stop_nfa,
+    sub->add_option("--stop-nfa", options_.stop_nfa,
                     "Rotation search: stop at the first rotation whose matches reach this log10 NFA (0: try all)")
         ->capture_default_str();
     sub->add_option("--weights,--model", method_options_.weights, "Weights / model file of a learned method");

@@ -27,7 +27,7 @@ namespace {
 RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string& method) {
   RegistrationOptions r;
   r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 4 : 1);
-  r.rotation_stop_nfa = o.rotation_stop_nfa;
+  r.stop_nfa = o.stop_nfa;
   r.ransac = o.ransac;
   r.refine = o.refine;
   r.Check();
@@ -57,6 +57,7 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
                     {"verification_score", c.score},
                     {"agreeing", c.agreeing},
                     {"log10_nfa", c.log10_nfa},
+                    {"skipped", c.skipped},
                     {"seconds", c.seconds}});
   return {{"winner", candidates[winner].method}, {"candidates", list}};
 }
@@ -116,7 +117,7 @@ nlohmann::json ToJson(const MatchResult& r) {
          {{r.matched0.width(), r.matched0.height()}, {r.matched1.width(), r.matched1.height()}}},
         {"ransac", RansacJson(o.ransac)},
         {"rotations", r.rotations},
-        {"rotation_stop_nfa", o.rotation_stop_nfa},
+        {"stop_nfa", o.stop_nfa},
         {"refine", o.refine},
         {"refine_max_side", o.refine_max_side}}}};
   if (!r.success) j["failure"] = r.failure;

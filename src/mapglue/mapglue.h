@@ -62,8 +62,8 @@ struct MatchOptions {
   // 1 for classical ones.
   int rotations = -1;
   // The search stops at the first rotation whose matches agree with its H at this log10 NFA or
-  // below (RegistrationOptions::rotation_stop_nfa); 0 tries every rotation.
-  double rotation_stop_nfa = 0;
+  // below (RegistrationOptions::stop_nfa); 0 tries every rotation.
+  double stop_nfa = 0;
   // Structure refinement of the homography, accepted only when the images agree better. When the
   // images were scaled for matching it runs once more on the inputs scaled to refine_max_side.
   bool refine = true;

@@ -147,15 +147,15 @@ TEST(RotationSearch, CandidatesCarryTheirEstimateAndTheSearchStopsAtAStrongOne) 
     EXPECT_LT(c.log10_nfa, -50) << c.angle_deg;
   }
   RegistrationOptions early = all;
-  early.rotation_stop_nfa = -50;
+  early.stop_nfa = -50;
   const PairResult stopped = RegisterPair(*sift, image0, image1, early);
   ASSERT_EQ(stopped.rotations.size(), 1u);
   ASSERT_TRUE(stopped.homography.success);
   EXPECT_LT(MeanCornerError(stopped.homography.H, truth, image0.size()), 2.0);
   // A bar no candidate reaches tries them all.
-  early.rotation_stop_nfa = -1e6;
+  early.stop_nfa = -1e6;
   EXPECT_EQ(RegisterPair(*sift, image0, image1, early).rotations.size(), 4u);
-  early.rotation_stop_nfa = 1;
+  early.stop_nfa = 1;
   EXPECT_THROW(early.Check(), Error);
 }
 
@@ -217,6 +217,23 @@ TEST(Ensemble, KeepsTheMemberWhoseMatchesAgreeOnARealPair) {
   EXPECT_EQ(e.candidates[e.winner].method, "sift");
   ASSERT_TRUE(e.best.homography.success) << e.best.homography.failure;
   EXPECT_LT(MeanCornerError(e.best.homography.H, truth, image0.size()), 3.0);
+  EXPECT_FALSE(e.candidates[0].skipped || e.candidates[1].skipped);
+
+  // With the early stop, SIFT (classical members run first) reaches it and the learned member
+  // is skipped; the answer is SIFT's, as above. A bar SIFT does not reach runs both again.
+  std::vector<EnsembleMember> stopping = members;
+  for (auto& m : stopping) m.options.stop_nfa = e.candidates[1].log10_nfa / 2;
+  const EnsembleResult s = RegisterEnsemble(stopping, image0, image1);
+  ASSERT_EQ(s.candidates.size(), 2u);
+  EXPECT_TRUE(s.candidates[0].skipped);
+  EXPECT_EQ(s.candidates[0].method, "fastmapglue");
+  EXPECT_FALSE(s.candidates[1].skipped);
+  EXPECT_EQ(s.winner, 1u);
+  EXPECT_LT(MeanCornerError(s.best.homography.H, e.best.homography.H, image0.size()), 1e-6);
+  for (auto& m : stopping) m.options.stop_nfa = e.candidates[1].log10_nfa * 2;
+  const EnsembleResult both = RegisterEnsemble(stopping, image0, image1);
+  EXPECT_FALSE(both.candidates[0].skipped || both.candidates[1].skipped);
+  EXPECT_EQ(both.winner, 1u);
 }
 
 TEST(Ensemble, VerificationScoreSeparatesRightFromWrong) {

@@ -31,7 +31,7 @@ void EvalOptions::Check() const {
   ransac.Check();
   RegistrationOptions registration;
   registration.rotations = rotations;
-  registration.rotation_stop_nfa = rotation_stop_nfa;
+  registration.stop_nfa = stop_nfa;
   registration.ransac = ransac;
   registration.Check();
 }
@@ -101,7 +101,7 @@ CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, con
     m.method = methods[i];
     m.features1 = &features1[i];
     m.options.rotations = options.rotations;
-    m.options.rotation_stop_nfa = options.rotation_stop_nfa;
+    m.options.stop_nfa = options.stop_nfa;
     m.options.ransac = options.ransac;
     m.options.ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
     m.options.refine = options.refine;
@@ -307,7 +307,7 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"correct_thresholds", o.correct_thresholds},
                   {"ransac", ransac},
                   {"rotations", o.rotations},
-                  {"rotation_stop_nfa", o.rotation_stop_nfa},
+                  {"stop_nfa", o.stop_nfa},
                   {"refine", o.refine}};
   json summary = json::object();
   for (const auto& s : report.summary) {

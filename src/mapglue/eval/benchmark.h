@@ -23,7 +23,7 @@ struct EvalOptions {
   int max_side = 640;       // paper: longer side scaled down to 640 px
   RansacOptions ransac;     // paper: 1.5 px, 10,000 iterations, 0.9999
   int rotations = 1;        // rotation search (pipeline.h RegistrationOptions); 1 = the paper's protocol
-  double rotation_stop_nfa = 0;  // its early stop (RegistrationOptions); 0 tries every rotation
+  double stop_nfa = 0;  // its early stop (RegistrationOptions); 0 tries every rotation
   bool refine = false;      // structure refinement of each estimate (off: the paper's protocol)
   std::vector<double> auc_thresholds{3, 5, 10};
   std::vector<double> correct_thresholds{3, 5, 10};

@@ -1,7 +1,9 @@
 #include "mapglue/pipeline/pipeline.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
+#include <numeric>
 #include <opencv2/imgproc.hpp>
 #include <utility>
 
@@ -68,8 +70,8 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
 void RegistrationOptions::Check() const {
   Require(rotations == 1 || rotations == 2 || rotations == 4 || rotations == 8,
           "rotations must be 1, 2, 4 or 8, got ", rotations);
-  Require(rotation_stop_nfa <= 0, "the rotation search's stopping log10 NFA must be <= 0 (0: never stop early), got ",
-          rotation_stop_nfa);
+  Require(stop_nfa <= 0, "the early stop's log10 NFA must be <= 0 (0: never stop early), got ",
+          stop_nfa);
   ransac.Check();
   refine_options.Check();
 }
@@ -150,7 +152,7 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     c.angle_deg = angle;
     if (c.success) c.H = Normalize(r.homography.H * R);
     candidates.push_back(c);
-    const bool stop = options.rotation_stop_nfa < 0 && c.success && c.log10_nfa <= options.rotation_stop_nfa;
+    const bool stop = options.stop_nfa < 0 && c.success && c.log10_nfa <= options.stop_nfa;
     if (k == 0 || Better(r.homography, best.homography)) best = std::move(r), best_rotation = R, best_angle = angle;
     if (stop) break;
   }
@@ -219,11 +221,23 @@ double VerifyRegistration(PairResult* result, const Image& image0, const Image& 
 
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1) {
   Require(!members.empty(), "an ensemble needs at least one method");
+  for (size_t i = 0; i < members.size(); ++i) Require(members[i].method != nullptr, "ensemble member ", i, " has no method");
   EnsembleResult out;
+  out.candidates.resize(members.size());
+  std::vector<size_t> order(members.size());
+  std::iota(order.begin(), order.end(), size_t{0});
+  std::stable_partition(order.begin(), order.end(),
+                        [&](size_t i) { return !IsLearnedMethod(members[i].method->name()); });
   double best_nfa = std::numeric_limits<double>::infinity();
-  for (size_t i = 0; i < members.size(); ++i) {
+  bool stopped = false, have_best = false;
+  for (const size_t i : order) {
     const EnsembleMember& m = members[i];
-    Require(m.method != nullptr, "ensemble member ", i, " has no method");
+    EnsembleCandidate& c = out.candidates[i];
+    c.method = m.method->name();
+    if (stopped) {
+      c.skipped = true;
+      continue;
+    }
     Stopwatch watch;
     PairResult r;
     if (m.features1) {
@@ -231,8 +245,6 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     } else {
       r = RegisterPair(*m.method, image0, image1, m.options);
     }
-    EnsembleCandidate c;
-    c.method = m.method->name();
     c.success = r.homography.success;
     c.matches = static_cast<int>(r.matches.size());
     c.inliers = r.homography.num_inliers;
@@ -244,12 +256,15 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
       c.log10_nfa = Log10MatchNfa(c.matches, c.agreeing, threshold, image1.rgb.size());
     }
     c.seconds = watch.seconds();
-    out.candidates.push_back(c);
-    if (i == 0 || (c.success && c.log10_nfa < best_nfa)) {
+    // Until a member succeeds, the first member's failure is the result.
+    const bool none_yet = best_nfa == std::numeric_limits<double>::infinity();
+    if (!have_best || (c.success && c.log10_nfa < best_nfa) || (none_yet && !c.success && i == 0)) {
       if (c.success) best_nfa = c.log10_nfa;
       out.best = std::move(r);
       out.winner = i;
+      have_best = true;
     }
+    stopped = c.success && m.options.stop_nfa < 0 && c.log10_nfa <= m.options.stop_nfa;
   }
   return out;
 }

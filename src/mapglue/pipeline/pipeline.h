@@ -50,10 +50,10 @@ struct RegistrationOptions {
   // counter-clockwise as displayed) about its centre, each copy matched against image1's features,
   // and the hypothesis with the most inliers wins (ties: the lower inlier residual). 1, 2, 4 or 8.
   int rotations = 1;
-  // The search stops at the first candidate whose matches agree with its H at least this strongly
-  // (RotationCandidate::log10_nfa <= rotation_stop_nfa), in the order k = 0, 1, ...; 0 never
-  // stops early.
-  double rotation_stop_nfa = 0;
+  // Early stop: a hypothesis whose matches agree with its H at least this strongly (log10 NFA at
+  // or below it) ends the search: the rotation search at that candidate (in the order k = 0, 1,
+  // ...), and an ensemble (RegisterEnsemble) at that member. 0 never stops early.
+  double stop_nfa = 0;
   RansacOptions ransac;
   // Structure refinement of the winner's H (RefineRegistration on the images given), accepted
   // only when the structure agreement of the two images rises (align/refine_homography.h).
@@ -114,10 +114,11 @@ struct EnsembleCandidate {
   int agreeing = 0;        // matches within the member's RANSAC threshold of the final H
   double log10_nfa = 0;    // Log10MatchNfa of `agreeing` of `matches` (0 without H)
   double seconds = 0;
+  bool skipped = false;    // not run: an earlier member reached its early stop
 };
 
 struct EnsembleResult {
-  PairResult best;  // the winner's registration (the first member's when none succeeded)
+  PairResult best;  // the winner's registration (members[0]'s when none succeeded)
   size_t winner = 0;
   std::vector<EnsembleCandidate> candidates;  // one per member, in order
 };
@@ -127,7 +128,9 @@ struct EnsembleResult {
 // its final H by chance (lowest Log10MatchNfa at the member's RANSAC threshold). The structure
 // score (VerificationScore, still reported) picked the learned member's wrong estimates at large
 // rotations; on the NIR-VIS-RS validation cells this rule scores like picking the better member
-// by the truth (README, Registration).
+// by the truth (README, Registration). Classical members run first (they cost a fraction of a
+// learned one); one that reaches its options.stop_nfa is kept and the members after it are
+// skipped. Candidates are reported in the members' order.
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1);
 
 // Refines result->homography.H (which maps `image0` pixels to `image1` pixels: when the images
