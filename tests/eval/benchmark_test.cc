@@ -85,6 +85,10 @@ TEST(Benchmark, SiftRecoversKnownTransformsOnSyntheticPairs) {
   EXPECT_TRUE(j["summary"]["hard"].contains("correct@5"));
   EXPECT_EQ(j["options"]["ransac"]["max_iterations"], 10000);
   EXPECT_NE(FormatTables({r}).find("easy@3"), std::string::npos);
+  // Throughput: every cell over the run's wall time, which covers each cell's own seconds.
+  for (const auto& c : r.cells) EXPECT_GE(r.wall_seconds, c.seconds);
+  EXPECT_NEAR(j["cells_per_minute"].get<double>(), 60.0 * r.cells.size() / r.wall_seconds, 1e-9);
+  EXPECT_NE(FormatTables({r}).find("cells per minute"), std::string::npos);
 }
 
 // The saved matches re-estimate to the error the benchmark scored (same RANSAC seed), and a broken

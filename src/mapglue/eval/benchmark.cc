@@ -169,6 +169,7 @@ EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec,
   Require(!methods.empty(), "the benchmark needs a method");
   options.Check();
   Require(!dataset.pairs.empty(), dataset_spec, ": no pairs to evaluate");
+  const Stopwatch run_watch;
   EvalReport report;
   for (const Method* m : methods) report.method += (report.method.empty() ? "" : "+") + m->name();
   report.dataset = dataset_spec;
@@ -205,6 +206,7 @@ EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec,
   }
   if (progress) progress->Finish();
   for (Difficulty d : options.difficulties) report.summary.push_back(Summarise(d, report.cells, options));
+  report.wall_seconds = run_watch.seconds();
   return report;
 }
 
@@ -286,6 +288,11 @@ std::string FormatTables(const std::vector<EvalReport>& reports) {
          << std::setprecision(3) << s.seconds << "\n";
     }
   }
+  os << "\nThroughput (every cell of the run, loading included)\n";
+  for (const auto& r : reports)
+    os << std::left << std::setw(static_cast<int>(width)) << r.method << std::setprecision(1) << r.CellsPerMinute()
+       << " cells per minute (" << r.cells.size() << " cells in " << std::setprecision(0) << r.wall_seconds
+       << " s)\n";
   return os.str();
 }
 
@@ -344,8 +351,13 @@ nlohmann::json ReportToJson(const EvalReport& report) {
     if (!c.winner.empty()) entry["winner"] = c.winner;
     pairs.push_back(entry);
   }
-  return {{"options", options}, {"method", report.method}, {"dataset", report.dataset},
-          {"summary", summary}, {"pairs", pairs}};
+  return {{"options", options},
+          {"method", report.method},
+          {"dataset", report.dataset},
+          {"summary", summary},
+          {"wall_seconds", report.wall_seconds},
+          {"cells_per_minute", report.CellsPerMinute()},
+          {"pairs", pairs}};
 }
 
 }  // namespace mapglue

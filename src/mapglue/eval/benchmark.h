@@ -69,6 +69,8 @@ struct EvalReport {
   EvalOptions options;
   std::vector<DifficultySummary> summary;
   std::vector<CellRecord> cells;
+  double wall_seconds = 0;  // the whole run, loading included
+  double CellsPerMinute() const { return wall_seconds > 0 ? 60.0 * cells.size() / wall_seconds : 0; }
 };
 
 // Runs the protocol on every pair. Pairs without ground truth are an Error (nothing to score).
@@ -76,7 +78,7 @@ EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec,
                         const EvalOptions& options);
 
 // The same with several methods as one ensemble (named "a+b"): each cell keeps the registration
-// with the best verification score (pipeline.h RegisterEnsemble).
+// that RegisterEnsemble (pipeline.h) keeps.
 EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec, const std::vector<Method*>& methods,
                         const EvalOptions& options);
 
