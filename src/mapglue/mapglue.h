@@ -61,9 +61,13 @@ struct MatchOptions {
   // Rotation search over k * 360 / rotations degrees (1, 2, 4 or 8); -1: 4 for learned methods,
   // 1 for classical ones.
   int rotations = -1;
-  // The search stops at the first rotation whose matches agree with its H at this log10 NFA or
-  // below (RegistrationOptions::stop_nfa); 0 tries every rotation.
-  double stop_nfa = 0;
+  // Early stop (RegistrationOptions::stop_nfa): a rotation candidate, or an ensemble member, whose
+  // matches agree with its H at this log10 NFA or below ends the search; 0 tries everything. On
+  // the validation cells (2,048 keypoints, 640 px) wrong rotations of the learned model reached
+  // -127 at best and right ones -333 at the median: -200 keeps every answer of the full search
+  // there and tries about 2.5 of 4 rotations per cell on Optical-Map, and skips the learned member
+  // behind a strong SIFT registration in a quarter of NIR-VIS-RS cells.
+  double stop_nfa = -200;
   // Structure refinement of the homography, accepted only when the images agree better. When the
   // images were scaled for matching it runs once more on the inputs scaled to refine_max_side.
   bool refine = true;
