@@ -18,7 +18,8 @@ struct RegistrationFlags {
                     "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); default 4 for learned "
                     "methods, 1 for classical ones");
     sub->add_option("--stop-nfa", options->stop_nfa,
-                    "Rotation search: stop at the first rotation whose matches reach this log10 NFA (0: try all)")
+                    "Early stop: a rotation or ensemble member whose matches reach this log10 NFA ends the "
+                    "search (0: try all)")
         ->capture_default_str();
     sub->add_option("--ransac-sampler", options->ransac.sampler,
                     "uniform, or prosac (most confident matches sampled first)")

@@ -59,7 +59,8 @@ class EvalCommand : public Command {
                     "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); 1 is the paper's protocol")
         ->capture_default_str();
     sub->add_option("--stop-nfa", options_.stop_nfa,
-                    "Rotation search: stop at the first rotation whose matches reach this log10 NFA (0: try all)")
+                    "Early stop: a rotation or ensemble member whose matches reach this log10 NFA ends the "
+                    "search (0: try all)")
         ->capture_default_str();
     sub->add_option("--weights,--model", method_options_.weights, "Weights / model file of a learned method");
     sub->add_option("--semantic", method_options_.semantic_weights, "MobileSAM image encoder (semantic models)");
