@@ -64,10 +64,11 @@ struct MatchOptions {
   // Early stop (RegistrationOptions::stop_nfa): a rotation candidate, or an ensemble member, whose
   // matches agree with its H at this log10 NFA or below ends the search; 0 tries everything. On
   // the validation cells (2,048 keypoints, 640 px) wrong rotations of the learned model reached
-  // -127 at best and right ones -333 at the median: -200 keeps every answer of the full search
-  // there and tries about 2.5 of 4 rotations per cell on Optical-Map, and skips the learned member
-  // behind a strong SIFT registration in a quarter of NIR-VIS-RS cells.
-  double stop_nfa = -200;
+  // -127 at best on Optical-Map and -204 on Optical-Optical, right ones -329 at the median: -300
+  // keeps every answer of the full search on Optical-Map and NIR-VIS-RS (2.9 and 3.8 of 4
+  // rotations tried per cell); an unturned pair stops at the first (Optical-Map pairs 121-126 as
+  // given: -711 to -2949).
+  double stop_nfa = -300;
   // Structure refinement of the homography, accepted only when the images agree better. When the
   // images were scaled for matching it runs once more on the inputs scaled to refine_max_side.
   bool refine = true;
