@@ -42,6 +42,13 @@ bool AlreadyDone(const fs::path& dir, const std::string& src, const std::string&
   }
 }
 
+// "1,2,0.5": the scales as --scales takes them.
+std::string ScalesText(const std::vector<double>& scales) {
+  std::ostringstream s;
+  for (size_t i = 0; i < scales.size(); ++i) s << (i ? "," : "") << scales[i];
+  return scales.empty() ? "none" : s.str();
+}
+
 std::string CsvField(const std::string& s) {
   if (s.find_first_of(",\"\n") == std::string::npos) return s;
   std::string q = "\"";
@@ -76,6 +83,18 @@ class RegisterCommand : public Command {
         ->capture_default_str();
     sub->add_option("--coarse-side", options_.coarse_side, "Longer side of both images for the coarse match")
         ->capture_default_str();
+    sub->add_option("--coarse-levels", options_.coarse_levels,
+                    "When the first coarse match fails and the scale is known: finer levels to search, in REF windows")
+        ->capture_default_str();
+    sub->add_option("--coarse-windows", options_.coarse_windows, "At most this many REF windows per coarse level")
+        ->capture_default_str();
+    sub->add_option("--scales", scales_,
+                    "When SRC's scale is unknown and the first coarse match fails: relative scales (REF px per SRC "
+                    "px) to search, comma-separated; none: no scale search")
+        ->capture_default_str();
+    sub->add_option("--cache", options_.cache_dir,
+                    "Keep REF's features per window in this folder for later runs (within a run they are always "
+                    "reused across sources)");
     sub->add_option("--fine", fine_, "Fine stage on full-resolution tiles: on or off")
         ->check(CLI::IsMember({"on", "off"}))
         ->capture_default_str();
@@ -107,6 +126,7 @@ class RegisterCommand : public Command {
     Require(!sources_.empty(), "register: no SRC given (pass image paths or --list FILE)");
     Require(!out_.empty(), "--out: an output folder is required");
     options_.fine = fine_ == "on";
+    ParseScales();
     options_.Check();
     flags_.Apply(&match_);
     // REF first: every source needs it.
@@ -146,6 +166,11 @@ class RegisterCommand : public Command {
       bar.Advance(1, fs::path(src).filename().string());
     }
     bar.Finish();
+    const FeatureCacheStats& cached = registrar.ref_feature_stats();
+    std::cout << "register: REF features: " << cached.computed << " window(s) extracted, " << cached.memory_hits
+              << " reused" << (options_.cache_dir.empty() ? std::string() : ", " + std::to_string(cached.disk_hits) +
+                                                                               " read from " + options_.cache_dir)
+              << "\n";
     if (sources_.size() > 1) WriteTextAtomically((fs::path(out_) / "summary.csv").string(), summary.str());
     std::cout << "register: " << sources_.size() - failed << " of " << sources_.size() << " registered"
               << (skipped ? " (" + std::to_string(skipped) + " done before)" : "") << ", " << total.seconds()
@@ -162,6 +187,16 @@ class RegisterCommand : public Command {
     while (std::getline(in, line)) {
       const std::string t = Trim(line);
       if (!t.empty() && t[0] != '#') sources_.push_back(t);
+    }
+  }
+
+  void ParseScales() {
+    options_.scales.clear();
+    if (Trim(scales_) == "none") return;
+    for (const std::string& part : Split(scales_, ',')) {
+      double v = 0;
+      Require(ParseDouble(Trim(part), &v), "--scales: '", Trim(part), "' is not a number (expected e.g. 1,2,0.5 or none)");
+      options_.scales.push_back(v);
     }
   }
 
@@ -215,6 +250,7 @@ class RegisterCommand : public Command {
         if (done > 0) tiles->Advance(1);
       });
       if (tiles) tiles->Finish();
+      for (const auto& w : r.warnings) std::cerr << "mapglue: warning: " << w << "\n";
       WriteOutputs(r, dir, wanted);
       report = RegisterReportJson(r);
       if (r.success)
@@ -261,7 +297,7 @@ class RegisterCommand : public Command {
   }
 
   std::vector<std::string> sources_;
-  std::string list_, ref_, out_, fine_ = "on", outputs_ = "auto";
+  std::string list_, ref_, out_, fine_ = "on", outputs_ = "auto", scales_ = ScalesText(RegisterOptions{}.scales);
   bool force_ = false;
   MatchOptions match_;
   RegisterOptions options_;

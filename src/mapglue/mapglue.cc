@@ -132,7 +132,10 @@ ImageMatcher::ImageMatcher(MatchOptions options) : options_(std::move(options)) 
   options_.Check();
   if (options_.threads >= 0) InitRuntime(options_.threads);
   methods_ = MakeMethods(options_.method, options_.model);
-  for (const auto& m : methods_) members_.push_back({m.get(), ResolveRegistration(options_, m->name()), nullptr});
+  for (const auto& m : methods_) {
+    members_.push_back({m.get(), ResolveRegistration(options_, m->name()), nullptr});
+    if (!m->model_file().empty()) model_files_.push_back(m->model_file());
+  }
 }
 
 MatchResult ImageMatcher::Match(const std::string& path0, const std::string& path1) {
@@ -154,10 +157,41 @@ MatchResult ImageMatcher::Match(const Image& image0, const Image& image1) {
       &given);
 }
 
+MatchResult ImageMatcher::Match(const Image& image0, const Image& image1, const std::vector<Features>& features1) {
+  const std::pair<cv::Size, cv::Size> given(image0.size(), image1.size());
+  return Run(
+      [&](int max_side) {
+        return std::make_pair(ResizeToMaxSide(image0, max_side), ResizeToMaxSide(image1, max_side));
+      },
+      &given, &features1);
+}
+
+std::vector<Features> ImageMatcher::MemberFeatures(const Image& image) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  const Image scaled = ResizeToMaxSide(image, options_.max_side);
+  std::vector<Features> out;
+  for (const auto& m : methods_) {
+    out.push_back(m->extractor().Extract(scaled));
+    out.back().image_size = scaled.size();
+  }
+  return out;
+}
+
+std::string ImageMatcher::FeatureSignature() const {
+  std::ostringstream s;
+  for (const auto& m : methods_) s << m->name() << "[" << m->extractor().Name() << "," << m->model_file() << "];";
+  const MethodOptions& o = options_.model;
+  s << "keypoints=" << o.max_keypoints << ";device=" << o.device << ";semantic=" << o.semantic_weights
+    << ";bf16=" << UsesBFloat16(o.precision, o.device == "cpu") << ";threads=" << Threads()
+    << ";max_side=" << options_.max_side;
+  return s.str();
+}
+
 // `load(max_side)` gives the two images scaled to at most max_side (0: as given); `given` (when
 // non-null) the sizes of the inputs, which are otherwise the files' (original_size).
 template <typename Load>
-MatchResult ImageMatcher::Run(Load load, const std::pair<cv::Size, cv::Size>* given) {
+MatchResult ImageMatcher::Run(Load load, const std::pair<cv::Size, cv::Size>* given,
+                              const std::vector<Features>* features1) {
   std::lock_guard<std::mutex> lock(mutex_);
   Stopwatch total;
   MatchResult out;
@@ -165,7 +199,18 @@ MatchResult ImageMatcher::Run(Load load, const std::pair<cv::Size, cv::Size>* gi
   Image& image0 = out.matched0;
   Image& image1 = out.matched1;
   out.seconds.load = TimeSeconds([&] { std::tie(image0, image1) = load(options_.max_side); });
-  const EnsembleResult ensemble = RegisterEnsemble(members_, image0, image1);
+  std::vector<EnsembleMember> members = members_;
+  if (features1) {
+    Require(features1->size() == members.size(), image1.source, ": ", features1->size(),
+            " feature sets given for an ensemble of ", members.size());
+    for (size_t i = 0; i < members.size(); ++i) {
+      Require((*features1)[i].image_size == image1.size(), image1.source, ": features given for a ",
+              (*features1)[i].image_size.width, " x ", (*features1)[i].image_size.height, " image, matched at ",
+              image1.width(), " x ", image1.height());
+      members[i].features1 = &(*features1)[i];
+    }
+  }
+  const EnsembleResult ensemble = RegisterEnsemble(members, image0, image1);
   PairResult r = ensemble.best;
   const RegistrationOptions& registration = members_[ensemble.winner].options;
 

@@ -125,6 +125,17 @@ class ImageMatcher {
   MatchResult Match(const std::string& path0, const std::string& path1);
   // Registers two images held in memory at their input resolution (ImageFromMat, ImageFromRgb).
   MatchResult Match(const Image& image0, const Image& image1);
+  // The same with image1's features already extracted (MemberFeatures(image1)), so that one
+  // image1 matched against many image0 is extracted once. Throws Error when they do not fit.
+  MatchResult Match(const Image& image0, const Image& image1, const std::vector<Features>& features1);
+
+  // Every member's features of `image` as Match extracts them for image1: on the image scaled to
+  // options.max_side, keypoints in that scaled image's pixels; one per member, in order.
+  std::vector<Features> MemberFeatures(const Image& image);
+  // What decides MemberFeatures besides the image: the members' names and model files, keypoints,
+  // device, resolved precision, threads and max_side (a cache key's part; model files by path only).
+  std::string FeatureSignature() const;
+  const std::vector<std::string>& model_files() const { return model_files_; }
 
   // The (first) method's features of one image, keypoints in its input pixels; the image is
   // scaled to options.max_side first, and image_size is the input's size.
@@ -132,10 +143,12 @@ class ImageMatcher {
 
  private:
   template <typename Load>
-  MatchResult Run(Load load, const std::pair<cv::Size, cv::Size>* given = nullptr);
+  MatchResult Run(Load load, const std::pair<cv::Size, cv::Size>* given = nullptr,
+                  const std::vector<Features>* features1 = nullptr);
 
   MatchOptions options_;
   std::vector<std::unique_ptr<Method>> methods_;
+  std::vector<std::string> model_files_;
   std::vector<EnsembleMember> members_;
   std::mutex mutex_;
 };

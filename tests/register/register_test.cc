@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <opencv2/imgproc.hpp>
 
 #include "mapglue/annotate/coarse.h"
@@ -113,6 +114,49 @@ Homography RefFromRaster(const std::vector<double>& out, const std::vector<doubl
     return Homography(g[1], g[2], g[0] + 0.5 * (g[1] + g[2]), g[4], g[5], g[3] + 0.5 * (g[4] + g[5]), 0, 0, 1);
   };
   return Invert(centre_based(ref)) * centre_based(out);
+}
+
+// src = T ref: `deg` and `scale` about REF's point `at`, which lands on SRC's centre.
+Homography SrcFromRefAt(const cv::Point2d& at, const cv::Size& src, double deg, double scale) {
+  const cv::Mat r = cv::getRotationMatrix2D(cv::Point2f(float(at.x), float(at.y)), deg, scale);
+  const cv::Point2d q((src.width - 1) / 2.0, (src.height - 1) / 2.0);
+  return Homography(r.at<double>(0, 0), r.at<double>(0, 1), r.at<double>(0, 2) + q.x - at.x,  //
+                    r.at<double>(1, 0), r.at<double>(1, 1), r.at<double>(1, 2) + q.y - at.y,  //
+                    0, 0, 1);
+}
+
+// REF: a generated scene's gray aerial rendering at scene_side px, upsampled `up` times (so its
+// detail is that coarse: large images without generating large scenes), a GeoTIFF in UTM; SRC:
+// REF's pixels through src_from_ref, a PNG without georeferencing.
+GeoCase UpsampledCase(const std::string& dir, int scene_side, int up, const cv::Size& src_size,
+                      const Homography& src_from_ref, uint64_t seed) {
+  SceneOptions scene;
+  scene.size = {scene_side, scene_side};
+  scene.seed = seed;
+  const SyntheticScene s = GenerateScene(scene);
+  cv::Mat gray, rgb, big;
+  cv::cvtColor(s.aerial, gray, cv::COLOR_RGB2GRAY);
+  cv::cvtColor(gray, rgb, cv::COLOR_GRAY2RGB);
+  cv::resize(rgb, big, cv::Size(scene_side * up, scene_side * up), 0, 0, cv::INTER_LINEAR);
+  GeoCase c;
+  c.ref = dir + "/ref.tif";
+  c.src = dir + "/src.png";
+  test::WriteGeoTiff(c.ref, big, kUtmGeotransform, kUtm50N, true);
+  cv::Mat warped;
+  cv::warpPerspective(big, warped, cv::Mat(src_from_ref), src_size, cv::INTER_AREA, cv::BORDER_CONSTANT,
+                      cv::Scalar(240, 240, 240));
+  SaveImage(c.src, warped);
+  c.ref_from_src = Invert(src_from_ref);
+  c.src_size = src_size;
+  return c;
+}
+
+// A world file beside SRC: north up at REF's resolution, SRC's top-left `off` REF px from the truth.
+void WriteRoughWorldFile(const GeoCase& c, const std::string& path, const cv::Point2d& off) {
+  const cv::Point2d tl = Project(c.ref_from_src, cv::Point2d(0, 0)) + off;
+  const auto& g = kUtmGeotransform;
+  std::ofstream(path) << std::setprecision(15) << g[1] << "\n0\n0\n" << g[5] << "\n"
+                      << g[0] + (tl.x + 0.5) * g[1] << "\n" << g[3] + (tl.y + 0.5) * g[5] << "\n";
 }
 
 TEST(Register, GeneratedSceneGivesGeoreferencedOutputsWithinAPixel) {
@@ -312,6 +356,185 @@ TEST(Register, SourceGeoreferencingLimitsTheSearchWindow) {
   EXPECT_LE(r.search_window.width, 400 + 2 * 100 + 2);
   EXPECT_TRUE(r.search_window.contains(cv::Point(static_cast<int>(offset.x), static_cast<int>(offset.y))));
   EXPECT_LT(CornerError(r.fit.model, c.ref_from_src, c.src_size), 1.5);
+}
+
+TEST(Register, FinerCoarseLevelsFindASourceTheFirstCoarseMatchMisses) {
+  // REF 2048 px whose detail is 4 px (a 512 px scene upsampled); SRC a 512 px part of it turned by
+  // 10 degrees, with a world file 40 px off. With coarse_side 256 and a wide margin the first match
+  // sees SRC at 64 px (half its detail) and fails; the next level reads REF at 1/4 in windows.
+  const std::string dir = test::TempDir("register-levels");
+  const cv::Size src_size(512, 512);
+  const GeoCase c = UpsampledCase(dir, 512, 4, src_size, SrcFromRefAt({1180, 860}, src_size, 10, 1.0), 41);
+  WriteRoughWorldFile(c, dir + "/src.pgw", {40, -40});
+  RegisterOptions o;
+  o.coarse_side = 256;
+  o.search_margin = 1024;
+  o.tile_size = 512;
+  Registrar registrar(Quick(), o);
+  const RegisterResult r = registrar.Register(c.src, c.ref);
+  ASSERT_GE(r.coarse_attempts.size(), 1u);
+  ASSERT_FALSE(r.coarse_attempts[0].verified) << "the case must defeat the first coarse match";
+  ASSERT_TRUE(r.success) << r.failure;
+  ASSERT_GE(r.coarse_attempts.size(), 2u);
+  const CoarseAttempt& kept = r.coarse_attempts.back();
+  EXPECT_EQ(kept.kind, "level");
+  EXPECT_TRUE(kept.verified);
+  EXPECT_LT(kept.ref_px_per_px, r.coarse_attempts[0].ref_px_per_px / 1.4);
+  EXPECT_LE(kept.windows, o.coarse_windows);
+  for (const auto& a : r.coarse_attempts) EXPECT_LE(a.windows, o.coarse_windows);
+  EXPECT_TRUE(r.fine_stage);
+  const double e = CornerError(r.fit.model, c.ref_from_src, c.src_size);
+  std::cout << "finer levels: " << r.coarse_attempts.size() << " attempts, kept 1/" << kept.ref_px_per_px << " with "
+            << kept.windows << " windows; corner error " << e << " px (" << r.seconds.total << " s)\n";
+  EXPECT_LT(e, 1.5);
+}
+
+TEST(Register, ScaleSearchFindsASourceThreeTimesFinerWithoutGeoreferencing) {
+  // SRC: 340 px of REF shown at 1020 px (3 SRC px per REF px), turned by 12 degrees, no world
+  // file. The first match reads both at 512 px, where SRC's detail is 3 times larger than REF's.
+  const std::string dir = test::TempDir("register-scale");
+  const cv::Size src_size(1020, 1020);
+  const GeoCase c = UpsampledCase(dir, 1024, 1, src_size, SrcFromRefAt({430, 600}, src_size, 12, 3.0), 43);
+  RegisterOptions o;
+  o.coarse_side = 512;
+  o.tile_size = 512;
+  Registrar registrar(Quick(), o);
+  const RegisterResult r = registrar.Register(c.src, c.ref);
+  ASSERT_GE(r.coarse_attempts.size(), 1u);
+  ASSERT_FALSE(r.coarse_attempts[0].verified) << "the case must defeat the first coarse match";
+  ASSERT_TRUE(r.success) << r.failure;
+  EXPECT_FALSE(r.searched_by_georef);
+  // Every scale of the list was either tried or skipped as the first match's own.
+  EXPECT_EQ(r.coarse_attempts.size(), 1 + o.scales.size());
+  double kept_scale = 0, best = 1e300;
+  for (const auto& a : r.coarse_attempts)
+    if (a.kind == "scale" && a.verified && a.log10_nfa < best) best = a.log10_nfa, kept_scale = a.scale;
+  EXPECT_GT(kept_scale, 0.2);
+  EXPECT_LT(kept_scale, 0.6);  // 1/4 or 1/2: the neighbours of the true 1/3
+  EXPECT_NEAR(r.ref_px_per_src_px, 1.0 / 3, 0.01);
+  const double e = CornerError(r.fit.model, c.ref_from_src, c.src_size);
+  std::cout << "scale search: kept scale " << kept_scale << " (log10 NFA " << best << "); corner error " << e
+            << " REF px (" << r.seconds.total << " s)\n";
+  EXPECT_LT(e, 1.5);
+}
+
+TEST(Register, ASourceTheFirstMatchVerifiesStopsTheSearchThere) {
+  // Same scale, no georeferencing: the first coarse match verifies, and nothing else is tried.
+  const std::string dir = test::TempDir("register-stop");
+  const cv::Size src_size(460, 460);
+  const GeoCase c = UpsampledCase(dir, 512, 1, src_size, SrcFromRefAt({256, 256}, src_size, 9, 1.0), 45);
+  Registrar registrar(Quick(), RegisterOptions{});
+  const RegisterResult r = registrar.Register(c.src, c.ref);
+  ASSERT_TRUE(r.success) << r.failure;
+  ASSERT_EQ(r.coarse_attempts.size(), 1u);
+  EXPECT_EQ(r.coarse_attempts[0].kind, "whole");
+  EXPECT_EQ(r.coarse_attempts[0].windows, 1);
+  EXPECT_LT(CornerError(r.fit.model, c.ref_from_src, c.src_size), 1.5);
+}
+
+// The largest element-wise difference of two models' H.
+double MaxDifference(const GcpModel& a, const GcpModel& b) {
+  double m = 0;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) m = std::max(m, std::abs(a.H(i, j) - b.H(i, j)));
+  return m;
+}
+
+TEST(Register, ABatchExtractsEachReferenceWindowOnce) {
+  // Three sources of one REF (no georeferencing, so every source's first match sees the same REF
+  // image, and the fine cells lie on one grid): the second, a copy of the first, extracts nothing;
+  // the third, turned differently, extracts at most the cells the others did not cover.
+  const std::string dir = test::TempDir("register-batch-cache");
+  const cv::Size src_size(900, 900);
+  const GeoCase a = UpsampledCase(dir, 700, 2, src_size, SrcFromRefAt({700, 700}, src_size, 6, 1.0), 47);
+  const std::string copy = dir + "/copy.png", turned = dir + "/turned.png";
+  fs::copy_file(a.src, copy, fs::copy_options::overwrite_existing);
+  {
+    cv::Mat w;
+    const Homography t = SrcFromRefAt({700, 700}, src_size, -8, 1.0);
+    cv::warpPerspective(LoadImage(a.ref).rgb, w, cv::Mat(t), src_size, cv::INTER_AREA, cv::BORDER_CONSTANT,
+                        cv::Scalar(240, 240, 240));
+    SaveImage(turned, w);
+  }
+  RegisterOptions o;
+  o.coarse_side = 512;
+  o.tile_size = 512;
+  Registrar registrar(Quick(), o);
+  const RegisterResult r1 = registrar.Register(a.src, a.ref);
+  const RegisterResult r2 = registrar.Register(copy, a.ref);
+  const RegisterResult r3 = registrar.Register(turned, a.ref);
+  ASSERT_TRUE(r1.success && r2.success && r3.success) << r1.failure << r2.failure << r3.failure;
+  ASSERT_TRUE(r1.fine_stage);
+  std::cout << "batch: REF feature sets extracted " << r1.ref_features.computed << ", " << r2.ref_features.computed
+            << ", " << r3.ref_features.computed << "; reused " << r2.ref_features.memory_hits << ", "
+            << r3.ref_features.memory_hits << "\n";
+  EXPECT_GE(r1.ref_features.computed, 2);  // the coarse window and at least one cell
+  EXPECT_EQ(r1.ref_features.memory_hits, 0);
+  EXPECT_EQ(r2.ref_features.computed, 0);
+  EXPECT_EQ(r2.ref_features.memory_hits, r1.ref_features.computed);
+  EXPECT_GE(r3.ref_features.memory_hits, 2);
+  EXPECT_LT(r3.ref_features.computed, r1.ref_features.computed);
+  EXPECT_EQ(registrar.ref_feature_stats().computed,
+            r1.ref_features.computed + r2.ref_features.computed + r3.ref_features.computed);
+  EXPECT_LT(MaxDifference(r1.fit.model, r2.fit.model), 1e-9) << "reused features give the same model";
+  EXPECT_LT(CornerError(r3.fit.model, Invert(SrcFromRefAt({700, 700}, src_size, -8, 1.0)), src_size), 1.5);
+}
+
+TEST(Register, DiskCacheGivesIdenticalResultsAndACorruptEntryIsRecomputed) {
+  const std::string dir = test::TempDir("register-disk-cache");
+  const cv::Size src_size(600, 600);
+  const GeoCase c = UpsampledCase(dir, 512, 2, src_size, SrcFromRefAt({500, 530}, src_size, 7, 1.0), 49);
+  const std::string cache = dir + "/cache";
+  fs::remove_all(cache);
+  RegisterOptions o;
+  o.coarse_side = 512;
+  o.fine = false;
+  const RegisterResult plain = Registrar(Quick(), o).Register(c.src, c.ref);
+  ASSERT_TRUE(plain.success) << plain.failure;
+  o.cache_dir = cache;
+  const RegisterResult first = Registrar(Quick(), o).Register(c.src, c.ref);
+  ASSERT_TRUE(first.success) << first.failure;
+  EXPECT_EQ(first.ref_features.computed, 1);
+  EXPECT_EQ(first.ref_features.disk_hits, 0);
+  std::vector<fs::path> entries;
+  for (const auto& e : fs::directory_iterator(cache)) entries.push_back(e.path());
+  ASSERT_EQ(entries.size(), 1u) << "one entry, and no temporary file left";
+  const RegisterResult second = Registrar(Quick(), o).Register(c.src, c.ref);
+  ASSERT_TRUE(second.success) << second.failure;
+  EXPECT_EQ(second.ref_features.computed, 0);
+  EXPECT_EQ(second.ref_features.disk_hits, 1);
+  EXPECT_TRUE(second.warnings.empty());
+  EXPECT_EQ(MaxDifference(plain.fit.model, first.fit.model), 0.0);
+  EXPECT_EQ(MaxDifference(plain.fit.model, second.fit.model), 0.0);
+
+  // One byte flipped in the middle of the entry: detected, named, recomputed and rewritten.
+  {
+    std::fstream f(entries[0], std::ios::in | std::ios::out | std::ios::binary);
+    f.seekg(0, std::ios::end);
+    const auto size = static_cast<std::streamoff>(f.tellg());
+    f.seekg(size / 2);
+    char b = 0;
+    f.read(&b, 1);
+    b = static_cast<char>(b ^ 0x5a);
+    f.seekp(size / 2);
+    f.write(&b, 1);
+  }
+  const RegisterResult third = Registrar(Quick(), o).Register(c.src, c.ref);
+  ASSERT_TRUE(third.success) << third.failure;
+  EXPECT_EQ(third.ref_features.rejected, 1);
+  EXPECT_EQ(third.ref_features.computed, 1);
+  ASSERT_EQ(third.warnings.size(), 1u);
+  EXPECT_NE(third.warnings[0].find(entries[0].string()), std::string::npos) << third.warnings[0];
+  EXPECT_NE(third.warnings[0].find("corrupt"), std::string::npos) << third.warnings[0];
+  EXPECT_EQ(MaxDifference(plain.fit.model, third.fit.model), 0.0);
+  const RegisterResult fourth = Registrar(Quick(), o).Register(c.src, c.ref);
+  EXPECT_EQ(fourth.ref_features.disk_hits, 1) << "the recomputed entry was written back";
+
+  // A touched REF (new mtime) is another key: recomputed, not read.
+  fs::last_write_time(c.ref, fs::last_write_time(c.ref) + std::chrono::seconds(5));
+  const RegisterResult touched = Registrar(Quick(), o).Register(c.src, c.ref);
+  EXPECT_EQ(touched.ref_features.computed, 1);
+  EXPECT_EQ(touched.ref_features.disk_hits, 0);
 }
 
 }  // namespace

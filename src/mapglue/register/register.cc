@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <filesystem>
 #include <opencv2/imgproc.hpp>
 
@@ -9,6 +10,7 @@
 #include "mapglue/core/json_util.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/geometry/homography.h"
+#include "mapglue/geometry/metrics.h"
 
 namespace mapglue {
 
@@ -23,6 +25,11 @@ void RegisterOptions::Check() const {
   Require(grid >= 1 && coarse_grid >= 2, "register: grid must be >= 1 and coarse_grid >= 2");
   Require(gcp_threshold >= 0, "register: gcp_threshold must be >= 0 (0: automatic), got ", gcp_threshold);
   Require(gdal_cache_mb >= 16, "register: gdal_cache_mb must be >= 16, got ", gdal_cache_mb);
+  Require(coarse_levels >= 0, "register: coarse_levels must be >= 0, got ", coarse_levels);
+  Require(coarse_windows >= 1, "register: coarse_windows must be >= 1, got ", coarse_windows);
+  for (const double s : scales)
+    Require(std::isfinite(s) && s >= 1.0 / 64 && s <= 64, "register: a scale must be in [1/64, 64], got ", s);
+  Require(cache_memory_mb >= 0, "register: cache_memory_mb must be >= 0, got ", cache_memory_mb);
 }
 
 namespace {
@@ -90,33 +97,88 @@ bool Inside(const cv::Point2d& p, const cv::Size& size) {
   return p.x >= -0.5 && p.y >= -0.5 && p.x <= size.width - 0.5 && p.y <= size.height - 0.5;
 }
 
-// Splits [0, length) into n nearly equal parts.
-std::vector<int> Cuts(int length, int n) {
-  std::vector<int> c;
-  for (int i = 0; i <= n; ++i) c.push_back(static_cast<int>(std::lround(static_cast<double>(i) * length / n)));
-  return c;
-}
-
 // Longer side at most `side`, for LoadOptions::max_side (0: full resolution).
 int MaxSideFor(const cv::Rect& window, double scale) {
   if (scale >= 1) return 0;
   return std::max(16, static_cast<int>(std::ceil(std::max(window.width, window.height) * scale)));
 }
 
+// Log10MatchNfa of a match's agreement with its final H (in the matched images' pixels, at the
+// estimator's threshold); +inf without a verified H.
+double MatchNfa(const MatchResult& m) {
+  if (!m.success) return std::numeric_limits<double>::infinity();
+  const PairResult& p = m.registration;
+  const double t = m.options.ransac.threshold;
+  const int agreeing = CountBelow(ReprojectionErrors(p.homography.H, p.points0, p.points1), t);
+  return Log10MatchNfa(static_cast<int>(p.points0.size()), agreeing, t, m.matched1.rgb.size());
+}
+
+// The power of two nearest `x` in log scale (x > 0).
+double NearestPowerOfTwo(double x) { return std::pow(2.0, std::round(std::log2(x))); }
+
+// Windows of side 2g every g px along a length: their origins (the last reaching the end).
+std::vector<int> GridOrigins(int length, int g) {
+  std::vector<int> o = {0};
+  while (o.back() + 2 * g < length) o.push_back(o.back() + g);
+  return o;
+}
+
+// The part of the rectangle `cell` covered by the convex polygon `footprint`, as a fraction.
+double Coverage(const std::vector<cv::Point2d>& footprint, const cv::Rect& cell) {
+  std::vector<cv::Point2f> a(footprint.begin(), footprint.end()), b, out;
+  const cv::Rect2d e = Extent(cell);
+  for (const auto& c : Outline(e, 1)) b.emplace_back(c);
+  std::vector<cv::Point2f> convex;
+  cv::convexHull(a, convex);
+  const float area = cv::intersectConvexConvex(convex, b, out);
+  return area > 0 ? area / e.area() : 0.0;
+}
+
+// At most n of `centres`, spread out: the one farthest from their centroid, then repeatedly the
+// one farthest from those chosen. Returns indices in increasing order.
+std::vector<size_t> SpreadOut(const std::vector<cv::Point2d>& centres, int n) {
+  std::vector<size_t> chosen;
+  if (centres.empty()) return chosen;
+  if (static_cast<int>(centres.size()) <= n) {
+    for (size_t i = 0; i < centres.size(); ++i) chosen.push_back(i);
+    return chosen;
+  }
+  cv::Point2d mean(0, 0);
+  for (const auto& c : centres) mean += c;
+  mean *= 1.0 / centres.size();
+  std::vector<double> dist(centres.size());
+  for (size_t i = 0; i < centres.size(); ++i) dist[i] = cv::norm(centres[i] - mean);
+  while (static_cast<int>(chosen.size()) < n) {
+    const size_t next = std::max_element(dist.begin(), dist.end()) - dist.begin();
+    chosen.push_back(next);
+    for (size_t i = 0; i < centres.size(); ++i) dist[i] = std::min(dist[i], cv::norm(centres[i] - centres[next]));
+  }
+  std::sort(chosen.begin(), chosen.end());
+  return chosen;
+}
+
 }  // namespace
+
+// A coarse match found by one attempt, and what its images were read at.
+struct Registrar::CoarseTry {
+  MatchResult match;
+  double log10_nfa = std::numeric_limits<double>::infinity();
+  double src_scale = 1, ref_scale = 1;  // matched px per SRC / REF px
+  bool reduced = false;                 // SRC or REF seen reduced or in part: the fine stage has work
+};
 
 Registrar::Registrar(const MatchOptions& match, const RegisterOptions& options)
     : options_((options.Check(), options)),
       coarse_(CoarseMatchOptions(match, options)),
-      fine_(FineMatchOptions(match, options)) {
+      fine_(FineMatchOptions(match, options)),
+      cache_(options.cache_dir, static_cast<int64_t>(options.cache_memory_mb) << 20) {
   LimitGdalCache(static_cast<int64_t>(options_.gdal_cache_mb) << 20);
+  for (const auto& f : coarse_.model_files()) model_identity_ += "model{" + FileIdentity(f) + "};";
 }
 
-const Image& Registrar::ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size,
-                                       int max_side) {
-  const std::string key = ref + "|" + std::to_string(window.x) + "," + std::to_string(window.y) + "," +
-                          std::to_string(window.width) + "," + std::to_string(window.height) + "|" +
-                          std::to_string(max_side);
+std::shared_ptr<const Image> Registrar::ReferenceImage(const std::string& ref, const cv::Rect& window,
+                                                       const cv::Size& size, int max_side) {
+  const std::string key = ref + "|" + RectJson(window).dump() + "|" + std::to_string(max_side);
   auto it = reference_cache_.find(key);
   if (it != reference_cache_.end()) return it->second;
   if (reference_cache_.size() >= 4) reference_cache_.clear();
@@ -124,7 +186,191 @@ const Image& Registrar::ReferenceImage(const std::string& ref, const cv::Rect& w
   load.max_side = max_side;
   load.max_pixels = 1e12;  // read decimated: the limit is on what would be decoded, not held
   if (window != cv::Rect(cv::Point(), size)) load.window = window;
-  return reference_cache_.emplace(key, LoadImage(ref, load)).first->second;
+  auto image = std::make_shared<const Image>(LoadImage(ref, load));
+  reference_cache_.emplace(key, image);
+  return image;
+}
+
+MatchResult Registrar::MatchWithReference(ImageMatcher& matcher, const Image& src, const Image& image,
+                                          RegisterResult* r, const cv::Rect& window) {
+  // Everything that decides REF's features of this window: the file, the window and the
+  // resolution it was read at, the matcher's methods and settings, the model files.
+  const std::string key = "ref{" + FileIdentity(r->ref) + "};window=" + RectJson(window).dump() +
+                          ";read=" + std::to_string(image.width()) + "x" + std::to_string(image.height()) + ";" +
+                          matcher.FeatureSignature() + ";" + model_identity_;
+  const FeatureCacheStats before = cache_.stats();
+  const FeatureCache::Entry features =
+      cache_.Get(key, [&] { return matcher.MemberFeatures(image); }, &r->warnings);
+  const FeatureCacheStats& after = cache_.stats();
+  r->ref_features.computed += after.computed - before.computed;
+  r->ref_features.memory_hits += after.memory_hits - before.memory_hits;
+  r->ref_features.disk_hits += after.disk_hits - before.disk_hits;
+  r->ref_features.rejected += after.rejected - before.rejected;
+  return matcher.Match(src, image, *features);
+}
+
+Registrar::CoarseTry Registrar::WholeAttempt(RegisterResult* r, double georef_scale) {
+  // With both georeferencings, both are read at one ground resolution (the matcher then sees one
+  // scale), the larger of SRC and REF's window at coarse_side; otherwise each at coarse_side.
+  Stopwatch watch;
+  int src_side = options_.coarse_side, ref_side = options_.coarse_side;
+  if (r->searched_by_georef && georef_scale > 0) {
+    const double src_longer = std::max(r->src_size.width, r->src_size.height);
+    const double window_longer = std::max(r->search_window.width, r->search_window.height);
+    const double f = std::min(1.0, options_.coarse_side / std::max(src_longer, window_longer / georef_scale));
+    src_side = std::max(64, static_cast<int>(std::ceil(src_longer * f)));
+    ref_side = std::max(64, static_cast<int>(std::ceil(window_longer * f / georef_scale)));
+  }
+  LoadOptions load;
+  load.max_side = std::min(src_side, options_.coarse_side);
+  load.max_pixels = 1e12;
+  const Image src_coarse = LoadImage(r->src, load);
+  const auto ref_coarse =
+      ReferenceImage(r->ref, r->search_window, r->ref_size, std::min(ref_side, options_.coarse_side));
+  CoarseTry t;
+  t.match = MatchWithReference(coarse_, src_coarse, *ref_coarse, r, r->search_window);
+  t.log10_nfa = MatchNfa(t.match);
+  t.src_scale = src_coarse.from_original(0, 0);
+  t.ref_scale = ref_coarse->from_original(0, 0);
+  t.reduced = src_coarse.size() != r->src_size || ref_coarse->size() != r->search_window.size();
+  CoarseAttempt a;
+  a.kind = "whole";
+  a.ref_px_per_px = 1.0 / t.ref_scale;
+  a.src_window = cv::Rect(cv::Point(), r->src_size);
+  a.windows = 1;
+  a.verified = t.match.success;
+  a.log10_nfa = std::isfinite(t.log10_nfa) ? t.log10_nfa : 0;
+  a.ref_window = r->search_window;
+  a.note = t.match.failure;
+  a.seconds = watch.seconds();
+  r->coarse_attempts.push_back(a);
+  return t;
+}
+
+Registrar::CoarseTry Registrar::GridAttempt(RegisterResult* r, const std::string& kind, double scale, double d,
+                                            double margin) {
+  Stopwatch watch;
+  CoarseAttempt a;
+  a.kind = kind;
+  a.scale = scale;
+  a.ref_px_per_px = d;
+  const int half = options_.coarse_side / 2;
+  const double f = scale / d;  // matched px per SRC px
+  // SRC whole when it fits half a window, else its centre.
+  const int cw = std::min(r->src_size.width, static_cast<int>(std::ceil(half / f)));
+  const int ch = std::min(r->src_size.height, static_cast<int>(std::ceil(half / f)));
+  a.src_window = cv::Rect((r->src_size.width - cw) / 2, (r->src_size.height - ch) / 2, cw, ch);
+  LoadOptions load;
+  if (a.src_window.size() != r->src_size) load.window = a.src_window;
+  load.max_side = MaxSideFor(a.src_window, f);
+  load.max_pixels = 1e12;
+  const Image src = LoadImage(r->src, load);
+  // Where SRC's window should lie in REF (with SRC's georeferencing; else anywhere).
+  const cv::Rect ref_rect(cv::Point(), r->ref_size);
+  cv::Point2d hint((r->ref_size.width - 1) / 2.0, (r->ref_size.height - 1) / 2.0);
+  double reach = std::numeric_limits<double>::infinity();  // how far from `hint` its centre may be
+  if (r->searched_by_georef) {
+    const auto footprint = PixelsThroughGeoreference(r->src, r->ref, Outline(Extent(a.src_window)));
+    if (!footprint.empty()) {
+      const cv::Rect box = BoundingRect(footprint, 0);
+      hint = cv::Point2d(box.x + box.width / 2.0, box.y + box.height / 2.0);
+      reach = margin;
+    }
+  }
+  // REF windows of 2g px every g px; window i's central part (which holds every footprint of
+  // g px centred in it) is [i g + g / 2, i g + 3 g / 2), the first and last open-ended.
+  const int g = std::max(16, static_cast<int>(std::lround(half * d)));
+  const std::vector<int> ox = GridOrigins(r->ref_size.width, g), oy = GridOrigins(r->ref_size.height, g);
+  auto central = [&](const std::vector<int>& o, size_t i, double centre) {
+    const double lo = i == 0 ? -1e300 : o[i] + g / 2.0, hi = i + 1 == o.size() ? 1e300 : o[i] + 1.5 * g;
+    return centre + reach >= lo && centre - reach < hi;
+  };
+  std::vector<cv::Rect> windows;
+  for (size_t j = 0; j < oy.size(); ++j)
+    for (size_t i = 0; i < ox.size(); ++i)
+      if (central(ox, i, hint.x) && central(oy, j, hint.y))
+        windows.push_back(cv::Rect(ox[i], oy[j], 2 * g, 2 * g) & ref_rect);
+  std::stable_sort(windows.begin(), windows.end(), [&](const cv::Rect& p, const cv::Rect& q) {
+    return cv::norm(cv::Point2d(p.x + p.width / 2.0, p.y + p.height / 2.0) - hint) <
+           cv::norm(cv::Point2d(q.x + q.width / 2.0, q.y + q.height / 2.0) - hint);
+  });
+  if (static_cast<int>(windows.size()) > options_.coarse_windows) windows.resize(options_.coarse_windows);
+  CoarseTry best;
+  for (const cv::Rect& w : windows) {
+    const auto image = ReferenceImage(r->ref, w, r->ref_size, MaxSideFor(w, 1.0 / d));
+    MatchResult m = MatchWithReference(coarse_, src, *image, r, w);
+    ++a.windows;
+    const double nfa = MatchNfa(m);
+    if (nfa < best.log10_nfa || a.windows == 1) {
+      best.match = std::move(m);
+      best.log10_nfa = nfa;
+      best.src_scale = src.from_original(0, 0);
+      best.ref_scale = image->from_original(0, 0);
+      a.ref_window = w;
+    }
+  }
+  best.reduced = true;
+  a.verified = best.match.success;
+  a.log10_nfa = std::isfinite(best.log10_nfa) ? best.log10_nfa : 0;
+  if (!a.verified) a.note = windows.empty() ? "no REF window" : "no window verified";
+  a.seconds = watch.seconds();
+  r->coarse_attempts.push_back(a);
+  return best;
+}
+
+Registrar::CoarseTry Registrar::CoarseSearch(RegisterResult* r, double georef_scale, double margin) {
+  CoarseTry best = WholeAttempt(r, georef_scale);
+  if (best.match.success) return best;
+  const int half = options_.coarse_side / 2;
+  auto skip = [&](const std::string& kind, double scale, double d, const std::string& why) {
+    CoarseAttempt a;
+    a.kind = kind;
+    a.scale = scale;
+    a.ref_px_per_px = d;
+    a.note = why;
+    r->coarse_attempts.push_back(a);
+  };
+  auto keep = [&](CoarseTry t) {
+    if (t.match.success && t.log10_nfa < best.log10_nfa) best = std::move(t);
+  };
+  const double first_d = 1.0 / best.ref_scale;
+  if (r->searched_by_georef && georef_scale > 0) {
+    // Finer levels at the known scale: REF px per matched px a power of two, halving, down to
+    // full resolution of the finer of the two.
+    const double floor_d = std::max(1.0, georef_scale);
+    double d = std::pow(2.0, std::floor(std::log2(first_d / 1.4)));
+    for (int level = 0; level < options_.coarse_levels && !best.match.success; ++level) {
+      if (d < floor_d * 0.999) {
+        if (level > 0 && d * 2 <= floor_d * 1.001) break;
+        d = floor_d;
+      }
+      keep(GridAttempt(r, "level", georef_scale, d, margin));
+      d /= 2;
+    }
+    return best;
+  }
+  // Scale search: the first match assumed SRC to be seen at src_scale / ref_scale REF px per SRC px.
+  const double assumed = best.src_scale / best.ref_scale;
+  const double src_longer = std::max(r->src_size.width, r->src_size.height);
+  for (const double s : options_.scales) {
+    if (std::abs(std::log2(s / assumed)) < 0.5) {
+      skip("scale", s, 0, "tried by the first match");
+      continue;
+    }
+    // SRC whole at half a window, REF at a power of two; coarser until the windows are few enough.
+    double d = std::max(NearestPowerOfTwo(s * src_longer / half), std::pow(2.0, std::ceil(std::log2(std::max(1.0, s)))));
+    auto count = [&](double dd) {
+      const int g = std::max(16, static_cast<int>(std::lround(half * dd)));
+      return GridOrigins(r->ref_size.width, g).size() * GridOrigins(r->ref_size.height, g).size();
+    };
+    while (static_cast<int>(count(d)) > options_.coarse_windows) d *= 2;
+    if (src_longer * s / d < 64) {
+      skip("scale", s, d, "SRC would be under 64 px at this scale with at most coarse_windows REF windows");
+      continue;
+    }
+    keep(GridAttempt(r, "scale", s, d, margin));
+  }
+  return best;
 }
 
 RegisterResult Registrar::Register(const std::string& src, const std::string& ref, const RegisterProgress& progress) {
@@ -146,13 +392,14 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
   // Where to look in REF: SRC's footprint through both georeferencings, widened.
   r.search_window = ref_rect;
   double georef_scale = 0;  // REF px per SRC px from the two georeferencings (0: unknown)
+  double margin = 0;        // REF px
   if (r.src_georef.valid() && r.ref_georef.valid()) {
     const auto footprint = PixelsThroughGeoreference(src, ref, Outline(Extent(cv::Rect(cv::Point(), r.src_size))));
     if (!footprint.empty()) {
       std::vector<cv::Point2f> polygon(footprint.begin(), footprint.end());
       georef_scale = std::sqrt(cv::contourArea(polygon) / (double(r.src_size.width) * r.src_size.height));
       const cv::Rect box = BoundingRect(footprint, 0);
-      const double margin =
+      margin =
           options_.search_margin >= 0 ? options_.search_margin : std::max(256.0, 0.25 * std::max(box.width, box.height));
       const cv::Rect window = BoundingRect(footprint, margin) & ref_rect;
       if (window.area() > 0) {
@@ -163,40 +410,27 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
     if (!r.searched_by_georef) r.failure = "SRC's own georeferencing does not overlap REF; searched all of REF";
   }
 
-  // Coarse: both images reduced.
+  // Coarse: both images reduced, then finer levels or other scales when that fails.
   if (progress) progress("coarse", 0, 1);
   Stopwatch coarse_time;
-  // With both georeferencings, both are read at one ground resolution (the matcher then sees one
-  // scale), the larger of SRC and REF's window at coarse_side; otherwise each at coarse_side.
-  int src_side = options_.coarse_side, ref_side = options_.coarse_side;
-  if (r.searched_by_georef && georef_scale > 0) {
-    const double src_longer = std::max(r.src_size.width, r.src_size.height);
-    const double window_longer = std::max(r.search_window.width, r.search_window.height);
-    const double f = std::min(1.0, options_.coarse_side / std::max(src_longer, window_longer / georef_scale));
-    src_side = std::max(64, static_cast<int>(std::ceil(src_longer * f)));
-    ref_side = std::max(64, static_cast<int>(std::ceil(window_longer * f / georef_scale)));
-  }
-  LoadOptions load;
-  load.max_side = std::min(src_side, options_.coarse_side);
-  load.max_pixels = 1e12;
-  const Image src_coarse = LoadImage(src, load);
-  const Image& ref_coarse = ReferenceImage(ref, r.search_window, r.ref_size, std::min(ref_side, options_.coarse_side));
-  r.coarse = coarse_.Match(src_coarse, ref_coarse);
+  CoarseTry coarse = CoarseSearch(&r, georef_scale, margin);
+  r.coarse = std::move(coarse.match);
   r.seconds.coarse = coarse_time.seconds();
   const Homography& H = r.coarse.H;
   if (!r.coarse.success || !IsFinite(H)) {
     r.failure = "coarse match: " + (r.coarse.failure.empty() ? std::string("no model") : r.coarse.failure);
+    if (r.coarse_attempts.size() > 1)
+      r.failure += " (and no verified match in " + std::to_string(r.coarse_attempts.size() - 1) +
+                   " further coarse attempts)";
     r.seconds.total = total.seconds();
     return r;
   }
   const cv::Point2d src_centre((r.src_size.width - 1) / 2.0, (r.src_size.height - 1) / 2.0);
   r.ref_px_per_src_px = LocalScale(H, src_centre);
   // REF pixels per pixel of the coarse match (the coarser of the two reduced images).
-  const double src_coarse_scale = src_coarse.from_original(0, 0), ref_coarse_scale = ref_coarse.from_original(0, 0);
-  const double coarse_ref_px = std::max(1.0 / ref_coarse_scale, r.ref_px_per_src_px / src_coarse_scale);
+  const double coarse_ref_px = std::max(1.0 / coarse.ref_scale, r.ref_px_per_src_px / coarse.src_scale);
 
-  const bool reduced = src_coarse.size() != r.src_size || ref_coarse.size() != r.search_window.size();
-  if (options_.fine && reduced) FineStage(&r, progress);
+  if (options_.fine && coarse.reduced) FineStage(&r, progress);
   const bool tiles_gave_points = !r.points.empty();
   if (!tiles_gave_points) {
     for (const auto& p : Lattice(cv::Rect(cv::Point(), r.src_size), options_.coarse_grid)) {
@@ -234,80 +468,83 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
   Stopwatch fine_time;
   r->fine_stage = true;
   const Homography& H = r->coarse.H;
-  // Matching resolution: the coarser of the two images (matching pixels per SRC pixel).
+  const Homography H_inv = Invert(H);
+  // Matching resolution: the coarser of the two images, as REF px per matching px snapped to a
+  // power of two (so that the cells, and REF's features of them, are the same for every source).
   const double s = r->ref_px_per_src_px;
-  const double f_src = std::min(1.0, s);
-  const double ref_px_per_match_px = s / f_src;
-  const double f_ref = 1.0 / ref_px_per_match_px;
-  const int side = std::max(64, static_cast<int>(std::lround(options_.tile_size / f_src)));
-  const int nx = (r->src_size.width + side - 1) / side, ny = (r->src_size.height + side - 1) / side;
-  const std::vector<int> cx = Cuts(r->src_size.width, nx), cy = Cuts(r->src_size.height, ny);
-  std::vector<cv::Rect> windows;
-  for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i) windows.emplace_back(cx[i], cy[j], cx[i + 1] - cx[i], cy[j + 1] - cy[j]);
-  if (static_cast<int>(windows.size()) > options_.max_tiles) {
-    std::vector<cv::Rect> kept;
-    const double step = static_cast<double>(windows.size()) / options_.max_tiles;
-    for (int k = 0; k < options_.max_tiles; ++k) kept.push_back(windows[static_cast<size_t>(k * step)]);
-    windows = kept;
+  const double d = std::max(1.0, NearestPowerOfTwo(std::max(1.0, s)));
+  const double f_src = s / d;  // matching px per SRC px
+  const int cell = std::max(64, static_cast<int>(std::lround(options_.tile_size * d)));
+  const cv::Rect ref_rect(cv::Point(), r->ref_size), src_rect(cv::Point(), r->src_size);
+  const std::vector<cv::Point2d> footprint = Project(H, Outline(Extent(src_rect), 8));
+  const cv::Rect box = BoundingRect(footprint, 0) & ref_rect;
+  std::vector<cv::Rect> cells;
+  std::vector<cv::Point2d> centres;
+  if (box.area() > 0) {
+    for (int y = box.y / cell * cell; y < box.y + box.height; y += cell)
+      for (int x = box.x / cell * cell; x < box.x + box.width; x += cell) {
+        const cv::Rect c = cv::Rect(x, y, cell, cell) & ref_rect;
+        if (c.width < 16 || c.height < 16 || Coverage(footprint, c) < 0.25) continue;
+        cells.push_back(c);
+        centres.emplace_back(c.x + c.width / 2.0, c.y + c.height / 2.0);
+      }
   }
-  const cv::Rect ref_rect(cv::Point(), r->ref_size);
-  const int n = static_cast<int>(windows.size());
+  std::vector<cv::Rect> kept;
+  for (size_t i : SpreadOut(centres, options_.max_tiles)) kept.push_back(cells[i]);
+  const int n = static_cast<int>(kept.size());
   for (int k = 0; k < n; ++k) {
     if (progress) progress("tiles", k, n);
     Stopwatch tile_time;
     RegisterTile t;
-    t.src_window = windows[k];
+    t.ref_window = kept[k];
     t.scale = f_src;
-    const std::vector<cv::Point2d> footprint = Project(H, Outline(Extent(t.src_window)));
-    const cv::Rect box = BoundingRect(footprint, options_.tile_margin * ref_px_per_match_px);
-    const cv::Rect inside = box & ref_rect;
-    const cv::Rect bare = BoundingRect(footprint, 0);
-    if (bare.area() <= 0 || (bare & ref_rect).area() < 0.3 * bare.area()) {
-      t.reason = "outside REF (under the coarse model)";
+    // SRC around what the coarse model puts in the cell.
+    t.src_window = BoundingRect(Project(H_inv, Outline(Extent(t.ref_window))), options_.tile_margin / f_src + 2) & src_rect;
+    if (t.src_window.width < 8 || t.src_window.height < 8) {
+      t.reason = "outside SRC (under the coarse model)";
+      t.seconds = tile_time.seconds();
+      r->tiles.push_back(t);
+      continue;
+    }
+    const auto ref_tile = ReferenceImage(r->ref, t.ref_window, r->ref_size, MaxSideFor(t.ref_window, 1.0 / d));
+    LoadOptions load;
+    load.window = t.src_window;
+    load.max_side = MaxSideFor(t.src_window, f_src);
+    const Image src_window = LoadImage(r->src, load);
+    // SRC resampled into the cell's frame: window pixel -> SRC pixel -> REF pixel -> cell pixel.
+    const Homography to_cell = ref_tile->from_original * H * Invert(src_window.from_original);
+    cv::Mat warped;
+    cv::warpPerspective(src_window.rgb, warped, cv::Mat(to_cell), ref_tile->size(), cv::INTER_LINEAR,
+                        cv::BORDER_CONSTANT, cv::Scalar::all(0));
+    Image src_tile = ImageFromRgb(warped, r->src);
+    src_tile.from_original = ref_tile->from_original * H;  // SRC pixels where the coarse model puts them
+    src_tile.original_size = r->src_size;
+    const MatchResult m = MatchWithReference(fine_, src_tile, *ref_tile, r, t.ref_window);
+    t.matches = static_cast<int>(m.points0.size());
+    t.inliers = m.num_inliers;
+    t.verification_score = m.verification_score;
+    if (!m.success) {
+      t.reason = "no match: " + m.failure;
     } else {
-      t.ref_window = inside;
-      LoadOptions load_src;
-      load_src.window = t.src_window;
-      load_src.max_side = MaxSideFor(t.src_window, f_src);
-      const Image src_tile = LoadImage(r->src, load_src);
-      LoadOptions load_ref;
-      load_ref.window = inside;
-      load_ref.max_side = MaxSideFor(inside, f_ref);
-      load_ref.max_pixels = 1e12;
-      const Image ref_window = LoadImage(r->ref, load_ref);
-      // REF resampled into the tile's frame: tile pixel -> SRC pixel -> REF pixel -> window pixel.
-      const cv::Matx33d to_window = ref_window.from_original * H * Invert(src_tile.from_original);
-      cv::Mat warped;
-      cv::warpPerspective(ref_window.rgb, warped, cv::Mat(to_window), src_tile.size(),
-                          cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT, cv::Scalar::all(0));
-      Image ref_tile = ImageFromRgb(warped, r->ref);
-      ref_tile.from_original = src_tile.from_original;  // in SRC pixels as the coarse model predicts them
-      ref_tile.original_size = r->src_size;
-      const MatchResult m = fine_.Match(src_tile, ref_tile);
-      t.matches = static_cast<int>(m.points0.size());
-      t.inliers = m.num_inliers;
-      t.verification_score = m.verification_score;
-      if (!m.success) {
-        t.reason = "no match: " + m.failure;
+      // m.H maps SRC pixels to REF pixels; its change against the coarse model over the cell.
+      for (const auto& q : Outline(Extent(t.ref_window), 1)) {
+        const cv::Point2d p = Project(H_inv, q);
+        t.shift_px = std::max(t.shift_px, cv::norm(Project(m.H, p) - q) / d);
+      }
+      if (!std::isfinite(t.shift_px) || t.shift_px > options_.max_tile_shift) {
+        t.reason = detail::Concat("correction of ", t.shift_px, " px exceeds max_tile_shift (",
+                                  options_.max_tile_shift, ")");
       } else {
-        // m.H corrects the coarse model in SRC pixels: REF = H * m.H * SRC.
-        for (const auto& c : Outline(Extent(t.src_window), 1))
-          t.shift_px = std::max(t.shift_px, cv::norm(Project(m.H, c) - c) * f_src);
-        if (!std::isfinite(t.shift_px) || t.shift_px > options_.max_tile_shift) {
-          t.reason = detail::Concat("correction of ", t.shift_px, " px exceeds max_tile_shift (",
-                                    options_.max_tile_shift, ")");
-        } else {
-          const Homography local = Normalize(H * m.H);
-          for (const auto& p : Lattice(t.src_window, options_.grid)) {
-            const cv::Point2d q = Project(local, p);
-            if (!Inside(q, r->ref_size)) continue;
-            r->points.push_back({p, q, k, {}, false});
-            ++t.num_points;
-          }
-          t.used = t.num_points > 0;
-          if (!t.used) t.reason = "its control points fall outside REF";
+        const Homography local = Normalize(m.H);
+        for (const auto& q : Lattice(t.ref_window, options_.grid)) {
+          const cv::Point2d p = Project(H_inv, q);
+          const cv::Point2d refined = Project(local, p);
+          if (!Inside(p, r->src_size) || !Inside(refined, r->ref_size)) continue;
+          r->points.push_back({p, refined, k, {}, false});
+          ++t.num_points;
         }
+        t.used = t.num_points > 0;
+        if (!t.used) t.reason = "its control points fall outside SRC or REF";
       }
     }
     t.seconds = tile_time.seconds();
@@ -358,6 +595,20 @@ nlohmann::json RegisterReportJson(const RegisterResult& r) {
     used += t.used;
     tiles.push_back(j);
   }
+  nlohmann::json attempts = nlohmann::json::array();
+  for (const auto& a : r.coarse_attempts) {
+    nlohmann::json j = {{"kind", a.kind},
+                        {"scale", a.scale},
+                        {"ref_px_per_px", a.ref_px_per_px},
+                        {"src_window", RectJson(a.src_window)},
+                        {"windows", a.windows},
+                        {"verified", a.verified},
+                        {"log10_nfa", a.log10_nfa},
+                        {"ref_window", RectJson(a.ref_window)},
+                        {"seconds", a.seconds}};
+    if (!a.note.empty()) j["note"] = a.note;
+    attempts.push_back(j);
+  }
   nlohmann::json model = GcpModelJson(r.fit.model);
   nlohmann::json corners = nlohmann::json::array();
   if (r.success) {
@@ -391,6 +642,13 @@ nlohmann::json RegisterReportJson(const RegisterResult& r) {
       {"src_has_georeference", r.src_georef.valid()},
       {"search", {{"window", RectJson(r.search_window)}, {"from_src_georeference", r.searched_by_georef}}},
       {"coarse", ToJson(r.coarse)},
+      {"coarse_attempts", attempts},
+      {"ref_features",
+       {{"extracted", r.ref_features.computed},
+        {"reused", r.ref_features.memory_hits},
+        {"read_from_cache", r.ref_features.disk_hits},
+        {"cache_entries_rejected", r.ref_features.rejected}}},
+      {"warnings", r.warnings},
       {"ref_px_per_src_px", r.ref_px_per_src_px},
       {"fine", {{"ran", r.fine_stage}, {"tiles_used", used}, {"tiles_rejected", r.tiles.size() - used}, {"tiles", tiles}}},
       {"model", model},
@@ -404,6 +662,9 @@ nlohmann::json RegisterReportJson(const RegisterResult& r) {
       {"options",
        {{"transform", o.transform},
         {"coarse_side", o.coarse_side},
+        {"coarse_levels", o.coarse_levels},
+        {"coarse_windows", o.coarse_windows},
+        {"scales", o.scales},
         {"search_margin", o.search_margin},
         {"fine", o.fine},
         {"tile_size", o.tile_size},
@@ -413,7 +674,9 @@ nlohmann::json RegisterReportJson(const RegisterResult& r) {
         {"grid", o.grid},
         {"coarse_grid", o.coarse_grid},
         {"gcp_threshold", o.gcp_threshold},
-        {"gdal_cache_mb", o.gdal_cache_mb}}}};
+        {"gdal_cache_mb", o.gdal_cache_mb},
+        {"cache_dir", o.cache_dir},
+        {"cache_memory_mb", o.cache_memory_mb}}}};
   if (geo) {
     j["map_units_per_ref_px"] = map_per_px;
     j["rms_map"] = inliers ? std::sqrt(sum_map / inliers) : 0.0;

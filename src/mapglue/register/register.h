@@ -15,12 +15,14 @@
 #include <opencv2/core.hpp>
 #include <functional>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "mapglue/geometry/gcp_model.h"
 #include "mapglue/io/raster.h"
 #include "mapglue/mapglue.h"
+#include "mapglue/register/feature_cache.h"
 
 namespace mapglue {
 
@@ -34,14 +36,32 @@ struct RegisterOptions {
   // by this many REF pixels (< 0: a quarter of the footprint's longer side, at least 256 px), and
   // both are read for the coarse match at one ground resolution (the larger at coarse_side).
   double search_margin = -1;
-  // The fine stage runs when the coarse match saw either image reduced; tiles are this many
-  // pixels on a side at the matching resolution (the coarser of SRC's and REF's).
+  // Multi-scale coarse search. When that first coarse match fails verification and SRC's scale
+  // against REF is known (both georeferenced), REF is searched again at up to coarse_levels finer
+  // levels, each about twice as fine, REF read at a power of two of its pixels: SRC (its centre
+  // when larger) at half of coarse_side against REF windows of coarse_side on a fixed grid (one
+  // every coarse_side / 2 px, so that any footprint of half a window lies inside one), those
+  // nearest SRC's predicted place first, at most coarse_windows per level. The first level with a
+  // verified match ends the search; within a level the verified match with the lowest match NFA
+  // (Log10MatchNfa) wins.
+  int coarse_levels = 3;
+  int coarse_windows = 16;
+  // Scale search, when SRC's scale against REF is unknown (either lacks a georeferencing) and the
+  // first coarse match fails verification: each relative scale (REF px per SRC px) is searched
+  // as a windowed level; the verified match with the lowest match NFA over all of them is kept.
+  // Scales within a factor sqrt(2) of what the first match assumed are skipped. Empty: no search.
+  std::vector<double> scales = {1, 2, 0.5, 4, 0.25};
+  // The fine stage runs when the coarse match saw either image reduced. Its tiles are the cells
+  // of a fixed grid over REF, tile_size px on a side at the matching resolution (the coarser of
+  // SRC's and REF's, snapped to a power of two of REF's pixels), each cell that SRC's footprint
+  // covers by at least a quarter matched against SRC warped into it by the coarse model. Cells
+  // do not depend on the source, so REF's features of a cell are extracted once per batch.
   bool fine = true;
   int tile_size = 1024;
-  // At most this many tiles (a larger grid is thinned evenly).
-  int max_tiles = 64;
-  // The REF window of a tile covers the footprint the coarse model predicts plus this margin
-  // (pixels at the matching resolution).
+  // At most this many tiles (a larger set is thinned to cells spread over the footprint).
+  int max_tiles = 9;
+  // SRC is read around a cell's footprint under the coarse model with this margin (pixels at
+  // the matching resolution).
   double tile_margin = 64;
   // A tile is rejected when its correction of the coarse model moves a tile corner by more than
   // this (pixels at the matching resolution): a wrong local match, not a refinement.
@@ -55,6 +75,10 @@ struct RegisterOptions {
   double gcp_threshold = 0;
   // GDAL's block cache, MiB (bounds the memory of windowed reads).
   int gdal_cache_mb = 256;
+  // REF's features per window (coarse windows and fine cells) are kept for the Registrar's life,
+  // up to cache_memory_mb, and in this folder across runs ("": in memory only).
+  std::string cache_dir;
+  int cache_memory_mb = 512;
   void Check() const;
 };
 
@@ -78,6 +102,20 @@ struct RegisterPoint {
   bool inlier = false;
 };
 
+// One try of the coarse search: the whole search window, a finer level, or a scale hypothesis.
+struct CoarseAttempt {
+  std::string kind;             // "whole", "level" or "scale"
+  double scale = 0;             // the REF px per SRC px it assumed (0: as both were read)
+  double ref_px_per_px = 1;     // REF px per matched px
+  cv::Rect src_window;          // SRC pixels matched
+  int windows = 0;              // REF windows matched
+  bool verified = false;        // one of them verified
+  double log10_nfa = 0;         // the best verified window's match NFA
+  cv::Rect ref_window;          // that window (REF pixels)
+  double seconds = 0;
+  std::string note;             // why it was skipped or failed
+};
+
 struct RegisterSeconds {
   double coarse = 0, fine = 0, fit = 0, total = 0;
 };
@@ -91,12 +129,15 @@ struct RegisterResult {
   bool searched_by_georef = false;  // the search window came from SRC's own georeferencing
   cv::Rect search_window;           // REF pixels the coarse match saw
   MatchResult coarse;               // H maps SRC pixels to REF pixels
+  std::vector<CoarseAttempt> coarse_attempts;  // in order; the kept one is `coarse`
   double ref_px_per_src_px = 1;     // local scale of the coarse model at SRC's centre
   bool fine_stage = false;          // the tiles ran
   std::vector<RegisterTile> tiles;
   std::vector<RegisterPoint> points;
   GcpFitResult fit;                 // the global model, fitted to `points`
   double gcp_threshold = 0;         // resolved, REF pixels
+  FeatureCacheStats ref_features;   // REF's feature sets for this source: extracted, reused, read
+  std::vector<std::string> warnings;  // e.g. a corrupt cache entry that was recomputed
   RegisterSeconds seconds;
   RegisterOptions options;
 };
@@ -109,23 +150,36 @@ nlohmann::json RegisterReportJson(const RegisterResult& result);
 using RegisterProgress = std::function<void(const std::string& stage, int done, int total)>;
 
 // Registers sources against references. Builds the matchers once (a coarse one with the options'
-// rotation search, a fine one without, both with structure refinement); REF's coarse image is
-// read once per window and reused across sources.
+// rotation search, a fine one without, both with structure refinement); REF's features are
+// extracted once per window (FeatureCache) and reused across sources.
 class Registrar {
  public:
   Registrar(const MatchOptions& match, const RegisterOptions& options);
   const RegisterOptions& options() const { return options_; }
+  // REF feature sets over the Registrar's life.
+  const FeatureCacheStats& ref_feature_stats() const { return cache_.stats(); }
   // Throws Error naming the file when SRC or REF cannot be read; a registration that fails is a
   // result with success = false and the reason.
   RegisterResult Register(const std::string& src, const std::string& ref, const RegisterProgress& progress = {});
 
  private:
-  const Image& ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size, int max_side);
+  struct CoarseTry;
+  std::shared_ptr<const Image> ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size,
+                                              int max_side);
+  // `image` of REF's `window` matched against `src` by `matcher`, REF's features from the cache.
+  MatchResult MatchWithReference(ImageMatcher& matcher, const Image& src, const Image& image, RegisterResult* r,
+                                 const cv::Rect& window);
+  CoarseTry WholeAttempt(RegisterResult* r, double georef_scale);
+  CoarseTry GridAttempt(RegisterResult* r, const std::string& kind, double scale, double ref_px_per_px,
+                        double margin);
+  CoarseTry CoarseSearch(RegisterResult* r, double georef_scale, double margin);
   void FineStage(RegisterResult* r, const RegisterProgress& progress);
 
   RegisterOptions options_;
   ImageMatcher coarse_, fine_;
-  std::map<std::string, Image> reference_cache_;  // REF path + window -> its coarse image
+  FeatureCache cache_;
+  std::string model_identity_;  // FileIdentity of the model files (part of the cache keys)
+  std::map<std::string, std::shared_ptr<const Image>> reference_cache_;  // REF path + window + size -> image
 };
 
 }  // namespace mapglue
