@@ -79,8 +79,10 @@ void WriteTruth(const Homography& H, const std::string& truth_path, const std::s
   for (int i = 0; i < 3; ++i) truth << H(i, 0) << " " << H(i, 1) << " " << H(i, 2) << "\n";
   const cv::Point2d tl = Project(H, cv::Point2d(0, 0)) + cv::Point2d(120, -120);
   std::ofstream tfw(tfw_path);
-  tfw << std::setprecision(15) << 0.5 << "\n0\n0\n" << -0.5 << "\n"
-      << 500000.0 + (tl.x + 0.5) * 0.5 << "\n" << 4400000.0 - (tl.y + 0.5) * 0.5 << "\n";
+  tfw << std::setprecision(15) << 0.5 << "\n0\n0\n"
+      << -0.5 << "\n"
+      << 500000.0 + (tl.x + 0.5) * 0.5 << "\n"
+      << 4400000.0 - (tl.y + 0.5) * 0.5 << "\n";
 }
 
 int Make(const std::string& dir, int ref_side, int src_side, int up, const std::string& kind) {

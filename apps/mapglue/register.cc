@@ -98,10 +98,13 @@ class RegisterCommand : public Command {
     sub->add_option("--fine", fine_, "Fine stage on full-resolution tiles: on or off")
         ->check(CLI::IsMember({"on", "off"}))
         ->capture_default_str();
-    sub->add_option("--tile-size", options_.tile_size, "Fine tiles' side (px at the matching resolution)")
+    sub->add_option("--tile-size", options_.tile_size,
+                    "Fine tiles' side: cells of a fixed grid over REF, px at the matching resolution")
         ->capture_default_str();
-    sub->add_option("--max-tiles", options_.max_tiles, "At most this many fine tiles")->capture_default_str();
-    sub->add_option("--tile-margin", options_.tile_margin, "REF window margin around a tile's predicted footprint")
+    sub->add_option("--max-tiles", options_.max_tiles, "At most this many fine tiles (spread over SRC's footprint)")
+        ->capture_default_str();
+    sub->add_option("--tile-margin", options_.tile_margin,
+                    "SRC is read around a tile's predicted footprint with this margin (px)")
         ->capture_default_str();
     sub->add_option("--max-tile-shift", options_.max_tile_shift,
                     "Reject a tile whose correction moves a corner by more than this (px)")
@@ -168,8 +171,10 @@ class RegisterCommand : public Command {
     bar.Finish();
     const FeatureCacheStats& cached = registrar.ref_feature_stats();
     std::cout << "register: REF features: " << cached.computed << " window(s) extracted, " << cached.memory_hits
-              << " reused" << (options_.cache_dir.empty() ? std::string() : ", " + std::to_string(cached.disk_hits) +
-                                                                               " read from " + options_.cache_dir)
+              << " reused"
+              << (options_.cache_dir.empty()
+                      ? std::string()
+                      : ", " + std::to_string(cached.disk_hits) + " read from " + options_.cache_dir)
               << "\n";
     if (sources_.size() > 1) WriteTextAtomically((fs::path(out_) / "summary.csv").string(), summary.str());
     std::cout << "register: " << sources_.size() - failed << " of " << sources_.size() << " registered"
@@ -195,7 +200,8 @@ class RegisterCommand : public Command {
     if (Trim(scales_) == "none") return;
     for (const std::string& part : Split(scales_, ',')) {
       double v = 0;
-      Require(ParseDouble(Trim(part), &v), "--scales: '", Trim(part), "' is not a number (expected e.g. 1,2,0.5 or none)");
+      Require(ParseDouble(Trim(part), &v), "--scales: '", Trim(part),
+              "' is not a number (expected e.g. 1,2,0.5 or none)");
       options_.scales.push_back(v);
     }
   }

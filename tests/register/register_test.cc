@@ -155,8 +155,10 @@ GeoCase UpsampledCase(const std::string& dir, int scene_side, int up, const cv::
 void WriteRoughWorldFile(const GeoCase& c, const std::string& path, const cv::Point2d& off) {
   const cv::Point2d tl = Project(c.ref_from_src, cv::Point2d(0, 0)) + off;
   const auto& g = kUtmGeotransform;
-  std::ofstream(path) << std::setprecision(15) << g[1] << "\n0\n0\n" << g[5] << "\n"
-                      << g[0] + (tl.x + 0.5) * g[1] << "\n" << g[3] + (tl.y + 0.5) * g[5] << "\n";
+  std::ofstream(path) << std::setprecision(15) << g[1] << "\n0\n0\n"
+                      << g[5] << "\n"
+                      << g[0] + (tl.x + 0.5) * g[1] << "\n"
+                      << g[3] + (tl.y + 0.5) * g[5] << "\n";
 }
 
 TEST(Register, GeneratedSceneGivesGeoreferencedOutputsWithinAPixel) {

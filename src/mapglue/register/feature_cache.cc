@@ -29,7 +29,9 @@ void Put(std::string* out, const T& v) {
   out->append(reinterpret_cast<const char*>(&v), sizeof(T));
 }
 
-void PutBytes(std::string* out, const void* data, size_t n) { out->append(static_cast<const char*>(data), n); }
+void PutBytes(std::string* out, const void* data, size_t n) {
+  out->append(static_cast<const char*>(data), n);
+}
 
 void PutMat(std::string* out, const cv::Mat& m) {
   const cv::Mat c = m.isContinuous() ? m : m.clone();
@@ -78,8 +80,9 @@ bool GetMat(Reader* in, cv::Mat* m) {
 int64_t HeldBytes(const std::vector<Features>& features) {
   int64_t bytes = 0;
   for (const Features& f : features)
-    bytes += static_cast<int64_t>(f.keypoints.size() * 3 * sizeof(float) + f.descriptors.total() * f.descriptors.elemSize() +
-                                  f.semantic.total() * f.semantic.elemSize());
+    bytes +=
+        static_cast<int64_t>(f.keypoints.size() * 3 * sizeof(float) + f.descriptors.total() * f.descriptors.elemSize() +
+                             f.semantic.total() * f.semantic.elemSize());
   return bytes;
 }
 

@@ -2,8 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
-#include <limits>
 #include <filesystem>
+#include <limits>
 #include <opencv2/imgproc.hpp>
 
 #include "mapglue/core/error.h"
@@ -114,7 +114,9 @@ double MatchNfa(const MatchResult& m) {
 }
 
 // The power of two nearest `x` in log scale (x > 0).
-double NearestPowerOfTwo(double x) { return std::pow(2.0, std::round(std::log2(x))); }
+double NearestPowerOfTwo(double x) {
+  return std::pow(2.0, std::round(std::log2(x)));
+}
 
 // Windows of side 2g every g px along a length: their origins (the last reaching the end).
 std::vector<int> GridOrigins(int length, int g) {
@@ -199,8 +201,8 @@ MatchResult Registrar::MatchWithReference(ImageMatcher& matcher, const Image& sr
                           ";read=" + std::to_string(image.width()) + "x" + std::to_string(image.height()) + ";" +
                           matcher.FeatureSignature() + ";" + model_identity_;
   const FeatureCacheStats before = cache_.stats();
-  const FeatureCache::Entry features =
-      cache_.Get(key, [&] { return matcher.MemberFeatures(image); }, &r->warnings);
+  const FeatureCache::Entry features = cache_.Get(
+      key, [&] { return matcher.MemberFeatures(image); }, &r->warnings);
   const FeatureCacheStats& after = cache_.stats();
   r->ref_features.computed += after.computed - before.computed;
   r->ref_features.memory_hits += after.memory_hits - before.memory_hits;
@@ -339,7 +341,8 @@ Registrar::CoarseTry Registrar::CoarseSearch(RegisterResult* r, double georef_sc
     // full resolution of the finer of the two.
     const double floor_d = std::max(1.0, georef_scale);
     double d = std::pow(2.0, std::floor(std::log2(first_d / 1.4)));
-    for (int level = 0; level < options_.coarse_levels && !best.match.success; ++level) {
+    const int levels = first_d > floor_d * 1.05 ? options_.coarse_levels : 0;  // else it was at full resolution
+    for (int level = 0; level < levels && !best.match.success; ++level) {
       if (d < floor_d * 0.999) {
         if (level > 0 && d * 2 <= floor_d * 1.001) break;
         d = floor_d;
@@ -358,7 +361,8 @@ Registrar::CoarseTry Registrar::CoarseSearch(RegisterResult* r, double georef_sc
       continue;
     }
     // SRC whole at half a window, REF at a power of two; coarser until the windows are few enough.
-    double d = std::max(NearestPowerOfTwo(s * src_longer / half), std::pow(2.0, std::ceil(std::log2(std::max(1.0, s)))));
+    double d =
+        std::max(NearestPowerOfTwo(s * src_longer / half), std::pow(2.0, std::ceil(std::log2(std::max(1.0, s)))));
     auto count = [&](double dd) {
       const int g = std::max(16, static_cast<int>(std::lround(half * dd)));
       return GridOrigins(r->ref_size.width, g).size() * GridOrigins(r->ref_size.height, g).size();
@@ -399,8 +403,8 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
       std::vector<cv::Point2f> polygon(footprint.begin(), footprint.end());
       georef_scale = std::sqrt(cv::contourArea(polygon) / (double(r.src_size.width) * r.src_size.height));
       const cv::Rect box = BoundingRect(footprint, 0);
-      margin =
-          options_.search_margin >= 0 ? options_.search_margin : std::max(256.0, 0.25 * std::max(box.width, box.height));
+      margin = options_.search_margin >= 0 ? options_.search_margin
+                                           : std::max(256.0, 0.25 * std::max(box.width, box.height));
       const cv::Rect window = BoundingRect(footprint, margin) & ref_rect;
       if (window.area() > 0) {
         r.search_window = window;
@@ -420,8 +424,8 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
   if (!r.coarse.success || !IsFinite(H)) {
     r.failure = "coarse match: " + (r.coarse.failure.empty() ? std::string("no model") : r.coarse.failure);
     if (r.coarse_attempts.size() > 1)
-      r.failure += " (and no verified match in " + std::to_string(r.coarse_attempts.size() - 1) +
-                   " further coarse attempts)";
+      r.failure +=
+          " (and no verified match in " + std::to_string(r.coarse_attempts.size() - 1) + " further coarse attempts)";
     r.seconds.total = total.seconds();
     return r;
   }
@@ -499,7 +503,8 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
     t.ref_window = kept[k];
     t.scale = f_src;
     // SRC around what the coarse model puts in the cell.
-    t.src_window = BoundingRect(Project(H_inv, Outline(Extent(t.ref_window))), options_.tile_margin / f_src + 2) & src_rect;
+    t.src_window =
+        BoundingRect(Project(H_inv, Outline(Extent(t.ref_window))), options_.tile_margin / f_src + 2) & src_rect;
     if (t.src_window.width < 8 || t.src_window.height < 8) {
       t.reason = "outside SRC (under the coarse model)";
       t.seconds = tile_time.seconds();
@@ -532,8 +537,8 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
         t.shift_px = std::max(t.shift_px, cv::norm(Project(m.H, p) - q) / d);
       }
       if (!std::isfinite(t.shift_px) || t.shift_px > options_.max_tile_shift) {
-        t.reason = detail::Concat("correction of ", t.shift_px, " px exceeds max_tile_shift (",
-                                  options_.max_tile_shift, ")");
+        t.reason =
+            detail::Concat("correction of ", t.shift_px, " px exceeds max_tile_shift (", options_.max_tile_shift, ")");
       } else {
         const Homography local = Normalize(m.H);
         for (const auto& q : Lattice(t.ref_window, options_.grid)) {
@@ -650,7 +655,8 @@ nlohmann::json RegisterReportJson(const RegisterResult& r) {
         {"cache_entries_rejected", r.ref_features.rejected}}},
       {"warnings", r.warnings},
       {"ref_px_per_src_px", r.ref_px_per_src_px},
-      {"fine", {{"ran", r.fine_stage}, {"tiles_used", used}, {"tiles_rejected", r.tiles.size() - used}, {"tiles", tiles}}},
+      {"fine",
+       {{"ran", r.fine_stage}, {"tiles_used", used}, {"tiles_rejected", r.tiles.size() - used}, {"tiles", tiles}}},
       {"model", model},
       {"control_points", points},
       {"num_points", r.points.size()},

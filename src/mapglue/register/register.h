@@ -11,11 +11,11 @@
 // not include libtorch or GDAL.
 #pragma once
 
-#include <nlohmann/json.hpp>
-#include <opencv2/core.hpp>
 #include <functional>
 #include <map>
 #include <memory>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
@@ -104,16 +104,16 @@ struct RegisterPoint {
 
 // One try of the coarse search: the whole search window, a finer level, or a scale hypothesis.
 struct CoarseAttempt {
-  std::string kind;             // "whole", "level" or "scale"
-  double scale = 0;             // the REF px per SRC px it assumed (0: as both were read)
-  double ref_px_per_px = 1;     // REF px per matched px
-  cv::Rect src_window;          // SRC pixels matched
-  int windows = 0;              // REF windows matched
-  bool verified = false;        // one of them verified
-  double log10_nfa = 0;         // the best verified window's match NFA
-  cv::Rect ref_window;          // that window (REF pixels)
+  std::string kind;          // "whole", "level" or "scale"
+  double scale = 0;          // the REF px per SRC px it assumed (0: as both were read)
+  double ref_px_per_px = 1;  // REF px per matched px
+  cv::Rect src_window;       // SRC pixels matched
+  int windows = 0;           // REF windows matched
+  bool verified = false;     // one of them verified
+  double log10_nfa = 0;      // the best verified window's match NFA
+  cv::Rect ref_window;       // that window (REF pixels)
   double seconds = 0;
-  std::string note;             // why it was skipped or failed
+  std::string note;  // why it was skipped or failed
 };
 
 struct RegisterSeconds {
@@ -170,8 +170,7 @@ class Registrar {
   MatchResult MatchWithReference(ImageMatcher& matcher, const Image& src, const Image& image, RegisterResult* r,
                                  const cv::Rect& window);
   CoarseTry WholeAttempt(RegisterResult* r, double georef_scale);
-  CoarseTry GridAttempt(RegisterResult* r, const std::string& kind, double scale, double ref_px_per_px,
-                        double margin);
+  CoarseTry GridAttempt(RegisterResult* r, const std::string& kind, double scale, double ref_px_per_px, double margin);
   CoarseTry CoarseSearch(RegisterResult* r, double georef_scale, double margin);
   void FineStage(RegisterResult* r, const RegisterProgress& progress);
 
