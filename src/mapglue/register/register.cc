@@ -125,15 +125,59 @@ std::vector<int> GridOrigins(int length, int g) {
   return o;
 }
 
-// The part of the rectangle `cell` covered by the convex polygon `footprint`, as a fraction.
-double Coverage(const std::vector<cv::Point2d>& footprint, const cv::Rect& cell) {
-  std::vector<cv::Point2f> a(footprint.begin(), footprint.end()), b, out;
-  const cv::Rect2d e = Extent(cell);
-  for (const auto& c : Outline(e, 1)) b.emplace_back(c);
-  std::vector<cv::Point2f> convex;
-  cv::convexHull(a, convex);
-  const float area = cv::intersectConvexConvex(convex, b, out);
-  return area > 0 ? area / e.area() : 0.0;
+// The largest rectangle (about) inside both `cell` and the convex `footprint`: the cell's part
+// under the footprint's bounding box, shrunk about its centre until its corners are inside.
+cv::Rect InnerRect(const std::vector<cv::Point2d>& footprint, const cv::Rect& cell) {
+  const cv::Rect box = BoundingRect(footprint, 0) & cell;
+  if (box.area() <= 0) return {};
+  std::vector<cv::Point2f> points(footprint.begin(), footprint.end()), hull;
+  cv::convexHull(points, hull);
+  const cv::Point2d c(box.x + box.width / 2.0, box.y + box.height / 2.0);
+  auto rect = [&](double t) {
+    const double w = box.width * t / 2, h = box.height * t / 2;
+    return cv::Rect(cv::Point(static_cast<int>(std::ceil(c.x - w)), static_cast<int>(std::ceil(c.y - h))),
+                    cv::Point(static_cast<int>(std::floor(c.x + w)), static_cast<int>(std::floor(c.y + h))));
+  };
+  auto inside = [&](const cv::Rect& r) {
+    for (const auto& q : Outline(Extent(r), 1))
+      if (cv::pointPolygonTest(hull, cv::Point2f(q), false) < 0) return false;
+    return true;
+  };
+  if (inside(rect(1))) return rect(1);
+  double lo = 0, hi = 1;
+  for (int i = 0; i < 12; ++i) (inside(rect((lo + hi) / 2)) ? lo : hi) = (lo + hi) / 2;
+  return rect(lo);
+}
+
+// The features whose keypoints lie in `crop` (pixels of the image they were extracted from), in
+// the crop's pixels.
+std::vector<Features> KeepInside(const std::vector<Features>& all, const cv::Rect& crop) {
+  std::vector<Features> out;
+  for (const Features& f : all) {
+    Features g;
+    std::vector<int> rows;
+    for (size_t i = 0; i < f.keypoints.size(); ++i) {
+      const cv::Point2f& p = f.keypoints[i];
+      if (p.x < crop.x - 0.5f || p.y < crop.y - 0.5f || p.x >= crop.x + crop.width - 0.5f ||
+          p.y >= crop.y + crop.height - 0.5f)
+        continue;
+      rows.push_back(static_cast<int>(i));
+      g.keypoints.emplace_back(p.x - crop.x, p.y - crop.y);
+      g.scores.push_back(f.scores[i]);
+    }
+    auto pick = [&](const cv::Mat& m) {
+      cv::Mat o;
+      if (m.empty()) return o;
+      o.create(static_cast<int>(rows.size()), m.cols, m.type());
+      for (size_t k = 0; k < rows.size(); ++k) m.row(rows[k]).copyTo(o.row(static_cast<int>(k)));
+      return o;
+    };
+    g.descriptors = pick(f.descriptors);
+    g.semantic = pick(f.semantic);
+    g.image_size = crop.size();
+    out.push_back(std::move(g));
+  }
+  return out;
 }
 
 // At most n of `centres`, spread out: the one farthest from their centroid, then repeatedly the
@@ -193,8 +237,8 @@ std::shared_ptr<const Image> Registrar::ReferenceImage(const std::string& ref, c
   return image;
 }
 
-MatchResult Registrar::MatchWithReference(ImageMatcher& matcher, const Image& src, const Image& image,
-                                          RegisterResult* r, const cv::Rect& window) {
+FeatureCache::Entry Registrar::ReferenceFeatures(ImageMatcher& matcher, const Image& image, RegisterResult* r,
+                                                 const cv::Rect& window) {
   // Everything that decides REF's features of this window: the file, the window and the
   // resolution it was read at, the matcher's methods and settings, the model files.
   const std::string key = "ref{" + FileIdentity(r->ref) + "};window=" + RectJson(window).dump() +
@@ -208,7 +252,7 @@ MatchResult Registrar::MatchWithReference(ImageMatcher& matcher, const Image& sr
   r->ref_features.memory_hits += after.memory_hits - before.memory_hits;
   r->ref_features.disk_hits += after.disk_hits - before.disk_hits;
   r->ref_features.rejected += after.rejected - before.rejected;
-  return matcher.Match(src, image, *features);
+  return features;
 }
 
 Registrar::CoarseTry Registrar::WholeAttempt(RegisterResult* r, double georef_scale) {
@@ -230,7 +274,7 @@ Registrar::CoarseTry Registrar::WholeAttempt(RegisterResult* r, double georef_sc
   const auto ref_coarse =
       ReferenceImage(r->ref, r->search_window, r->ref_size, std::min(ref_side, options_.coarse_side));
   CoarseTry t;
-  t.match = MatchWithReference(coarse_, src_coarse, *ref_coarse, r, r->search_window);
+  t.match = coarse_.Match(src_coarse, *ref_coarse, *ReferenceFeatures(coarse_, *ref_coarse, r, r->search_window));
   t.log10_nfa = MatchNfa(t.match);
   t.src_scale = src_coarse.from_original(0, 0);
   t.ref_scale = ref_coarse->from_original(0, 0);
@@ -300,7 +344,7 @@ Registrar::CoarseTry Registrar::GridAttempt(RegisterResult* r, const std::string
   CoarseTry best;
   for (const cv::Rect& w : windows) {
     const auto image = ReferenceImage(r->ref, w, r->ref_size, MaxSideFor(w, 1.0 / d));
-    MatchResult m = MatchWithReference(coarse_, src, *image, r, w);
+    MatchResult m = coarse_.Match(src, *image, *ReferenceFeatures(coarse_, *image, r, w));
     ++a.windows;
     const double nfa = MatchNfa(m);
     if (nfa < best.log10_nfa || a.windows == 1) {
@@ -435,8 +479,10 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
   const double coarse_ref_px = std::max(1.0 / coarse.ref_scale, r.ref_px_per_src_px / coarse.src_scale);
 
   if (options_.fine && coarse.reduced) FineStage(&r, progress);
-  const bool tiles_gave_points = !r.points.empty();
+  // The tiles' points, unless too few for the model: then the coarse model's lattice.
+  const bool tiles_gave_points = static_cast<int>(r.points.size()) > MinimalGcps(options_.transform);
   if (!tiles_gave_points) {
+    r.points.clear();
     for (const auto& p : Lattice(cv::Rect(cv::Point(), r.src_size), options_.coarse_grid)) {
       const cv::Point2d q = Project(H, p);
       if (Inside(q, r.ref_size)) r.points.push_back({p, q, -1, {}, false});
@@ -478,20 +524,34 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
   const double s = r->ref_px_per_src_px;
   const double d = std::max(1.0, NearestPowerOfTwo(std::max(1.0, s)));
   const double f_src = s / d;  // matching px per SRC px
-  const int cell = std::max(64, static_cast<int>(std::lround(options_.tile_size * d)));
+  // Cells of tile_size matching px every half cell (GridOrigins). The tiles are the cells that
+  // SRC's footprint covers whole (their REF features are then the cell's, the same for every
+  // source, and both images of a tile hold as many keypoints); when none is, SRC is small: the
+  // cell whose central part holds its centre, matched on the part SRC covers.
+  const int g = std::max(32, static_cast<int>(std::lround(options_.tile_size * d / 2)));
   const cv::Rect ref_rect(cv::Point(), r->ref_size), src_rect(cv::Point(), r->src_size);
   const std::vector<cv::Point2d> footprint = Project(H, Outline(Extent(src_rect), 8));
-  const cv::Rect box = BoundingRect(footprint, 0) & ref_rect;
+  const cv::Point2d centre = Project(H, cv::Point2d((r->src_size.width - 1) / 2.0, (r->src_size.height - 1) / 2.0));
+  const std::vector<int> ox = GridOrigins(r->ref_size.width, g), oy = GridOrigins(r->ref_size.height, g);
+  const cv::Rect box = BoundingRect(footprint, 0);
   std::vector<cv::Rect> cells;
   std::vector<cv::Point2d> centres;
-  if (box.area() > 0) {
-    for (int y = box.y / cell * cell; y < box.y + box.height; y += cell)
-      for (int x = box.x / cell * cell; x < box.x + box.width; x += cell) {
-        const cv::Rect c = cv::Rect(x, y, cell, cell) & ref_rect;
-        if (c.width < 16 || c.height < 16 || Coverage(footprint, c) < 0.25) continue;
-        cells.push_back(c);
-        centres.emplace_back(c.x + c.width / 2.0, c.y + c.height / 2.0);
-      }
+  cv::Rect central_cell;
+  for (size_t j = 0; j < oy.size(); ++j)
+    for (size_t i = 0; i < ox.size(); ++i) {
+      const cv::Rect c = cv::Rect(ox[i], oy[j], 2 * g, 2 * g) & ref_rect;
+      const double lo_x = i == 0 ? -1e300 : ox[i] + g / 2.0, hi_x = i + 1 == ox.size() ? 1e300 : ox[i] + 1.5 * g;
+      const double lo_y = j == 0 ? -1e300 : oy[j] + g / 2.0, hi_y = j + 1 == oy.size() ? 1e300 : oy[j] + 1.5 * g;
+      if (centre.x >= lo_x && centre.x < hi_x && centre.y >= lo_y && centre.y < hi_y) central_cell = c;
+      if ((c & box) != c) continue;
+      const cv::Rect inner = InnerRect(footprint, c);
+      if (inner.area() < 0.98 * c.area()) continue;
+      cells.push_back(c);
+      centres.emplace_back(c.x + c.width / 2.0, c.y + c.height / 2.0);
+    }
+  if (cells.empty() && central_cell.area() > 0) {
+    cells.push_back(central_cell);
+    centres.push_back(centre);
   }
   std::vector<cv::Rect> kept;
   for (size_t i : SpreadOut(centres, options_.max_tiles)) kept.push_back(cells[i]);
@@ -502,29 +562,44 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
     RegisterTile t;
     t.ref_window = kept[k];
     t.scale = f_src;
-    // SRC around what the coarse model puts in the cell.
-    t.src_window =
-        BoundingRect(Project(H_inv, Outline(Extent(t.ref_window))), options_.tile_margin / f_src + 2) & src_rect;
-    if (t.src_window.width < 8 || t.src_window.height < 8) {
-      t.reason = "outside SRC (under the coarse model)";
+    // The part of the cell that SRC covers whole: the warped SRC then has no empty pixels (whose
+    // edge would pull the match and the refinement), and REF's features of the cell are kept there.
+    const cv::Rect inner = InnerRect(footprint, t.ref_window);
+    if (inner.width < 32 * d || inner.height < 32 * d) {
+      t.reason = "SRC covers too little of it";
       t.seconds = tile_time.seconds();
       r->tiles.push_back(t);
       continue;
     }
-    const auto ref_tile = ReferenceImage(r->ref, t.ref_window, r->ref_size, MaxSideFor(t.ref_window, 1.0 / d));
+    const auto cell_image = ReferenceImage(r->ref, t.ref_window, r->ref_size, MaxSideFor(t.ref_window, 1.0 / d));
+    const cv::Point2d a = Project(cell_image->from_original, cv::Point2d(inner.x, inner.y));
+    const cv::Point2d b = Project(cell_image->from_original, cv::Point2d(inner.br()) - cv::Point2d(1, 1));
+    const cv::Rect crop = cv::Rect(cv::Point(static_cast<int>(std::ceil(a.x)), static_cast<int>(std::ceil(a.y))),
+                                   cv::Point(static_cast<int>(std::floor(b.x)) + 1, static_cast<int>(std::floor(b.y)) + 1)) &
+                          cv::Rect(cv::Point(), cell_image->size());
+    Image ref_tile = ImageFromRgb(cell_image->rgb(crop).clone(), r->ref);
+    ref_tile.from_original = Homography(1, 0, -crop.x, 0, 1, -crop.y, 0, 0, 1) * cell_image->from_original;
+    ref_tile.original_size = r->ref_size;
+    // A whole cell's features, or (SRC smaller than a cell) those of the part matched.
+    const bool whole = inner.area() >= 0.98 * t.ref_window.area();
+    const std::vector<Features> ref_features =
+        whole ? KeepInside(*ReferenceFeatures(fine_, *cell_image, r, t.ref_window), crop)
+              : *ReferenceFeatures(fine_, ref_tile, r, inner);
+    // SRC around what the coarse model puts there.
+    t.src_window = BoundingRect(Project(H_inv, Outline(Extent(inner))), options_.tile_margin / f_src + 2) & src_rect;
     LoadOptions load;
     load.window = t.src_window;
     load.max_side = MaxSideFor(t.src_window, f_src);
     const Image src_window = LoadImage(r->src, load);
-    // SRC resampled into the cell's frame: window pixel -> SRC pixel -> REF pixel -> cell pixel.
-    const Homography to_cell = ref_tile->from_original * H * Invert(src_window.from_original);
+    // SRC resampled into the tile's frame: window pixel -> SRC pixel -> REF pixel -> tile pixel.
+    const Homography to_tile = ref_tile.from_original * H * Invert(src_window.from_original);
     cv::Mat warped;
-    cv::warpPerspective(src_window.rgb, warped, cv::Mat(to_cell), ref_tile->size(), cv::INTER_LINEAR,
-                        cv::BORDER_CONSTANT, cv::Scalar::all(0));
+    cv::warpPerspective(src_window.rgb, warped, cv::Mat(to_tile), ref_tile.size(), cv::INTER_LINEAR,
+                        cv::BORDER_REPLICATE);
     Image src_tile = ImageFromRgb(warped, r->src);
-    src_tile.from_original = ref_tile->from_original * H;  // SRC pixels where the coarse model puts them
+    src_tile.from_original = ref_tile.from_original * H;  // SRC pixels where the coarse model puts them
     src_tile.original_size = r->src_size;
-    const MatchResult m = MatchWithReference(fine_, src_tile, *ref_tile, r, t.ref_window);
+    const MatchResult m = fine_.Match(src_tile, ref_tile, ref_features);
     t.matches = static_cast<int>(m.points0.size());
     t.inliers = m.num_inliers;
     t.verification_score = m.verification_score;
@@ -541,7 +616,8 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
             detail::Concat("correction of ", t.shift_px, " px exceeds max_tile_shift (", options_.max_tile_shift, ")");
       } else {
         const Homography local = Normalize(m.H);
-        for (const auto& q : Lattice(t.ref_window, options_.grid)) {
+        // The lattice over the part of the cell matched.
+        for (const auto& q : Lattice(inner, options_.grid)) {
           const cv::Point2d p = Project(H_inv, q);
           const cv::Point2d refined = Project(local, p);
           if (!Inside(p, r->src_size) || !Inside(refined, r->ref_size)) continue;

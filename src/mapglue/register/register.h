@@ -166,9 +166,9 @@ class Registrar {
   struct CoarseTry;
   std::shared_ptr<const Image> ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size,
                                               int max_side);
-  // `image` of REF's `window` matched against `src` by `matcher`, REF's features from the cache.
-  MatchResult MatchWithReference(ImageMatcher& matcher, const Image& src, const Image& image, RegisterResult* r,
-                                 const cv::Rect& window);
+  // `matcher`'s features of `image`, REF's `window`, from the cache (counted in r->ref_features).
+  FeatureCache::Entry ReferenceFeatures(ImageMatcher& matcher, const Image& image, RegisterResult* r,
+                                        const cv::Rect& window);
   CoarseTry WholeAttempt(RegisterResult* r, double georef_scale);
   CoarseTry GridAttempt(RegisterResult* r, const std::string& kind, double scale, double ref_px_per_px, double margin);
   CoarseTry CoarseSearch(RegisterResult* r, double georef_scale, double margin);
