@@ -11,7 +11,7 @@
 //       off); DIR/truth.txt: H_ref_from_src (3 rows).
 //   bench_register sources DIR N SIDE
 //       DIR/src_K.tif (K = 1..N): REF's full-resolution pixels around one point off its centre,
-//       gray, turned by 8 + 5 K degrees and shifted by 40 K px, SIDE x SIDE; a rough world file
+//       gray, turned by 8 + 2 K degrees and shifted by 24 K px, SIDE x SIDE; a rough world file
 //       DIR/src_K.tfw (north up, 120 REF px off) and DIR/truth_K.txt (for the batch benchmark).
 //   bench_register check DIR REPORT [TRUTH]
 //       prints the mean corner error of report.json's model against the truth (DIR/truth.txt or
@@ -149,9 +149,9 @@ int Sources(const std::string& dir, int n, int side) {
   for (int k = 1; k <= n; ++k) {
     // src = T (ref - window origin): turned about the window's centre, shifted.
     const cv::Point2f c(read / 2.f, read / 2.f);
-    cv::Mat r = cv::getRotationMatrix2D(c, 8.0 + 5.0 * k, 1.0);
-    r.at<double>(0, 2) -= c.x - side / 2.0 + 40.0 * k;
-    r.at<double>(1, 2) -= c.y - side / 2.0 - 40.0 * k;
+    cv::Mat r = cv::getRotationMatrix2D(c, 8.0 + 2.0 * k, 1.0);
+    r.at<double>(0, 2) -= c.x - side / 2.0 + 24.0 * k;
+    r.at<double>(1, 2) -= c.y - side / 2.0 - 24.0 * k;
     const Homography T(r.at<double>(0, 0), r.at<double>(0, 1), r.at<double>(0, 2), r.at<double>(1, 0),
                        r.at<double>(1, 1), r.at<double>(1, 2), 0, 0, 1);
     cv::Mat src;

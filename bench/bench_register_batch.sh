@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The batch benchmark of `mapglue register`: the speed-up of REF's feature reuse (not run by ctest).
 #   bench/bench_register_batch.sh [N [REF_SIDE [SRC_SIDE [BUILD_DIR [WORK_DIR]]]]]
-# Defaults: 3 sources of 1500 px against a 6000 x 6000 REF. Makes the data once (bench_register
+# Defaults: 3 sources of 1800 px against a 4000 x 4000 REF. Makes the data once (bench_register
 # make and sources: SRC_K are REF's own pixels, gray, turned and shifted, with rough world files),
 # then registers (1) each source alone, one process each, (2) all of them in one batch, (3) the
 # batch again with --cache DIR into an empty folder, (4) once more from that folder. Prints wall
@@ -9,8 +9,8 @@
 # go in $REGISTER_ARGS.
 set -euo pipefail
 n=${1:-3}
-ref_side=${2:-6000}
-src_side=${3:-1500}
+ref_side=${2:-4000}
+src_side=${3:-1800}
 build=${4:-build}
 work=${5:-/tmp/mapglue-bench-register-batch-${ref_side}-${src_side}}
 mkdir -p "$work"

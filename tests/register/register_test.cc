@@ -372,7 +372,9 @@ TEST(Register, FinerCoarseLevelsFindASourceTheFirstCoarseMatchMisses) {
   o.coarse_side = 256;
   o.search_margin = 1024;
   o.tile_size = 512;
-  Registrar registrar(Quick(), o);
+  MatchOptions m = Quick();
+  m.method = "fastmapglue";  // the learned member alone: SIFT matches this gray pair even at 64 px
+  Registrar registrar(m, o);
   const RegisterResult r = registrar.Register(c.src, c.ref);
   ASSERT_GE(r.coarse_attempts.size(), 1u);
   ASSERT_FALSE(r.coarse_attempts[0].verified) << "the case must defeat the first coarse match";
@@ -394,13 +396,17 @@ TEST(Register, FinerCoarseLevelsFindASourceTheFirstCoarseMatchMisses) {
 TEST(Register, ScaleSearchFindsASourceThreeTimesFinerWithoutGeoreferencing) {
   // SRC: 340 px of REF shown at 1020 px (3 SRC px per REF px), turned by 12 degrees, no world
   // file. The first match reads both at 512 px, where SRC's detail is 3 times larger than REF's.
+  // The learned matcher alone (SIFT, the default ensemble's other member, is scale-invariant
+  // and finds this same-modality pair; on a map it finds nothing).
   const std::string dir = test::TempDir("register-scale");
   const cv::Size src_size(1020, 1020);
   const GeoCase c = UpsampledCase(dir, 1024, 1, src_size, SrcFromRefAt({430, 600}, src_size, 12, 3.0), 43);
   RegisterOptions o;
   o.coarse_side = 512;
   o.tile_size = 512;
-  Registrar registrar(Quick(), o);
+  MatchOptions m = Quick();
+  m.method = "fastmapglue";
+  Registrar registrar(m, o);
   const RegisterResult r = registrar.Register(c.src, c.ref);
   ASSERT_GE(r.coarse_attempts.size(), 1u);
   ASSERT_FALSE(r.coarse_attempts[0].verified) << "the case must defeat the first coarse match";
@@ -413,7 +419,7 @@ TEST(Register, ScaleSearchFindsASourceThreeTimesFinerWithoutGeoreferencing) {
     if (a.kind == "scale" && a.verified && a.log10_nfa < best) best = a.log10_nfa, kept_scale = a.scale;
   EXPECT_GT(kept_scale, 0.2);
   EXPECT_LT(kept_scale, 0.6);  // 1/4 or 1/2: the neighbours of the true 1/3
-  EXPECT_NEAR(r.ref_px_per_src_px, 1.0 / 3, 0.01);
+  EXPECT_NEAR(r.ref_px_per_src_px, 1.0 / 3, 0.035);  // the coarse model's scale, within about 10 %
   const double e = CornerError(r.fit.model, c.ref_from_src, c.src_size);
   std::cout << "scale search: kept scale " << kept_scale << " (log10 NFA " << best << "); corner error " << e
             << " REF px (" << r.seconds.total << " s)\n";

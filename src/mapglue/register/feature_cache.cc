@@ -117,7 +117,7 @@ std::string FeatureEntryBytes(const std::string& key, const std::vector<Features
     PutMat(&out, f.descriptors);
     PutMat(&out, f.semantic);
   }
-  Put(&out, static_cast<uint64_t>(out.size()));
+  Put(&out, static_cast<uint64_t>(out.size() + sizeof(uint64_t)));  // the length up to the checksum
   Put(&out, Fnv1a(out.data(), out.size()));
   return out;
 }
