@@ -3,8 +3,9 @@
 #   bench/bench_register_batch.sh [N [REF_SIDE [SRC_SIDE [BUILD_DIR [WORK_DIR]]]]]
 # Defaults: 3 sources of 1800 px against a 4000 x 4000 REF. Makes the data once (bench_register
 # make and sources: SRC_K are REF's own pixels, gray, turned and shifted, with rough world files),
-# then registers (1) each source alone, one process each, (2) all of them in one batch, (3) the
-# batch again with --cache DIR into an empty folder, (4) once more from that folder. Prints wall
+# then registers (1) each source alone, one process each, (2) all of them in one batch with
+# --cache DIR into an empty folder (REF's features reused within the batch, and written), (3) the
+# batch once more, reading that folder. Prints wall
 # times, peak RSS, REF feature counts and each source's corner error. Extra register arguments
 # go in $REGISTER_ARGS.
 set -euo pipefail
@@ -50,11 +51,9 @@ for k in $(seq 1 "$n"); do
   "$build/bench/bench_register" check "$work" "$work/alone_${k}/report.json" "$work/truth_${k}.txt"
 done
 echo "each alone: $total_alone s in all"
-for mode in batch cache_fill cache_read; do
-  extra=()
-  [[ $mode != batch ]] && extra=(--cache "$work/cache")
-  [[ $mode == cache_fill ]] && rm -rf "$work/cache"
-  line=$(run "$mode" "${sources[@]}" "${extra[@]}")
+rm -rf "$work/cache"
+for mode in batch cache_read; do
+  line=$(run "$mode" "${sources[@]}" --cache "$work/cache")
   echo "$line"
   secs=$(echo "$line" | sed -E 's/.*exit [0-9]+, ([0-9.]+) s.*/\1/')
   echo "$mode: speed-up against each alone $(echo "scale=2; $total_alone / $secs" | bc)x"
