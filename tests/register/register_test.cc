@@ -418,7 +418,7 @@ TEST(Register, ScaleSearchFindsASourceThreeTimesFinerWithoutGeoreferencing) {
   for (const auto& a : r.coarse_attempts)
     if (a.kind == "scale" && a.verified && a.log10_nfa < best) best = a.log10_nfa, kept_scale = a.scale;
   EXPECT_GT(kept_scale, 0.2);
-  EXPECT_LT(kept_scale, 0.6);  // 1/4 or 1/2: the neighbours of the true 1/3
+  EXPECT_LT(kept_scale, 0.6);                        // 1/4 or 1/2: the neighbours of the true 1/3
   EXPECT_NEAR(r.ref_px_per_src_px, 1.0 / 3, 0.035);  // the coarse model's scale, within about 10 %
   const double e = CornerError(r.fit.model, c.ref_from_src, c.src_size);
   std::cout << "scale search: kept scale " << kept_scale << " (log10 NFA " << best << "); corner error " << e

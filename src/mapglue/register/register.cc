@@ -574,9 +574,10 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
     const auto cell_image = ReferenceImage(r->ref, t.ref_window, r->ref_size, MaxSideFor(t.ref_window, 1.0 / d));
     const cv::Point2d a = Project(cell_image->from_original, cv::Point2d(inner.x, inner.y));
     const cv::Point2d b = Project(cell_image->from_original, cv::Point2d(inner.br()) - cv::Point2d(1, 1));
-    const cv::Rect crop = cv::Rect(cv::Point(static_cast<int>(std::ceil(a.x)), static_cast<int>(std::ceil(a.y))),
-                                   cv::Point(static_cast<int>(std::floor(b.x)) + 1, static_cast<int>(std::floor(b.y)) + 1)) &
-                          cv::Rect(cv::Point(), cell_image->size());
+    const cv::Rect crop =
+        cv::Rect(cv::Point(static_cast<int>(std::ceil(a.x)), static_cast<int>(std::ceil(a.y))),
+                 cv::Point(static_cast<int>(std::floor(b.x)) + 1, static_cast<int>(std::floor(b.y)) + 1)) &
+        cv::Rect(cv::Point(), cell_image->size());
     Image ref_tile = ImageFromRgb(cell_image->rgb(crop).clone(), r->ref);
     ref_tile.from_original = Homography(1, 0, -crop.x, 0, 1, -crop.y, 0, 0, 1) * cell_image->from_original;
     ref_tile.original_size = r->ref_size;
