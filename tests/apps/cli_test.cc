@@ -71,6 +71,25 @@ TEST(Cli, DemoWritesItsOutputsAndRegistersASameModalityPair) {
   }
 }
 
+TEST(Cli, AFailedDemoExitsThreeAndDrawsNoOverlay) {
+  // A registered same-modality demo, then one that cannot register (ORB on a 96 x 96 map finds no
+  // matches) into the same folder: exit 3, a null H, and no overlay (neither its own nor the first's).
+  const std::string dir = test::TempDir("cli-demo-fails");
+  std::string out;
+  ASSERT_EQ(test::RunCommand(
+                Cli("demo --method sift --reference aerial --width 320 --height 240 --out " + dir), &out),
+            0)
+      << out;
+  ASSERT_TRUE(fs::exists(dir + "/overlay.png"));
+  EXPECT_EQ(test::RunCommand(Cli("demo --method orb --width 96 --height 96 --out " + dir), &out), 3) << out;
+  const auto result = ReadJson(dir + "/result.json");
+  EXPECT_FALSE(result["success"].get<bool>());
+  EXPECT_TRUE(result["H_1_from_0"].is_null()) << result["H_1_from_0"];
+  EXPECT_TRUE(result["corner_error_px"].is_null());
+  EXPECT_FALSE(fs::exists(dir + "/overlay.png"));
+  EXPECT_TRUE(fs::exists(dir + "/matches.png"));
+}
+
 TEST(Cli, RegistrationOptionsAreChecked) {
   const std::string dir = test::TempDir("cli-bad-registration");
   const std::vector<std::pair<std::string, std::string>> cases = {
@@ -119,6 +138,13 @@ TEST(Cli, UsageErrorsAndTinyImagesExitOne) {
       EXPECT_NE(out.find("too small"), std::string::npos) << out;
     }
   }
+  // Scaled down below that by --max-side: the message gives the file's own size and the option.
+  EXPECT_EQ(test::RunCommand(Cli("match " + dir + "/big.png " + dir + "/big.png --method sift --max-side 4 --out " +
+                                 dir + "/out"),
+                             &out),
+            1)
+      << out;
+  EXPECT_NE(out.find("big.png: 240 x 200 px, scaled down to 4 x 3 px by max_side"), std::string::npos) << out;
 }
 
 TEST(Cli, AFailedMatchLeavesNoPictureOfAnEarlierSuccess) {
@@ -174,6 +200,12 @@ TEST(Cli, BadInputIsAClearErrorNamingIt) {
   std::ofstream(dir + "/list.csv") << "broken.png,broken.png,1,0,0,0,1,0,0,0,1\n";
   EXPECT_EQ(test::RunCommand(Cli("eval --dataset csv:" + dir + "/list.csv --quiet --repeats 1"), &out), 1);
   EXPECT_NE(out.find("broken.png"), std::string::npos) << out;
+  // A row naming a folder: said so, not "does not exist".
+  fs::create_directories(dir + "/folder");
+  std::ofstream(dir + "/folders.csv") << "folder,broken.png\n";
+  EXPECT_EQ(test::RunCommand(Cli("eval --dataset csv:" + dir + "/folders.csv --quiet --repeats 1"), &out), 1);
+  EXPECT_NE(out.find("folders.csv:1: image " + dir + "/folder is a folder, not an image file"), std::string::npos)
+      << out;
 }
 
 TEST(Cli, EvalOnRealPairsWritesTheDocumentedJson) {
@@ -520,6 +552,45 @@ TEST(Cli, TrainStopsWithinSecondsOfSigtermAndRefusesBadRuns) {
   EXPECT_EQ(test::RunCommand(Cli("train --config " + divergent + " --out " + dir + "/diverged"), &out), 1) << out;
   EXPECT_NE(out.find("training diverged at step "), std::string::npos) << out;
   EXPECT_EQ(out.find("Exception raised from"), std::string::npos) << out;
+}
+
+TEST(Cli, TrainStopsDuringValidationWithACheckpoint) {
+  const std::string dir = test::TempDir("cli-train-val");
+  fs::remove_all(dir + "/run");
+  // Validation after every step, of many cells (2 pairs x 3 difficulties x 40 repeats: minutes
+  // here); SIGTERM a second into the first pass. The pass is abandoned (no val.csv row), the run
+  // ends with step 1's checkpoint, and the temporary validation model is gone.
+  const std::string config =
+      TrainConfigFile(dir, 96,
+                      {{"steps", 1000},
+                       {"checkpoint_every", 1000},
+                       {"val_every", 1},
+                       {"val_dataset", "aligned:" + dir + "/set/map," + dir + "/set/aerial"},
+                       {"val_pairs", "1-2"},
+                       {"val_repeats", 40},
+                       {"val_keypoints", 128}});
+  const std::string script = "M=" + std::string(MAPGLUE_CLI) + "; R=" + dir + "/run; $M train --config " + config +
+                             " --out $R > " + dir + "/train.log 2>&1 & pid=$!; "
+                             "for i in $(seq 3000); do [ -f $R/val-model.safetensors ] && break; sleep 0.1; done; "
+                             "sleep 1; t0=$(date +%s%N); kill -TERM $pid; wait $pid; rc=$?; "
+                             "t1=$(date +%s%N); echo rc=$rc ms=$(( (t1 - t0) / 1000000 ))";
+  std::string out;
+  ASSERT_EQ(test::RunCommand("bash -c '" + script + "'", &out), 0) << out;
+  int rc = -1, ms = -1;
+  ASSERT_EQ(std::sscanf(out.substr(out.find("rc=")).c_str(), "rc=%d ms=%d", &rc, &ms), 2) << out;
+  std::ifstream text(dir + "/train.log");
+  const std::string printed((std::istreambuf_iterator<char>(text)), std::istreambuf_iterator<char>());
+  EXPECT_EQ(rc, 0) << printed;
+  EXPECT_NE(printed.find("stopped by signal at step 1,"), std::string::npos) << printed;
+  // Without the check between cells the pass would run to its end (and write val.csv) first.
+  EXPECT_FALSE(fs::exists(dir + "/run/val.csv")) << "the validation pass ran to its end before stopping";
+  EXPECT_LT(ms, 10000) << printed;
+  EXPECT_FALSE(fs::exists(dir + "/run/val-model.safetensors"));
+  ASSERT_TRUE(fs::exists(dir + "/run/checkpoint.pt"));
+  std::ifstream log(dir + "/run/log.csv");
+  int lines = 0;
+  for (std::string line; std::getline(log, line);) ++lines;
+  EXPECT_EQ(lines, 2) << "log.csv: a header and step 1";
 }
 
 TEST(Cli, MapGlueWithSemanticWeightsRunsAndSaysWhichItUses) {

@@ -312,6 +312,7 @@ void ReadCsv(const fs::path& file, const std::string& spec, Dataset* ds) {
     pair.path1 = resolve(fields[1]);
     for (const auto* p : {&pair.path0, &pair.path1}) {
       std::error_code ec;
+      Require(!fs::is_directory(*p, ec), where, ": image ", *p, " is a folder, not an image file");
       Require(fs::is_regular_file(*p, ec), where, ": image ", *p, " does not exist");
     }
     if (fields.size() == 11) {

@@ -168,7 +168,11 @@ EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec,
   if (options.progress) progress.emplace("eval " + report.method, total);
   LoadOptions load;
   load.max_side = options.max_side;
+  const auto interruption_point = [&] {
+    if (options.interruption_point) options.interruption_point();
+  };
   for (const auto& pair : dataset.pairs) {
+    interruption_point();
     const Image image0 = LoadImage(pair.path0, load);
     const Image image1 = LoadImage(pair.path1, load);
     // Ground truth between the loaded (possibly resized) images.
@@ -180,6 +184,7 @@ EvalReport RunBenchmark(const Dataset& dataset, const std::string& dataset_spec,
     });
     for (Difficulty difficulty : options.difficulties) {
       for (int repeat = 0; repeat < options.repeats; ++repeat) {
+        interruption_point();
         report.cells.push_back(
             RunCell(methods, image0, image1, features1, extract1_seconds, truth, pair, difficulty, repeat, options));
         if (options.progress) {

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
@@ -31,6 +32,9 @@ struct EvalOptions {
   // (image size, true and estimated homography, points, scores, inlier flags), so estimators can
   // be compared offline on identical matches (bench/bench_estimator).
   std::string matches_dir;
+  // When set, called before each pair and each cell; a caller that must stop the run early throws
+  // from it (the trainer does on SIGINT/SIGTERM, so that a validation pass does not delay a stop).
+  std::function<void()> interruption_point;
   void Check() const;
 };
 

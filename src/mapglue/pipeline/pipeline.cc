@@ -18,9 +18,15 @@ namespace {
 constexpr int kMinSide = 16;
 
 void RequireMatchable(const Image& image, const char* which) {
-  Require(image.width() >= kMinSide && image.height() >= kMinSide,
-          image.source.empty() ? std::string(which) : image.source, ": ", image.width(), " x ", image.height(),
-          " px is too small to match (at least ", kMinSide, " x ", kMinSide, ")");
+  if (image.width() >= kMinSide && image.height() >= kMinSide) return;
+  const std::string name = image.source.empty() ? std::string(which) : image.source;
+  // Scaled down to this size (max_side): the message gives the file's size and the remedy.
+  if (image.from_original(0, 0) < 1 || image.from_original(1, 1) < 1)
+    Fail(name, ": ", image.original_size.width, " x ", image.original_size.height, " px, scaled down to ",
+         image.width(), " x ", image.height(), " px by max_side, is too small to match (at least ", kMinSide, " x ",
+         kMinSide, "): raise max_side or set it to 0");
+  Fail(name, ": ", image.width(), " x ", image.height(), " px is too small to match (at least ", kMinSide, " x ",
+       kMinSide, ")");
 }
 
 }  // namespace

@@ -516,8 +516,15 @@ std::string Trainer::Validate() {
   EvalOptions eo;
   eo.repeats = c.validation.repeats;
   eo.progress = false;
+  eo.interruption_point = StopPoint;  // a stop signal abandons the pass (Run then stops)
   Stopwatch watch;
-  const EvalReport report = RunBenchmark(ds, c.validation.dataset, *method, eo);
+  EvalReport report;
+  try {
+    report = RunBenchmark(ds, c.validation.dataset, *method, eo);
+  } catch (...) {
+    fs::remove(model);
+    throw;
+  }
   std::ostringstream csv, text;
   csv << t.step;
   text << "val step " << t.step << ":";
@@ -561,7 +568,14 @@ void Trainer::Run() {
                     s.teacher_detector);
     progress.Advance(1, status);
     if (t.step % c.checkpoint_every == 0) SaveCheckpoint();
-    if (c.validation.enabled() && t.step % c.validation.every == 0) std::fprintf(stderr, "\n%s\n", Validate().c_str());
+    if (c.validation.enabled() && t.step % c.validation.every == 0) {
+      try {
+        std::fprintf(stderr, "\n%s\n", Validate().c_str());
+      } catch (...) {
+        if (!g_stop) throw;  // as for a step: only a stop signal ends validation quietly
+        break;
+      }
+    }
     if (c.max_seconds > 0 && watch.seconds() > c.max_seconds) break;
   }
   if (t.saved_step != t.step) SaveCheckpoint();
