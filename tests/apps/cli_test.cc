@@ -76,8 +76,7 @@ TEST(Cli, AFailedDemoExitsThreeAndDrawsNoOverlay) {
   // matches) into the same folder: exit 3, a null H, and no overlay (neither its own nor the first's).
   const std::string dir = test::TempDir("cli-demo-fails");
   std::string out;
-  ASSERT_EQ(test::RunCommand(
-                Cli("demo --method sift --reference aerial --width 320 --height 240 --out " + dir), &out),
+  ASSERT_EQ(test::RunCommand(Cli("demo --method sift --reference aerial --width 320 --height 240 --out " + dir), &out),
             0)
       << out;
   ASSERT_TRUE(fs::exists(dir + "/overlay.png"));
@@ -139,10 +138,10 @@ TEST(Cli, UsageErrorsAndTinyImagesExitOne) {
     }
   }
   // Scaled down below that by --max-side: the message gives the file's own size and the option.
-  EXPECT_EQ(test::RunCommand(Cli("match " + dir + "/big.png " + dir + "/big.png --method sift --max-side 4 --out " +
-                                 dir + "/out"),
-                             &out),
-            1)
+  EXPECT_EQ(
+      test::RunCommand(
+          Cli("match " + dir + "/big.png " + dir + "/big.png --method sift --max-side 4 --out " + dir + "/out"), &out),
+      1)
       << out;
   EXPECT_NE(out.find("big.png: 240 x 200 px, scaled down to 4 x 3 px by max_side"), std::string::npos) << out;
 }
@@ -560,17 +559,17 @@ TEST(Cli, TrainStopsDuringValidationWithACheckpoint) {
   // Validation after every step, of many cells (2 pairs x 3 difficulties x 40 repeats: minutes
   // here); SIGTERM a second into the first pass. The pass is abandoned (no val.csv row), the run
   // ends with step 1's checkpoint, and the temporary validation model is gone.
-  const std::string config =
-      TrainConfigFile(dir, 96,
-                      {{"steps", 1000},
-                       {"checkpoint_every", 1000},
-                       {"val_every", 1},
-                       {"val_dataset", "aligned:" + dir + "/set/map," + dir + "/set/aerial"},
-                       {"val_pairs", "1-2"},
-                       {"val_repeats", 40},
-                       {"val_keypoints", 128}});
+  const std::string config = TrainConfigFile(dir, 96,
+                                             {{"steps", 1000},
+                                              {"checkpoint_every", 1000},
+                                              {"val_every", 1},
+                                              {"val_dataset", "aligned:" + dir + "/set/map," + dir + "/set/aerial"},
+                                              {"val_pairs", "1-2"},
+                                              {"val_repeats", 40},
+                                              {"val_keypoints", 128}});
   const std::string script = "M=" + std::string(MAPGLUE_CLI) + "; R=" + dir + "/run; $M train --config " + config +
-                             " --out $R > " + dir + "/train.log 2>&1 & pid=$!; "
+                             " --out $R > " + dir +
+                             "/train.log 2>&1 & pid=$!; "
                              "for i in $(seq 3000); do [ -f $R/val-model.safetensors ] && break; sleep 0.1; done; "
                              "sleep 1; t0=$(date +%s%N); kill -TERM $pid; wait $pid; rc=$?; "
                              "t1=$(date +%s%N); echo rc=$rc ms=$(( (t1 - t0) / 1000000 ))";
