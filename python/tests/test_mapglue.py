@@ -70,6 +70,8 @@ class ModuleTest(unittest.TestCase):
         self.assertEqual(options["ransac"]["threshold"], 5.0)
         self.assertEqual(options["ransac"]["model"], "affine")
         self.assertEqual(options["device"], "cpu")
+        self.assertEqual(options["stop_nfa"], -300.0)
+        self.assertEqual(mapglue.Matcher(method="sift", stop_nfa=0).options["stop_nfa"], 0.0)
 
 
 class ArrayTest(unittest.TestCase):
@@ -156,6 +158,8 @@ class ArrayTest(unittest.TestCase):
             mapglue.Matcher(method="sift", device="tpu")
         with self.assertRaisesRegex(mapglue.Error, "rotations"):
             mapglue.Matcher(method="sift", rotations=3)
+        with self.assertRaisesRegex(mapglue.Error, "early stop"):
+            mapglue.Matcher(method="sift", stop_nfa=1)
         with self.assertRaisesRegex(mapglue.Error, "no-model.safetensors"):
             mapglue.Matcher(model="no-model.safetensors")
         with self.assertRaises(mapglue.Error):
