@@ -19,6 +19,15 @@ namespace {
 // Below this the extractors have nothing to work with (OpenCV's fail inside; SuperPoint needs a cell).
 constexpr int kMinSide = 16;
 
+// How many of the matches lie within `threshold` of H, and the log10 NFA of that count
+// (Log10MatchNfa over `size`, image1's): what the rotation search and the ensemble rank by.
+void MatchAgreement(const Homography& H, const std::vector<cv::Point2f>& points0,
+                    const std::vector<cv::Point2f>& points1, double threshold, const cv::Size& size, int* agreeing,
+                    double* log10_nfa) {
+  *agreeing = CountBelow(ReprojectionErrors(H, points0, points1), threshold);
+  *log10_nfa = Log10MatchNfa(static_cast<int>(points0.size()), *agreeing, threshold, size);
+}
+
 void RequireMatchable(const Image& image, const char* which) {
   if (image.width() >= kMinSide && image.height() >= kMinSide) return;
   const std::string name = image.source.empty() ? std::string(which) : image.source;
@@ -66,8 +75,7 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
   c.success = r.homography.success;
   if (c.success && r.features1.image_size.area() > 0) {
     c.H = r.homography.H;
-    c.agreeing = CountBelow(ReprojectionErrors(c.H, r.points0, r.points1), ransac.threshold);
-    c.log10_nfa = Log10MatchNfa(c.matches, c.agreeing, ransac.threshold, r.features1.image_size);
+    MatchAgreement(c.H, r.points0, r.points1, ransac.threshold, r.features1.image_size, &c.agreeing, &c.log10_nfa);
   }
   r.rotations.push_back(c);
   return r;
@@ -76,8 +84,7 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
 void RegistrationOptions::Check() const {
   Require(rotations == 1 || rotations == 2 || rotations == 4 || rotations == 8,
           "rotations must be 1, 2, 4 or 8, got ", rotations);
-  Require(stop_nfa <= 0, "the early stop's log10 NFA must be <= 0 (0: never stop early), got ",
-          stop_nfa);
+  Require(stop_nfa <= 0, "the early stop's log10 NFA must be <= 0 (0: never stop early), got ", stop_nfa);
   ransac.Check();
   refine_options.Check();
 }
@@ -227,7 +234,8 @@ double VerifyRegistration(PairResult* result, const Image& image0, const Image& 
 
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1) {
   Require(!members.empty(), "an ensemble needs at least one method");
-  for (size_t i = 0; i < members.size(); ++i) Require(members[i].method != nullptr, "ensemble member ", i, " has no method");
+  for (size_t i = 0; i < members.size(); ++i)
+    Require(members[i].method != nullptr, "ensemble member ", i, " has no method");
   EnsembleResult out;
   out.candidates.resize(members.size());
   std::vector<size_t> order(members.size());
@@ -257,9 +265,8 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     c.rotation_deg = r.rotation_deg;
     c.score = members.size() > 1 ? VerificationScore(r, image0, image1) : (c.success ? 0.0 : -1.0);
     if (c.success) {
-      const double threshold = m.options.ransac.threshold;
-      c.agreeing = CountBelow(ReprojectionErrors(r.homography.H, r.points0, r.points1), threshold);
-      c.log10_nfa = Log10MatchNfa(c.matches, c.agreeing, threshold, image1.rgb.size());
+      MatchAgreement(r.homography.H, r.points0, r.points1, m.options.ransac.threshold, image1.rgb.size(), &c.agreeing,
+                     &c.log10_nfa);
     }
     c.seconds = watch.seconds();
     // Until a member succeeds, the first member's failure is the result.
