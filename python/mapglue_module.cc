@@ -309,7 +309,7 @@ PYBIND11_MODULE(mapglue, m) {
 
   py::class_<PyMatcher> matcher(m, "Matcher",
                                 "Builds a method once (loading its model), then matches pairs. The defaults are "
-                                "`mapglue match`'s (rotations None: 4 for learned methods, 1 for classical ones).");
+                                "`mapglue match`'s (rotations None: 8 for learned methods, 1 for classical ones).");
   std::apply(
       [&](auto&&... a) {
         matcher.def(py::init([](const std::string& method, const py::object& model, const py::object& semantic,

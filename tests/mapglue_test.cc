@@ -9,6 +9,9 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "mapglue/core/runtime.h"
 #include "mapglue/data/synthetic.h"
@@ -67,6 +70,23 @@ TEST(ImageMatcher, ResultsAreInTheInputImagesPixels) {
   EXPECT_EQ(r.method, "sift");
   EXPECT_EQ(r.rotations, 1);  // a classical method's default
   EXPECT_EQ(r.source0, "a");
+}
+
+// Eight rotations by default for the learned methods (the remaining turn at most 22.5 degrees,
+// inside the shipped model's training), none for the classical ones, which are rotation invariant.
+TEST(ImageMatcher, LearnedMethodsSearchEightRotationsByDefault) {
+  const ShiftedPair pair = Shifted(12, 7);
+  for (const auto& [method, rotations] : std::vector<std::pair<std::string, int>>{
+           {"fastmapglue", 8}, {"fastmapglue+sift", 8}, {"orb", 1}}) {
+    MatchOptions o;
+    o.method = method;
+    o.model.max_keypoints = 256;
+    o.refine = false;
+    ImageMatcher matcher(o);
+    const MatchResult r = matcher.Match(ImageFromRgb(pair.rgb0, "a"), ImageFromRgb(pair.rgb1, "b"));
+    EXPECT_EQ(r.rotations, rotations) << method;
+    EXPECT_EQ(ToJson(r)["options"]["rotations"], rotations) << method;
+  }
 }
 
 TEST(ImageMatcher, ToJsonAndCsvAreMatchsFiles) {

@@ -15,7 +15,7 @@ struct RegistrationFlags {
 
   void Add(CLI::App* sub, MatchOptions* options) {
     sub->add_option("--rotations", options->rotations,
-                    "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); default 4 for learned "
+                    "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); default 8 for learned "
                     "methods, 1 for classical ones");
     sub->add_option("--stop-nfa", options->stop_nfa,
                     "Early stop: a rotation or ensemble member whose matches reach this log10 NFA ends the "

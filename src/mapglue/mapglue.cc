@@ -26,7 +26,7 @@ namespace {
 // The registration options of one method of the ensemble.
 RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string& method) {
   RegistrationOptions r;
-  r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 4 : 1);
+  r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 8 : 1);
   r.stop_nfa = o.stop_nfa;
   r.ransac = o.ransac;
   r.refine = o.refine;
