@@ -102,7 +102,7 @@ MatchOptions MakeOptions(const std::string& method, const py::object& model, con
                          std::optional<int> rotations, bool refine, int refine_max_side, double ransac_threshold,
                          int ransac_iterations, double ransac_confidence, const std::string& ransac_sampler,
                          const std::string& ransac_model, double ransac_refit, int min_inliers,
-                         double min_verification, double stop_nfa) {
+                         double min_verification, double stop_nfa, int rematch) {
   MatchOptions o;
   o.method = method;
   if (!model.is_none()) o.model.weights = PathOf(model);
@@ -123,6 +123,7 @@ MatchOptions MakeOptions(const std::string& method, const py::object& model, con
   o.verify.min_inliers = min_inliers;
   o.verify.min_score = min_verification;
   o.stop_nfa = stop_nfa;
+  o.rematch = rematch;
   return o;
 }
 
@@ -301,7 +302,8 @@ PYBIND11_MODULE(mapglue, m) {
                            py::arg("ransac_sampler") = d.ransac.sampler,
                            py::arg("ransac_model") = d.ransac.model, py::arg("ransac_refit") = d.ransac.refit_scale,
                            py::arg("min_inliers") = d.verify.min_inliers,
-                           py::arg("min_verification") = d.verify.min_score, py::arg("stop_nfa") = d.stop_nfa);
+                           py::arg("min_verification") = d.verify.min_score, py::arg("stop_nfa") = d.stop_nfa,
+                           py::arg("rematch") = d.rematch);
   };
   auto define = [](auto& scope, const char* name, auto&& f, const char* doc, auto args) {
     std::apply([&](auto&&... a) { scope.def(name, f, doc, a...); }, args);
@@ -317,11 +319,11 @@ PYBIND11_MODULE(mapglue, m) {
                                 const std::string& precision, std::optional<int> rotations, bool refine, int refine_max_side,
                                 double ransac_threshold, int ransac_iterations, double ransac_confidence,
                                 const std::string& ransac_sampler, const std::string& ransac_model, double ransac_refit,
-                                int min_inliers, double min_verification, double stop_nfa) {
+                                int min_inliers, double min_verification, double stop_nfa, int rematch) {
                       return std::make_unique<PyMatcher>(MakeOptions(
                           method, model, semantic, max_keypoints, max_side, device, precision, rotations, refine,
                           refine_max_side, ransac_threshold, ransac_iterations, ransac_confidence, ransac_sampler,
-                          ransac_model, ransac_refit, min_inliers, min_verification, stop_nfa));
+                          ransac_model, ransac_refit, min_inliers, min_verification, stop_nfa, rematch));
                     }),
                     a...);
       },
@@ -344,11 +346,11 @@ PYBIND11_MODULE(mapglue, m) {
             int max_keypoints, int max_side, const std::string& device, const std::string& precision,
             std::optional<int> rotations, bool refine, int refine_max_side, double ransac_threshold, int ransac_iterations,
             double ransac_confidence, const std::string& ransac_sampler, const std::string& ransac_model,
-            double ransac_refit, int min_inliers, double min_verification, double stop_nfa) {
+            double ransac_refit, int min_inliers, double min_verification, double stop_nfa, int rematch) {
            PyMatcher p(MakeOptions(method, model, semantic, max_keypoints, max_side, device, precision, rotations,
                                    refine, refine_max_side, ransac_threshold, ransac_iterations, ransac_confidence,
                                    ransac_sampler, ransac_model, ransac_refit, min_inliers, min_verification,
-                                   stop_nfa));
+                                   stop_nfa, rematch));
            return p.Extract(image);
          },
          "Features of one image (array or path) with a method: a dict of NumPy arrays (Matcher.extract)",

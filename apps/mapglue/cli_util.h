@@ -21,6 +21,10 @@ struct RegistrationFlags {
                     "Early stop: a rotation or ensemble member whose matches reach this log10 NFA ends the "
                     "search (0: try all)")
         ->capture_default_str();
+    sub->add_option("--rematch", options->rematch,
+                    "Re-match passes: image0 warped onto image1 by the H found and matched again, kept when its "
+                    "matches agree more strongly (0: off)")
+        ->capture_default_str();
     sub->add_option("--ransac-sampler", options->ransac.sampler,
                     "uniform, or prosac (most confident matches sampled first)")
         ->capture_default_str();

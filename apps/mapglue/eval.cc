@@ -55,6 +55,10 @@ class EvalCommand : public Command {
     sub->add_option("--refine", refine_, "Structure refinement of each estimate: on or off (the paper's protocol)")
         ->check(CLI::IsMember({"on", "off"}))
         ->capture_default_str();
+    sub->add_option("--rematch", options_.rematch,
+                    "Re-match passes under the estimate: image0 warped onto image1 by H and matched again "
+                    "(0: the paper's protocol)")
+        ->capture_default_str();
     sub->add_option("--rotations", options_.rotations,
                     "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); 1 is the paper's protocol")
         ->capture_default_str();

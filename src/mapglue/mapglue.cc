@@ -28,6 +28,7 @@ RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string
   RegistrationOptions r;
   r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 8 : 1);
   r.stop_nfa = o.stop_nfa;
+  r.rematch = o.rematch;
   r.ransac = o.ransac;
   r.refine = o.refine;
   r.Check();
@@ -62,6 +63,17 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
   return {{"winner", candidates[winner].method}, {"candidates", list}};
 }
 
+nlohmann::json RematchJson(const PairResult& r) {
+  const RematchStats& m = r.rematch;
+  if (m.tried == 0) return nullptr;
+  return {{"tried", m.tried},
+          {"kept", m.kept},
+          {"log10_nfa_before", m.log10_nfa_before},
+          {"log10_nfa_after", m.log10_nfa_after},
+          {"matches", m.matches},
+          {"inliers", m.inliers}};
+}
+
 nlohmann::json RotationJson(const PairResult& r) {
   nlohmann::json candidates = nlohmann::json::array();
   for (const auto& c : r.rotations)
@@ -92,6 +104,7 @@ nlohmann::json ToJson(const MatchResult& r) {
       {"residual_px", r.residual_px},
       {"verification_score", r.verification_score},
       {"rotation", RotationJson(p)},
+      {"rematch", RematchJson(p)},
       {"refinement", RefinementJson(p)},
       {"ensemble", EnsembleJson(r.candidates, r.winner)},
       {"seconds",
@@ -118,6 +131,7 @@ nlohmann::json ToJson(const MatchResult& r) {
         {"ransac", RansacJson(o.ransac)},
         {"rotations", r.rotations},
         {"stop_nfa", o.stop_nfa},
+        {"rematch", o.rematch},
         {"refine", o.refine},
         {"refine_max_side", o.refine_max_side}}}};
   if (!r.success) j["failure"] = r.failure;

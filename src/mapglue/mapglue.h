@@ -69,6 +69,9 @@ struct MatchOptions {
   // rotations tried per cell); an unturned pair stops at the first (Optical-Map pairs 121-126 as
   // given: -711 to -2949).
   double stop_nfa = -300;
+  // Re-match passes under the estimate (RegistrationOptions::rematch): image0 warped onto image1
+  // by the H found and matched again, kept only when its matches agree more strongly.
+  int rematch = 1;
   // Structure refinement of the homography, accepted only when the images agree better. When the
   // images were scaled for matching it runs once more on the inputs scaled to refine_max_side.
   bool refine = true;

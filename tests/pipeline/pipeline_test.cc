@@ -13,6 +13,7 @@
 #include "mapglue/data/synthetic.h"
 #include "mapglue/geometry/metrics.h"
 #include "mapglue/geometry/transforms.h"
+#include "mapglue/mapglue.h"
 #include "mapglue/pipeline/model.h"
 #include "test_util.h"
 
@@ -157,6 +158,64 @@ TEST(RotationSearch, CandidatesCarryTheirEstimateAndTheSearchStopsAtAStrongOne) 
   EXPECT_EQ(RegisterPair(*sift, image0, image1, early).rotations.size(), 4u);
   early.stop_nfa = 1;
   EXPECT_THROW(early.Check(), Error);
+}
+
+// Re-matching under the estimate on real map/photo pairs (SRIF Optical-Map, training range) that
+// the protocol's Normal level turns by 30-40 degrees and scales: the first pass of the shipped model
+// is rough there, the pass on image0 warped by its H (an aligned pair) lands closer, and the result
+// stays in image0's own pixels. (With the shipped detector's keypoints on one 8 px lattice, an
+// aligned pass matches lattice point to lattice point: it corrects what is off by half a cell or
+// more and leaves the rest to the structure refinement.)
+TEST(Rematch, AlignedSecondPassLandsCloserOnTurnedRealPairs) {
+  MAPGLUE_REQUIRE_SHARED(srif, "srif/Optical-Map");
+  if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
+  Dataset ds = SelectPairs(OpenDataset("srif:" + srif), "10,20,30");
+  MethodOptions mo;
+  mo.max_keypoints = 1024;
+  auto method = MakeMethod("fastmapglue", mo);
+  RegistrationOptions plain;
+  plain.ransac = RegistrationRansac();
+  plain.refine = true;
+  RegistrationOptions again = plain;
+  again.rematch = 1;
+  double sum_plain = 0, sum_again = 0;
+  int kept = 0, n = 0;
+  for (const ImagePair& pair : ds.pairs) {
+    LoadOptions lo;
+    lo.max_side = 640;
+    const Image photo = LoadImage(pair.path0, lo), map = LoadImage(pair.path1, lo);
+    const Homography T = SimilarityAboutCentre(photo.size(), 30 + 5 * n, 0.85, 25, -15);
+    cv::Mat warped;
+    cv::warpPerspective(photo.rgb, warped, cv::Mat(T), photo.size());
+    const Image image0 = ImageFromRgb(warped);
+    const Homography truth = Normalize(map.from_original * pair.H_1_from_0 * Invert(photo.from_original) * Invert(T));
+    const PairResult a = RegisterPair(*method, image0, map, plain);
+    const PairResult b = RegisterPair(*method, image0, map, again);
+    ASSERT_TRUE(b.homography.success) << pair.name << ": " << b.homography.failure;
+    const double ea = a.homography.success ? MeanCornerError(a.homography.H, truth, image0.size()) : 100;
+    const double eb = MeanCornerError(b.homography.H, truth, image0.size());
+    std::cout << pair.name << ": corner error " << ea << " px in one pass, " << eb << " px re-matched ("
+              << b.rematch.kept << " of " << b.rematch.tried << " kept, log10 NFA " << b.rematch.log10_nfa_before
+              << " -> " << b.rematch.log10_nfa_after << ")\n" << cv::Mat(a.homography.H) << "\n" << cv::Mat(b.homography.H) << "\n";
+    EXPECT_EQ(b.rematch.tried, 1);
+    EXPECT_LT(eb, ea + 0.5) << pair.name << ": the re-match made it worse";
+    kept += b.rematch.kept;
+    sum_plain += std::min(ea, 100.0), sum_again += eb, ++n;
+    // In image0's own pixels: the inliers map onto their partners by H (the truth is itself about
+    // 2 px off on this group).
+    int close = 0, inliers = 0;
+    for (size_t i = 0; i < b.points0.size(); ++i) {
+      if (!b.homography.inliers[i]) continue;
+      ++inliers;
+      const cv::Point2d d = Project(truth, cv::Point2d(b.points0[i])) - cv::Point2d(b.points1[i]);
+      close += std::hypot(d.x, d.y) < 8;
+    }
+    EXPECT_GT(close, 0.8 * inliers) << pair.name;
+  }
+  EXPECT_GE(kept, 2);
+  // Measured (1,024 keypoints, refinement on): 10.5 / 6.1 / 9.2 px in one pass, 9.4 / 6.1 / 3.8 re-matched.
+  EXPECT_LT(sum_again, 0.85 * sum_plain);
+  EXPECT_LT(sum_again / n, 7.5);
 }
 
 // An ensemble keeps the verified registration: on a map/aerial pair SIFT finds no homography (or a

@@ -32,6 +32,7 @@ void EvalOptions::Check() const {
   RegistrationOptions registration;
   registration.rotations = rotations;
   registration.stop_nfa = stop_nfa;
+  registration.rematch = rematch;
   registration.ransac = ransac;
   registration.Check();
 }
@@ -105,6 +106,7 @@ CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, con
     m.options.ransac = options.ransac;
     m.options.ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
     m.options.refine = options.refine;
+    m.options.rematch = options.rematch;
     members.push_back(m);
   }
   Stopwatch watch;
@@ -113,6 +115,7 @@ CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, con
   const PairResult& r = ensemble.best;
   c.found_rotation_deg = r.rotation_deg;
   if (methods.size() > 1) c.winner = ensemble.candidates[ensemble.winner].method;
+  c.rematch_kept = r.rematch.kept;
   if (r.refined) c.refine_accepted = r.refinement.accepted, c.refine_update_px = r.refinement.update_px;
 
   c.keypoints0 = static_cast<int>(r.features0.size());
@@ -320,7 +323,8 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"ransac", ransac},
                   {"rotations", o.rotations},
                   {"stop_nfa", o.stop_nfa},
-                  {"refine", o.refine}};
+                  {"refine", o.refine},
+                  {"rematch", o.rematch}};
   json summary = json::object();
   for (const auto& s : report.summary) {
     json entry;
@@ -347,6 +351,7 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"found_rotation_deg", c.found_rotation_deg},
                   {"refine_accepted", c.refine_accepted},
                   {"refine_update_px", c.refine_update_px},
+                  {"rematch_kept", c.rematch_kept},
                   {"success", c.success},
                   // JSON has no infinity: a failed estimate has error null.
                   {"error", NumberOrNull(c.error)},

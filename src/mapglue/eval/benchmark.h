@@ -26,6 +26,7 @@ struct EvalOptions {
   int rotations = 1;        // rotation search (pipeline.h RegistrationOptions); 1 = the paper's protocol
   double stop_nfa = 0;  // its early stop (RegistrationOptions); 0 tries every rotation
   bool refine = false;      // structure refinement of each estimate (off: the paper's protocol)
+  int rematch = 0;          // re-match passes under the estimate (RegistrationOptions); 0: the paper's
   std::vector<double> auc_thresholds{3, 5, 10};
   std::vector<double> correct_thresholds{3, 5, 10};
   bool progress = true;     // progress bar on stderr
@@ -50,6 +51,7 @@ struct CellRecord {
   double found_rotation_deg = 0;  // the rotation search's winner (0 without a search)
   bool refine_accepted = false;   // the refinement ran and was accepted
   double refine_update_px = 0;    // its corner move
+  int rematch_kept = 0;           // re-match passes kept
   std::string winner;             // an ensemble's chosen method ("" for one method)
   std::vector<int> correct;  // matches within each correct threshold of the truth
   bool success = false;      // a homography was estimated

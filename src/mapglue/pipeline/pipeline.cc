@@ -85,6 +85,7 @@ void RegistrationOptions::Check() const {
   Require(rotations == 1 || rotations == 2 || rotations == 4 || rotations == 8,
           "rotations must be 1, 2, 4 or 8, got ", rotations);
   Require(stop_nfa <= 0, "the early stop's log10 NFA must be <= 0 (0: never stop early), got ", stop_nfa);
+  Require(rematch >= 0 && rematch <= 8, "re-match passes must be in 0-8, got ", rematch);
   ransac.Check();
   refine_options.Check();
 }
@@ -137,6 +138,45 @@ bool Better(const HomographyResult& a, const HomographyResult& b) {
   return a.residual_px < b.residual_px;
 }
 
+// RegistrationOptions::rematch on `best` (a registration in image0's own pixels, H found).
+void Rematch(Method& method, const Image& image0, const Features& features1, const RegistrationOptions& options,
+             PairResult* best) {
+  const cv::Size size1 = features1.image_size;
+  int agreeing = 0;
+  double nfa = 0;
+  MatchAgreement(best->homography.H, best->points0, best->points1, options.ransac.threshold, size1, &agreeing, &nfa);
+  best->rematch.log10_nfa_before = best->rematch.log10_nfa_after = nfa;
+  if (options.stop_nfa < 0 && nfa <= options.stop_nfa) return;  // strong enough already
+  for (int pass = 0; pass < options.rematch; ++pass) {
+    const Homography H = best->homography.H;
+    cv::Mat warped;
+    cv::warpPerspective(image0.rgb, warped, cv::Mat(H), size1, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
+    Features f0;
+    const double extract = TimeSeconds([&] { f0 = method.extractor().Extract(ImageFromRgb(warped, image0.source)); });
+    PairResult r = MatchFeatures(method, std::move(f0), features1, options.ransac);
+    best->times.extract0 += extract, best->times.match += r.times.match, best->times.estimate += r.times.estimate;
+    ++best->rematch.tried;
+    best->rematch.matches = static_cast<int>(r.matches.size());
+    best->rematch.inliers = r.homography.num_inliers;
+    const RotationCandidate& c = r.rotations.front();
+    if (!c.success || c.log10_nfa >= nfa) break;
+    nfa = c.log10_nfa;
+    // Back into image0's pixels: H_1_from_0 = H_1_from_warped * H_warped_from_0.
+    const Homography back = Invert(H);
+    for (auto& p : r.points0) p = cv::Point2f(Project(back, cv::Point2d(p)));
+    for (auto& p : r.features0.keypoints) p = cv::Point2f(Project(back, cv::Point2d(p)));
+    r.features0.image_size = image0.size();
+    r.homography.H = Normalize(r.homography.H * H);
+    best->features0 = std::move(r.features0);
+    best->matches = std::move(r.matches);
+    best->points0 = std::move(r.points0);
+    best->points1 = std::move(r.points1);
+    best->homography = std::move(r.homography);
+    ++best->rematch.kept;
+    best->rematch.log10_nfa_after = nfa;
+  }
+}
+
 }  // namespace
 
 PairResult RegisterFeatures(Method& method, const Image& image0, const Image& image1, const Features& features1,
@@ -178,6 +218,7 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
   best.rotation_deg = best_angle;
   best.rotations = std::move(candidates);
   best.times = times;
+  if (options.rematch > 0 && best.homography.success) Rematch(method, image0, features1, options, &best);
   if (options.refine) RefineRegistration(&best, image0, image1, options.Refinement());
   return best;
 }

@@ -27,6 +27,14 @@ struct RotationCandidate {
   Homography H = Homography::eye();  // this candidate's estimate in image0's own pixels (unrefined)
 };
 
+// The re-match under the estimate (RegistrationOptions::rematch): passes tried and kept, and the
+// log10 match NFA before the first pass and after the last kept one.
+struct RematchStats {
+  int tried = 0, kept = 0;
+  double log10_nfa_before = 0, log10_nfa_after = 0;
+  int matches = 0, inliers = 0;  // of the last pass tried
+};
+
 struct PairResult {
   Features features0, features1;  // features0 of the winning rotation, keypoints in image0's pixels
   Matches matches;
@@ -35,6 +43,7 @@ struct PairResult {
   StageTimes times;
   double rotation_deg = 0;                    // the winning rotation of image0 (0 without a search)
   std::vector<RotationCandidate> rotations;   // every candidate tried, in order (one without a search)
+  RematchStats rematch;                       // the re-match passes under the estimate
   bool refined = false;                       // structure refinement ran (RefineRegistration)
   RefineHomographyResult refinement;          // its outcome; homography.H is its H when accepted
   double refine_seconds = 0;
@@ -55,6 +64,15 @@ struct RegistrationOptions {
   // ...), and an ensemble (RegisterEnsemble) at that member. 0 never stops early.
   double stop_nfa = 0;
   RansacOptions ransac;
+  // Re-match under the estimate, this many passes: image0 warped by the current H onto image1's
+  // frame, extracted and matched against image1's features again, so that the matcher sees a
+  // pair that is already aligned (its Easy case) whatever the rotation, scale and perspective
+  // were; H becomes the pass's H composed with the warp. A pass is kept only when its matches
+  // agree with their H more strongly than the current ones (lower log10 match NFA); the first
+  // refused pass ends them. An estimate already at the early stop's bar (stop_nfa) is not
+  // re-matched: on the Optical-Map validation cells no estimate that strong was changed by it.
+  // 0: off.
+  int rematch = 0;
   // Structure refinement of the winner's H (RefineRegistration on the images given), accepted
   // only when the structure agreement of the two images rises (align/refine_homography.h).
   bool refine = false;
