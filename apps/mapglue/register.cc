@@ -103,6 +103,9 @@ class RegisterCommand : public Command {
         ->capture_default_str();
     sub->add_option("--max-tiles", options_.max_tiles, "At most this many fine tiles (spread over SRC's footprint)")
         ->capture_default_str();
+    sub->add_option("--min-tile-cover", options_.min_tile_cover,
+                    "A grid cell is a fine tile when SRC covers at least this fraction of it (matched on that part)")
+        ->capture_default_str();
     sub->add_option("--tile-margin", options_.tile_margin,
                     "SRC is read around a tile's predicted footprint with this margin (px)")
         ->capture_default_str();

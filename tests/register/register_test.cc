@@ -298,6 +298,7 @@ TEST(Register, LargeImageGoesThroughTheFineTilesAndBeatsTheCoarseMatch) {
   RegisterOptions o;
   o.coarse_side = 512;
   o.tile_size = 1024;
+  o.max_tiles = 4;  // the four spread out (9, the default, gives 0.010 px in three times the time)
   o.fine = false;
   Registrar coarse_only(Quick(), o);
   const RegisterResult a = coarse_only.Register(c.src, c.ref);
@@ -307,15 +308,22 @@ TEST(Register, LargeImageGoesThroughTheFineTilesAndBeatsTheCoarseMatch) {
   const RegisterResult b = fine.Register(c.src, c.ref);
   ASSERT_TRUE(b.success) << b.failure;
   EXPECT_TRUE(b.fine_stage);
-  int used = 0;
-  for (const auto& t : b.tiles) used += t.used;
-  EXPECT_GE(used, 2) << "tiles used";
+  // Only 2 grid cells of 1024 px lie whole inside this SRC: the tiles must include edge cells,
+  // matched on the part SRC covers (with those 2 alone the fit extrapolated to the corners).
+  int used = 0, edge = 0;
+  for (const auto& t : b.tiles) {
+    used += t.used;
+    edge += t.used && t.ref_matched.area() < t.ref_window.area();
+    EXPECT_EQ(t.ref_matched & t.ref_window, t.ref_matched);
+  }
+  EXPECT_EQ(used, 4) << "tiles used";
+  EXPECT_GE(edge, 3) << "edge cells used";
   const double ea = CornerError(a.fit.model, c.ref_from_src, c.src_size);
   const double eb = CornerError(b.fit.model, c.ref_from_src, c.src_size);
   std::cout << "large case (REF 2400 x 2200, SRC 2000 x 1900): coarse only " << ea << " px, with " << used
-            << " fine tiles " << eb << " px (" << b.seconds.total << " s)\n";
-  EXPECT_LT(eb, ea);
-  EXPECT_LT(eb, 1.5);
+            << " fine tiles (" << edge << " edge cells) " << eb << " px (" << b.seconds.total << " s)\n";
+  EXPECT_LT(eb, 0.08);
+  EXPECT_LT(eb, 0.6 * ea) << "the fine stage must improve on the coarse match";
 }
 
 TEST(Register, ReferenceWithoutGeoreferencingWorksInPixelsAndRefusesGeorefOutputs) {

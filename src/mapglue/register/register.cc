@@ -19,6 +19,8 @@ void RegisterOptions::Check() const {
   Require(coarse_side >= 64, "register: coarse_side must be >= 64, got ", coarse_side);
   Require(tile_size >= 64, "register: tile_size must be >= 64, got ", tile_size);
   Require(max_tiles >= 1, "register: max_tiles must be >= 1, got ", max_tiles);
+  Require(min_tile_cover > 0 && min_tile_cover <= 1, "register: min_tile_cover must be in (0, 1], got ",
+          min_tile_cover);
   Require(std::isfinite(search_margin), "register: search_margin must be finite");
   Require(tile_margin >= 0, "register: tile_margin must be >= 0, got ", tile_margin);
   Require(max_tile_shift > 0, "register: max_tile_shift must be > 0, got ", max_tile_shift);
@@ -125,28 +127,58 @@ std::vector<int> GridOrigins(int length, int g) {
   return o;
 }
 
-// The largest rectangle (about) inside both `cell` and the convex `footprint`: the cell's part
-// under the footprint's bounding box, shrunk about its centre until its corners are inside.
+// A large rectangle inside both `cell` and the convex `footprint` (about the largest when the
+// footprint's edges are near the axes): the cell shrunk about the centroid of their intersection
+// until its corners are inside the footprint, then each side pushed out as far as it stays inside.
 cv::Rect InnerRect(const std::vector<cv::Point2d>& footprint, const cv::Rect& cell) {
-  const cv::Rect box = BoundingRect(footprint, 0) & cell;
-  if (box.area() <= 0) return {};
-  std::vector<cv::Point2f> points(footprint.begin(), footprint.end()), hull;
+  std::vector<cv::Point2f> points(footprint.begin(), footprint.end()), hull, box, clip;
+  if (points.size() < 3 || cell.area() <= 0) return {};
   cv::convexHull(points, hull);
-  const cv::Point2d c(box.x + box.width / 2.0, box.y + box.height / 2.0);
-  auto rect = [&](double t) {
-    const double w = box.width * t / 2, h = box.height * t / 2;
-    return cv::Rect(cv::Point(static_cast<int>(std::ceil(c.x - w)), static_cast<int>(std::ceil(c.y - h))),
-                    cv::Point(static_cast<int>(std::floor(c.x + w)), static_cast<int>(std::floor(c.y + h))));
-  };
+  for (const auto& q : Outline(Extent(cell), 1)) box.emplace_back(q);
+  if (cv::intersectConvexConvex(hull, box, clip) <= 0 || clip.size() < 3) return {};
+  const cv::Moments m = cv::moments(clip);
+  if (m.m00 <= 0) return {};
+  const cv::Point2d c(m.m10 / m.m00, m.m01 / m.m00);
   auto inside = [&](const cv::Rect& r) {
+    if (r.width <= 0 || r.height <= 0 || (r & cell) != r) return false;
     for (const auto& q : Outline(Extent(r), 1))
       if (cv::pointPolygonTest(hull, cv::Point2f(q), false) < 0) return false;
     return true;
   };
-  if (inside(rect(1))) return rect(1);
+  // The pixels whose extent lies in the cell's extent scaled by t about c.
+  auto shrunk = [&](double t) {
+    const cv::Rect2d e = Extent(cell);
+    const double x0 = c.x + (e.x - c.x) * t, x1 = c.x + (e.x + e.width - c.x) * t;
+    const double y0 = c.y + (e.y - c.y) * t, y1 = c.y + (e.y + e.height - c.y) * t;
+    return cv::Rect(cv::Point(static_cast<int>(std::ceil(x0 + 0.5)), static_cast<int>(std::ceil(y0 + 0.5))),
+                    cv::Point(static_cast<int>(std::floor(x1 + 0.5)), static_cast<int>(std::floor(y1 + 0.5))));
+  };
+  cv::Rect r = shrunk(1);
+  if (inside(r)) return r;
   double lo = 0, hi = 1;
-  for (int i = 0; i < 12; ++i) (inside(rect((lo + hi) / 2)) ? lo : hi) = (lo + hi) / 2;
-  return rect(lo);
+  for (int i = 0; i < 12; ++i) (inside(shrunk((lo + hi) / 2)) ? lo : hi) = (lo + hi) / 2;
+  r = shrunk(lo);
+  if (!inside(r)) return {};
+  // Side k (left, right, top, bottom) moved out by n px.
+  auto grown = [](cv::Rect q, int k, int n) {
+    if (k == 0) q.x -= n;
+    if (k == 2) q.y -= n;
+    (k < 2 ? q.width : q.height) += n;
+    return q;
+  };
+  for (int round = 0; round < 2; ++round)
+    for (int k = 0; k < 4; ++k) {
+      const int room[4] = {r.x - cell.x, cell.br().x - r.br().x, r.y - cell.y, cell.br().y - r.br().y};
+      int a = 0, b = room[k];
+      while (a < b) {
+        const int mid = (a + b + 1) / 2;
+        const bool fits = inside(grown(r, k, mid));
+        a = fits ? mid : a;
+        b = fits ? b : mid - 1;
+      }
+      r = grown(r, k, a);
+    }
+  return r;
 }
 
 // The features whose keypoints lie in `crop` (pixels of the image they were extracted from), in
@@ -524,47 +556,55 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
   const double s = r->ref_px_per_src_px;
   const double d = std::max(1.0, NearestPowerOfTwo(std::max(1.0, s)));
   const double f_src = s / d;  // matching px per SRC px
-  // Cells of tile_size matching px every half cell (GridOrigins). The tiles are the cells that
-  // SRC's footprint covers whole (their REF features are then the cell's, the same for every
-  // source, and both images of a tile hold as many keypoints); when none is, SRC is small: the
-  // cell whose central part holds its centre, matched on the part SRC covers.
+  // Cells of tile_size matching px every half cell (GridOrigins), fixed over REF: their REF
+  // features are the same for every source. Each cell is matched on its part that SRC covers
+  // whole (InnerRect: the warped SRC then has no empty pixels, whose edge would pull the match and
+  // the refinement), against the cell's REF features inside that part; the tiles are the cells
+  // whose part is at least min_tile_cover of them (edge cells too: without them a SRC a little
+  // larger than a cell would give few tiles, and the global fit would extrapolate). When none
+  // is, SRC is small: the cell whose central part holds its centre, with REF's features of the
+  // part alone (both images of the tile then hold as many keypoints).
   const int g = std::max(32, static_cast<int>(std::lround(options_.tile_size * d / 2)));
   const cv::Rect ref_rect(cv::Point(), r->ref_size), src_rect(cv::Point(), r->src_size);
   const std::vector<cv::Point2d> footprint = Project(H, Outline(Extent(src_rect), 8));
   const cv::Point2d centre = Project(H, cv::Point2d((r->src_size.width - 1) / 2.0, (r->src_size.height - 1) / 2.0));
   const std::vector<int> ox = GridOrigins(r->ref_size.width, g), oy = GridOrigins(r->ref_size.height, g);
   const cv::Rect box = BoundingRect(footprint, 0);
-  std::vector<cv::Rect> cells;
+  struct Cell {
+    cv::Rect cell, part;  // REF pixels: the grid cell, and the part of it matched
+  };
+  std::vector<Cell> cells;
   std::vector<cv::Point2d> centres;
-  cv::Rect central_cell;
+  Cell central;
   for (size_t j = 0; j < oy.size(); ++j)
     for (size_t i = 0; i < ox.size(); ++i) {
       const cv::Rect c = cv::Rect(ox[i], oy[j], 2 * g, 2 * g) & ref_rect;
       const double lo_x = i == 0 ? -1e300 : ox[i] + g / 2.0, hi_x = i + 1 == ox.size() ? 1e300 : ox[i] + 1.5 * g;
       const double lo_y = j == 0 ? -1e300 : oy[j] + g / 2.0, hi_y = j + 1 == oy.size() ? 1e300 : oy[j] + 1.5 * g;
-      if (centre.x >= lo_x && centre.x < hi_x && centre.y >= lo_y && centre.y < hi_y) central_cell = c;
-      if ((c & box) != c) continue;
-      const cv::Rect inner = InnerRect(footprint, c);
-      if (inner.area() < 0.98 * c.area()) continue;
-      cells.push_back(c);
-      centres.emplace_back(c.x + c.width / 2.0, c.y + c.height / 2.0);
+      const bool holds_centre = centre.x >= lo_x && centre.x < hi_x && centre.y >= lo_y && centre.y < hi_y;
+      if (!holds_centre && (c & box).area() < options_.min_tile_cover * c.area()) continue;
+      const Cell cell{c, InnerRect(footprint, c)};
+      if (holds_centre) central = cell;
+      if (cell.part.area() < options_.min_tile_cover * c.area()) continue;
+      cells.push_back(cell);
+      centres.emplace_back(cell.part.x + cell.part.width / 2.0, cell.part.y + cell.part.height / 2.0);
     }
-  if (cells.empty() && central_cell.area() > 0) {
-    cells.push_back(central_cell);
+  const bool shared_cells = !cells.empty();
+  if (!shared_cells && central.cell.area() > 0) {
+    cells.push_back(central);
     centres.push_back(centre);
   }
-  std::vector<cv::Rect> kept;
+  std::vector<Cell> kept;
   for (size_t i : SpreadOut(centres, options_.max_tiles)) kept.push_back(cells[i]);
   const int n = static_cast<int>(kept.size());
   for (int k = 0; k < n; ++k) {
     if (progress) progress("tiles", k, n);
     Stopwatch tile_time;
     RegisterTile t;
-    t.ref_window = kept[k];
+    t.ref_window = kept[k].cell;
+    t.ref_matched = kept[k].part;
     t.scale = f_src;
-    // The part of the cell that SRC covers whole: the warped SRC then has no empty pixels (whose
-    // edge would pull the match and the refinement), and REF's features of the cell are kept there.
-    const cv::Rect inner = InnerRect(footprint, t.ref_window);
+    const cv::Rect& inner = t.ref_matched;
     if (inner.width < 32 * d || inner.height < 32 * d) {
       t.reason = "SRC covers too little of it";
       t.seconds = tile_time.seconds();
@@ -581,11 +621,10 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
     Image ref_tile = ImageFromRgb(cell_image->rgb(crop).clone(), r->ref);
     ref_tile.from_original = Homography(1, 0, -crop.x, 0, 1, -crop.y, 0, 0, 1) * cell_image->from_original;
     ref_tile.original_size = r->ref_size;
-    // A whole cell's features, or (SRC smaller than a cell) those of the part matched.
-    const bool whole = inner.area() >= 0.98 * t.ref_window.area();
+    // The cell's features inside the part, or (SRC smaller than a cell) those of the part.
     const std::vector<Features> ref_features =
-        whole ? KeepInside(*ReferenceFeatures(fine_, *cell_image, r, t.ref_window), crop)
-              : *ReferenceFeatures(fine_, ref_tile, r, inner);
+        shared_cells ? KeepInside(*ReferenceFeatures(fine_, *cell_image, r, t.ref_window), crop)
+                     : *ReferenceFeatures(fine_, ref_tile, r, inner);
     // SRC around what the coarse model puts there.
     t.src_window = BoundingRect(Project(H_inv, Outline(Extent(inner))), options_.tile_margin / f_src + 2) & src_rect;
     LoadOptions load;
@@ -607,8 +646,8 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
     if (!m.success) {
       t.reason = "no match: " + m.failure;
     } else {
-      // m.H maps SRC pixels to REF pixels; its change against the coarse model over the cell.
-      for (const auto& q : Outline(Extent(t.ref_window), 1)) {
+      // m.H maps SRC pixels to REF pixels; its change against the coarse model over the part.
+      for (const auto& q : Outline(Extent(inner), 1)) {
         const cv::Point2d p = Project(H_inv, q);
         t.shift_px = std::max(t.shift_px, cv::norm(Project(m.H, p) - q) / d);
       }
@@ -665,6 +704,7 @@ nlohmann::json RegisterReportJson(const RegisterResult& r) {
   for (const auto& t : r.tiles) {
     nlohmann::json j = {{"src_window", RectJson(t.src_window)},
                         {"ref_window", RectJson(t.ref_window)},
+                        {"ref_matched", RectJson(t.ref_matched)},
                         {"scale", t.scale},
                         {"used", t.used},
                         {"matches", t.matches},
@@ -752,6 +792,7 @@ nlohmann::json RegisterReportJson(const RegisterResult& r) {
         {"fine", o.fine},
         {"tile_size", o.tile_size},
         {"max_tiles", o.max_tiles},
+        {"min_tile_cover", o.min_tile_cover},
         {"tile_margin", o.tile_margin},
         {"max_tile_shift", o.max_tile_shift},
         {"grid", o.grid},

@@ -53,11 +53,15 @@ struct RegisterOptions {
   std::vector<double> scales = {1, 2, 0.5, 4, 0.25};
   // The fine stage runs when the coarse match saw either image reduced. Its tiles are the cells
   // of a fixed grid over REF, tile_size px on a side at the matching resolution (the coarser of
-  // SRC's and REF's, snapped to a power of two of REF's pixels), each cell that SRC's footprint
-  // covers by at least a quarter matched against SRC warped into it by the coarse model. Cells
-  // do not depend on the source, so REF's features of a cell are extracted once per batch.
+  // SRC's and REF's, snapped to a power of two of REF's pixels), one every half cell. A cell is
+  // matched on its part that SRC's footprint covers whole (an axis-aligned rectangle), SRC warped
+  // into it by the coarse model; the tiles are the cells whose part is at least min_tile_cover of
+  // them (edge cells included). Cells do not depend on the source, so REF's features of a cell are
+  // extracted once per batch. A SRC that covers no cell that much is matched on the part of the
+  // cell holding its centre.
   bool fine = true;
   int tile_size = 1024;
+  double min_tile_cover = 0.25;
   // At most this many tiles (a larger set is thinned to cells spread over the footprint).
   int max_tiles = 9;
   // SRC is read around a cell's footprint under the coarse model with this margin (pixels at
@@ -84,7 +88,8 @@ struct RegisterOptions {
 
 struct RegisterTile {
   cv::Rect src_window;         // SRC pixels
-  cv::Rect ref_window;         // REF pixels read for it (empty when not read)
+  cv::Rect ref_window;         // REF pixels read for it: its grid cell
+  cv::Rect ref_matched;        // the part of ref_window matched (SRC covers it whole)
   double scale = 1;            // matching pixels per SRC pixel
   bool used = false;
   std::string reason;          // why it was rejected
