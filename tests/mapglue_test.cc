@@ -122,6 +122,40 @@ TEST(ImageMatcher, ExtractGivesKeypointsInTheInputPixels) {
   EXPECT_LT(max_x, pair.rgb0.cols);
 }
 
+TEST(ImageMatcher, AFeatureSourceIsAskedOnlyForTheMembersThatRun) {
+  // sift+orb on a shifted copy: SIFT (first) reaches the early stop, so ORB is skipped and never
+  // asks for its features of image1; without the early stop both ask, once each. Given features
+  // give the result that extracting them gives.
+  const ShiftedPair pair = Shifted(14, -9);
+  const Image image0 = ImageFromRgb(pair.rgb0, "a"), image1 = ImageFromRgb(pair.rgb1, "b");
+  MatchOptions o = Sift(400);
+  o.method = "sift+orb";
+  for (const double stop_nfa : {-300.0, 0.0}) {
+    o.stop_nfa = stop_nfa;
+    ImageMatcher matcher(o);
+    ASSERT_EQ(matcher.num_members(), 2u);
+    std::vector<int> asked(2, 0);
+    const MatchResult r = matcher.Match(image0, image1, [&](size_t member) {
+      ++asked.at(member);
+      return matcher.MemberFeatures(image1, member);  // the source may extract with the matcher itself
+    });
+    ASSERT_TRUE(r.success) << r.failure;
+    ASSERT_EQ(r.candidates.size(), 2u);
+    EXPECT_EQ(asked[0], 1) << "stop_nfa " << stop_nfa;
+    EXPECT_EQ(asked[1], stop_nfa < 0 ? 0 : 1) << "stop_nfa " << stop_nfa;
+    EXPECT_EQ(r.candidates[1].skipped, stop_nfa < 0);
+    const MatchResult extracted = matcher.Match(image0, image1);
+    for (int i = 0; i < 9; ++i) EXPECT_DOUBLE_EQ(r.H.val[i], extracted.H.val[i]);
+  }
+  // Features of another size are refused, naming the image.
+  ImageMatcher matcher(o);
+  const Image smaller = ImageFromRgb(pair.rgb1(cv::Rect(0, 0, 300, 200)).clone(), "c");
+  EXPECT_THROW(matcher.Match(image0, image1, [&](size_t member) { return matcher.MemberFeatures(smaller, member); }),
+               Error);
+  EXPECT_NE(matcher.FeatureSignature(0).find("sift["), std::string::npos);
+  EXPECT_NE(matcher.FeatureSignature(1).find("orb["), std::string::npos);
+}
+
 TEST(ImageMatcher, OptionsAreChecked) {
   MatchOptions o = Sift(100);
   o.max_side = -1;

@@ -173,8 +173,8 @@ class RegisterCommand : public Command {
     }
     bar.Finish();
     const FeatureCacheStats& cached = registrar.ref_feature_stats();
-    std::cout << "register: REF features: " << cached.computed << " window(s) extracted, " << cached.memory_hits
-              << " reused"
+    std::cout << "register: REF features (a set per window and ensemble member run): " << cached.computed
+              << " extracted, " << cached.memory_hits << " reused"
               << (options_.cache_dir.empty()
                       ? std::string()
                       : ", " + std::to_string(cached.disk_hits) + " read from " + options_.cache_dir)

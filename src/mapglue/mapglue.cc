@@ -163,6 +163,12 @@ MatchResult ImageMatcher::Match(const Image& image0, const Image& image1) {
 }
 
 MatchResult ImageMatcher::Match(const Image& image0, const Image& image1, const std::vector<Features>& features1) {
+  Require(features1.size() == methods_.size(), image1.source, ": ", features1.size(),
+          " feature sets given for an ensemble of ", methods_.size());
+  return Match(image0, image1, [&](size_t i) { return features1[i]; });
+}
+
+MatchResult ImageMatcher::Match(const Image& image0, const Image& image1, const MemberFeatureSource& features1) {
   const std::pair<cv::Size, cv::Size> given(image0.size(), image1.size());
   return Run(
       [&](int max_side) {
@@ -172,19 +178,25 @@ MatchResult ImageMatcher::Match(const Image& image0, const Image& image1, const 
 }
 
 std::vector<Features> ImageMatcher::MemberFeatures(const Image& image) {
-  std::lock_guard<std::mutex> lock(mutex_);
-  const Image scaled = ResizeToMaxSide(image, options_.max_side);
   std::vector<Features> out;
-  for (const auto& m : methods_) {
-    out.push_back(m->extractor().Extract(scaled));
-    out.back().image_size = scaled.size();
-  }
+  for (size_t i = 0; i < methods_.size(); ++i) out.push_back(MemberFeatures(image, i));
   return out;
 }
 
-std::string ImageMatcher::FeatureSignature() const {
+Features ImageMatcher::MemberFeatures(const Image& image, size_t member) {
+  std::lock_guard<std::recursive_mutex> lock(mutex_);
+  Require(member < methods_.size(), "member ", member, " of an ensemble of ", methods_.size());
+  const Image scaled = ResizeToMaxSide(image, options_.max_side);
+  Features f = methods_[member]->extractor().Extract(scaled);
+  f.image_size = scaled.size();
+  return f;
+}
+
+std::string ImageMatcher::FeatureSignature(size_t member) const {
+  Require(member < methods_.size(), "member ", member, " of an ensemble of ", methods_.size());
+  Method& m = *methods_[member];
   std::ostringstream s;
-  for (const auto& m : methods_) s << m->name() << "[" << m->extractor().Name() << "," << m->model_file() << "];";
+  s << m.name() << "[" << m.extractor().Name() << "," << m.model_file() << "];";
   const MethodOptions& o = options_.model;
   s << "keypoints=" << o.max_keypoints << ";device=" << o.device << ";semantic=" << o.semantic_weights
     << ";bf16=" << UsesBFloat16(o.precision, o.device == "cpu") << ";threads=" << Threads()
@@ -196,8 +208,8 @@ std::string ImageMatcher::FeatureSignature() const {
 // non-null) the sizes of the inputs, which are otherwise the files' (original_size).
 template <typename Load>
 MatchResult ImageMatcher::Run(Load load, const std::pair<cv::Size, cv::Size>* given,
-                              const std::vector<Features>* features1) {
-  std::lock_guard<std::mutex> lock(mutex_);
+                              const MemberFeatureSource* features1) {
+  std::lock_guard<std::recursive_mutex> lock(mutex_);
   Stopwatch total;
   MatchResult out;
   out.options = options_;
@@ -206,14 +218,13 @@ MatchResult ImageMatcher::Run(Load load, const std::pair<cv::Size, cv::Size>* gi
   out.seconds.load = TimeSeconds([&] { std::tie(image0, image1) = load(options_.max_side); });
   std::vector<EnsembleMember> members = members_;
   if (features1) {
-    Require(features1->size() == members.size(), image1.source, ": ", features1->size(),
-            " feature sets given for an ensemble of ", members.size());
-    for (size_t i = 0; i < members.size(); ++i) {
-      Require((*features1)[i].image_size == image1.size(), image1.source, ": features given for a ",
-              (*features1)[i].image_size.width, " x ", (*features1)[i].image_size.height, " image, matched at ",
-              image1.width(), " x ", image1.height());
-      members[i].features1 = &(*features1)[i];
-    }
+    for (size_t i = 0; i < members.size(); ++i)
+      members[i].features1 = [features1, i, &image1] {
+        Features f = (*features1)(i);
+        Require(f.image_size == image1.size(), image1.source, ": features given for a ", f.image_size.width, " x ",
+                f.image_size.height, " image, matched at ", image1.width(), " x ", image1.height());
+        return f;
+      };
   }
   const EnsembleResult ensemble = RegisterEnsemble(members, image0, image1);
   PairResult r = ensemble.best;
@@ -277,7 +288,7 @@ MatchResult ImageMatcher::Run(Load load, const std::pair<cv::Size, cv::Size>* gi
 }
 
 Features ImageMatcher::Extract(const Image& image) {
-  std::lock_guard<std::mutex> lock(mutex_);
+  std::lock_guard<std::recursive_mutex> lock(mutex_);
   const Image scaled = ResizeToMaxSide(image, options_.max_side);
   Features f = methods_.front()->extractor().Extract(scaled);
   const Homography back = Invert(scaled.from_original * Invert(image.from_original));

@@ -11,6 +11,7 @@
 // This header does not include libtorch.
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
@@ -136,13 +137,24 @@ class ImageMatcher {
   // The same with image1's features already extracted (MemberFeatures(image1)), so that one
   // image1 matched against many image0 is extracted once. Throws Error when they do not fit.
   MatchResult Match(const Image& image0, const Image& image1, const std::vector<Features>& features1);
+  // The same with member i's features of image1 given by features1(i) (MemberFeatures(image1, i)),
+  // asked for only when member i runs: the members after one that reaches the early stop
+  // (stop_nfa) never ask, so a caller that extracts or caches them lazily does no work for them.
+  // features1 may call this matcher's MemberFeatures.
+  using MemberFeatureSource = std::function<Features(size_t member)>;
+  MatchResult Match(const Image& image0, const Image& image1, const MemberFeatureSource& features1);
 
+  // The members of options.method ("fastmapglue+sift": 2), in order.
+  size_t num_members() const { return methods_.size(); }
   // Every member's features of `image` as Match extracts them for image1: on the image scaled to
   // options.max_side, keypoints in that scaled image's pixels; one per member, in order.
   std::vector<Features> MemberFeatures(const Image& image);
-  // What decides MemberFeatures besides the image: the members' names and model files, keypoints,
-  // device, resolved precision, threads and max_side (a cache key's part; model files by path only).
-  std::string FeatureSignature() const;
+  // Member `member`'s alone.
+  Features MemberFeatures(const Image& image, size_t member);
+  // What decides MemberFeatures(image, member) besides the image: the member's name and model file,
+  // keypoints, device, resolved precision, threads and max_side (a cache key's part; the model file
+  // by path only).
+  std::string FeatureSignature(size_t member) const;
   const std::vector<std::string>& model_files() const { return model_files_; }
 
   // The (first) method's features of one image, keypoints in its input pixels; the image is
@@ -152,13 +164,13 @@ class ImageMatcher {
  private:
   template <typename Load>
   MatchResult Run(Load load, const std::pair<cv::Size, cv::Size>* given = nullptr,
-                  const std::vector<Features>* features1 = nullptr);
+                  const MemberFeatureSource* features1 = nullptr);
 
   MatchOptions options_;
   std::vector<std::unique_ptr<Method>> methods_;
   std::vector<std::string> model_files_;
   std::vector<EnsembleMember> members_;
-  std::mutex mutex_;
+  std::recursive_mutex mutex_;  // recursive: a MemberFeatureSource may extract with this matcher
 };
 
 // The benchmark (eval/benchmark.h) of one method, or an ensemble "a+b", as `mapglue eval --out`

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <iterator>
 #include <opencv2/imgproc.hpp>
 
 #include "mapglue/annotate/coarse.h"
@@ -494,6 +495,50 @@ TEST(Register, ABatchExtractsEachReferenceWindowOnce) {
             r1.ref_features.computed + r2.ref_features.computed + r3.ref_features.computed);
   EXPECT_LT(MaxDifference(r1.fit.model, r2.fit.model), 1e-9) << "reused features give the same model";
   EXPECT_LT(CornerError(r3.fit.model, Invert(SrcFromRefAt({700, 700}, src_size, -8, 1.0)), src_size), 1.5);
+}
+
+TEST(Register, AMemberTheEarlyStopSkipsExtractsNoReferenceFeatures) {
+  // A gray pair that SIFT (the default ensemble's classical member, run first) matches past the
+  // early stop: fastmapglue is skipped, and REF's features are extracted for SIFT alone. Without
+  // the early stop both members run and extract; with a cache folder the second run reads SIFT's
+  // set from disk and extracts only fastmapglue's.
+  const std::string dir = test::TempDir("register-lazy-members");
+  const cv::Size src_size(600, 600);
+  const GeoCase c = UpsampledCase(dir, 512, 2, src_size, SrcFromRefAt({500, 530}, src_size, 7, 1.0), 49);
+  RegisterOptions o;
+  o.coarse_side = 512;
+  o.fine = false;
+  o.cache_dir = dir + "/cache";
+  MatchOptions m = Quick();
+  ASSERT_EQ(m.method, "fastmapglue+sift");
+  const RegisterResult stopped = Registrar(m, o).Register(c.src, c.ref);
+  ASSERT_TRUE(stopped.success) << stopped.failure;
+  ASSERT_EQ(stopped.coarse.candidates.size(), 2u);
+  EXPECT_EQ(stopped.coarse.candidates[1].method, "sift");
+  EXPECT_LE(stopped.coarse.candidates[1].log10_nfa, m.stop_nfa);
+  EXPECT_TRUE(stopped.coarse.candidates[0].skipped) << "the case must reach the early stop with SIFT";
+  EXPECT_EQ(stopped.ref_features.computed, 1) << "only the member that ran extracts REF's features";
+  // The cache's entries (each holds its key, which names the member's method).
+  auto entries = [&] {
+    std::vector<std::string> bytes;
+    for (const auto& e : fs::directory_iterator(o.cache_dir)) {
+      std::ifstream in(e.path(), std::ios::binary);
+      bytes.emplace_back(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    }
+    return bytes;
+  };
+  const std::vector<std::string> first = entries();
+  ASSERT_EQ(first.size(), 1u);
+  EXPECT_NE(first[0].find("sift["), std::string::npos);
+  EXPECT_EQ(first[0].find("fastmapglue["), std::string::npos) << "the skipped member's features were extracted";
+
+  m.stop_nfa = 0;  // every member runs
+  const RegisterResult all = Registrar(m, o).Register(c.src, c.ref);
+  ASSERT_TRUE(all.success) << all.failure;
+  EXPECT_FALSE(all.coarse.candidates[0].skipped);
+  EXPECT_EQ(all.ref_features.disk_hits, 1) << "SIFT's set, from the first run";
+  EXPECT_EQ(all.ref_features.computed, 1) << "fastmapglue's, extracted now";
+  EXPECT_EQ(entries().size(), 2u);
 }
 
 TEST(Register, DiskCacheGivesIdenticalResultsAndACorruptEntryIsRecomputed) {

@@ -99,7 +99,7 @@ CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, con
   for (size_t i = 0; i < methods.size(); ++i) {
     EnsembleMember m;
     m.method = methods[i];
-    m.features1 = &features1[i];
+    m.features1 = [&features1, i] { return features1[i]; };
     m.options.rotations = options.rotations;
     m.options.stop_nfa = options.stop_nfa;
     m.options.ransac = options.ransac;

@@ -255,7 +255,10 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     Stopwatch watch;
     PairResult r;
     if (m.features1) {
-      r = RegisterFeatures(*m.method, image0, image1, *m.features1, m.options);
+      Features f1;
+      const double t1 = TimeSeconds([&] { f1 = m.features1(); });
+      r = RegisterFeatures(*m.method, image0, image1, f1, m.options);
+      r.times.extract1 = t1;
     } else {
       r = RegisterPair(*m.method, image0, image1, m.options);
     }

@@ -2,6 +2,7 @@
 // registration stages after the matcher (rotation search).
 #pragma once
 
+#include <functional>
 #include <vector>
 
 #include "mapglue/align/refine_homography.h"
@@ -98,11 +99,12 @@ double VerifyRegistration(PairResult* result, const Image& image0, const Image& 
                           const VerifyOptions& options = {});
 
 // One method of an ensemble ("fastmapglue+sift"), with its own registration options and, when
-// known, its features of image1 (nullptr: extracted).
+// known, a source of its features of image1, called only when the member runs (a member the
+// early stop skips never asks; empty: extracted from image1).
 struct EnsembleMember {
   Method* method = nullptr;
   RegistrationOptions options;
-  const Features* features1 = nullptr;
+  std::function<Features()> features1;
 };
 
 struct EnsembleCandidate {

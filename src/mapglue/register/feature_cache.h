@@ -1,11 +1,11 @@
-// REF's features per window, computed once and reused across the sources of a batch, and kept on
-// disk (one file per window) for later runs when a folder is given.
+// REF's features per window (and ensemble member), computed once and reused across the sources of
+// a batch, and kept on disk (one file per entry) for later runs when a folder is given.
 //
-//   FeatureCache cache("cache_dir");                     // "" : memory only
-//   auto f = cache.Get(key, [&] { return matcher.MemberFeatures(window_image); });
+//   FeatureCache cache("cache_dir");  // "" : memory only
+//   auto f = cache.Get(key, [&] { return std::vector<Features>{matcher.MemberFeatures(window_image, i)}; });
 //
 // The key must describe everything that decides the features (FileIdentity of REF and of the
-// model files, the window, its resolution, the matcher's FeatureSignature); a disk entry stores
+// model files, the window, its resolution, the member's FeatureSignature); a disk entry stores
 // its key, its size and a checksum, so that a stale, truncated or corrupt file is detected,
 // recomputed and rewritten (with a warning naming it). Entries are written to a temporary file and
 // renamed.

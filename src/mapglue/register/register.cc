@@ -183,33 +183,29 @@ cv::Rect InnerRect(const std::vector<cv::Point2d>& footprint, const cv::Rect& ce
 
 // The features whose keypoints lie in `crop` (pixels of the image they were extracted from), in
 // the crop's pixels.
-std::vector<Features> KeepInside(const std::vector<Features>& all, const cv::Rect& crop) {
-  std::vector<Features> out;
-  for (const Features& f : all) {
-    Features g;
-    std::vector<int> rows;
-    for (size_t i = 0; i < f.keypoints.size(); ++i) {
-      const cv::Point2f& p = f.keypoints[i];
-      if (p.x < crop.x - 0.5f || p.y < crop.y - 0.5f || p.x >= crop.x + crop.width - 0.5f ||
-          p.y >= crop.y + crop.height - 0.5f)
-        continue;
-      rows.push_back(static_cast<int>(i));
-      g.keypoints.emplace_back(p.x - crop.x, p.y - crop.y);
-      g.scores.push_back(f.scores[i]);
-    }
-    auto pick = [&](const cv::Mat& m) {
-      cv::Mat o;
-      if (m.empty()) return o;
-      o.create(static_cast<int>(rows.size()), m.cols, m.type());
-      for (size_t k = 0; k < rows.size(); ++k) m.row(rows[k]).copyTo(o.row(static_cast<int>(k)));
-      return o;
-    };
-    g.descriptors = pick(f.descriptors);
-    g.semantic = pick(f.semantic);
-    g.image_size = crop.size();
-    out.push_back(std::move(g));
+Features KeepInside(const Features& f, const cv::Rect& crop) {
+  Features g;
+  std::vector<int> rows;
+  for (size_t i = 0; i < f.keypoints.size(); ++i) {
+    const cv::Point2f& p = f.keypoints[i];
+    if (p.x < crop.x - 0.5f || p.y < crop.y - 0.5f || p.x >= crop.x + crop.width - 0.5f ||
+        p.y >= crop.y + crop.height - 0.5f)
+      continue;
+    rows.push_back(static_cast<int>(i));
+    g.keypoints.emplace_back(p.x - crop.x, p.y - crop.y);
+    g.scores.push_back(f.scores[i]);
   }
-  return out;
+  auto pick = [&](const cv::Mat& m) {
+    cv::Mat o;
+    if (m.empty()) return o;
+    o.create(static_cast<int>(rows.size()), m.cols, m.type());
+    for (size_t k = 0; k < rows.size(); ++k) m.row(rows[k]).copyTo(o.row(static_cast<int>(k)));
+    return o;
+  };
+  g.descriptors = pick(f.descriptors);
+  g.semantic = pick(f.semantic);
+  g.image_size = crop.size();
+  return g;
 }
 
 // At most n of `centres`, spread out: the one farthest from their centroid, then repeatedly the
@@ -269,22 +265,26 @@ std::shared_ptr<const Image> Registrar::ReferenceImage(const std::string& ref, c
   return image;
 }
 
-FeatureCache::Entry Registrar::ReferenceFeatures(ImageMatcher& matcher, const Image& image, RegisterResult* r,
-                                                 const cv::Rect& window) {
-  // Everything that decides REF's features of this window: the file, the window and the
-  // resolution it was read at, the matcher's methods and settings, the model files.
-  const std::string key = "ref{" + FileIdentity(r->ref) + "};window=" + RectJson(window).dump() +
-                          ";read=" + std::to_string(image.width()) + "x" + std::to_string(image.height()) + ";" +
-                          matcher.FeatureSignature() + ";" + model_identity_;
-  const FeatureCacheStats before = cache_.stats();
-  const FeatureCache::Entry features = cache_.Get(
-      key, [&] { return matcher.MemberFeatures(image); }, &r->warnings);
-  const FeatureCacheStats& after = cache_.stats();
-  r->ref_features.computed += after.computed - before.computed;
-  r->ref_features.memory_hits += after.memory_hits - before.memory_hits;
-  r->ref_features.disk_hits += after.disk_hits - before.disk_hits;
-  r->ref_features.rejected += after.rejected - before.rejected;
-  return features;
+ImageMatcher::MemberFeatureSource Registrar::ReferenceFeatures(ImageMatcher& matcher, const Image& image,
+                                                               RegisterResult* r, const cv::Rect& window,
+                                                               const cv::Rect& crop) {
+  return [this, &matcher, &image, r, window, crop](size_t member) {
+    // Everything that decides REF's features of this window: the file, the window and the
+    // resolution it was read at, the member's method and the matcher's settings, the model files.
+    const std::string key = "ref{" + FileIdentity(r->ref) + "};window=" + RectJson(window).dump() +
+                            ";read=" + std::to_string(image.width()) + "x" + std::to_string(image.height()) + ";" +
+                            matcher.FeatureSignature(member) + ";" + model_identity_;
+    const FeatureCacheStats before = cache_.stats();
+    const FeatureCache::Entry features = cache_.Get(
+        key, [&] { return std::vector<Features>{matcher.MemberFeatures(image, member)}; }, &r->warnings);
+    const FeatureCacheStats& after = cache_.stats();
+    r->ref_features.computed += after.computed - before.computed;
+    r->ref_features.memory_hits += after.memory_hits - before.memory_hits;
+    r->ref_features.disk_hits += after.disk_hits - before.disk_hits;
+    r->ref_features.rejected += after.rejected - before.rejected;
+    Require(features->size() == 1, key, ": a cache entry of ", features->size(), " feature sets");
+    return crop.area() > 0 ? KeepInside(features->front(), crop) : features->front();
+  };
 }
 
 Registrar::CoarseTry Registrar::WholeAttempt(RegisterResult* r, double georef_scale) {
@@ -306,7 +306,7 @@ Registrar::CoarseTry Registrar::WholeAttempt(RegisterResult* r, double georef_sc
   const auto ref_coarse =
       ReferenceImage(r->ref, r->search_window, r->ref_size, std::min(ref_side, options_.coarse_side));
   CoarseTry t;
-  t.match = coarse_.Match(src_coarse, *ref_coarse, *ReferenceFeatures(coarse_, *ref_coarse, r, r->search_window));
+  t.match = coarse_.Match(src_coarse, *ref_coarse, ReferenceFeatures(coarse_, *ref_coarse, r, r->search_window));
   t.log10_nfa = MatchNfa(t.match);
   t.src_scale = src_coarse.from_original(0, 0);
   t.ref_scale = ref_coarse->from_original(0, 0);
@@ -376,7 +376,7 @@ Registrar::CoarseTry Registrar::GridAttempt(RegisterResult* r, const std::string
   CoarseTry best;
   for (const cv::Rect& w : windows) {
     const auto image = ReferenceImage(r->ref, w, r->ref_size, MaxSideFor(w, 1.0 / d));
-    MatchResult m = coarse_.Match(src, *image, *ReferenceFeatures(coarse_, *image, r, w));
+    MatchResult m = coarse_.Match(src, *image, ReferenceFeatures(coarse_, *image, r, w));
     ++a.windows;
     const double nfa = MatchNfa(m);
     if (nfa < best.log10_nfa || a.windows == 1) {
@@ -622,9 +622,9 @@ void Registrar::FineStage(RegisterResult* r, const RegisterProgress& progress) {
     ref_tile.from_original = Homography(1, 0, -crop.x, 0, 1, -crop.y, 0, 0, 1) * cell_image->from_original;
     ref_tile.original_size = r->ref_size;
     // The cell's features inside the part, or (SRC smaller than a cell) those of the part.
-    const std::vector<Features> ref_features =
-        shared_cells ? KeepInside(*ReferenceFeatures(fine_, *cell_image, r, t.ref_window), crop)
-                     : *ReferenceFeatures(fine_, ref_tile, r, inner);
+    const ImageMatcher::MemberFeatureSource ref_features =
+        shared_cells ? ReferenceFeatures(fine_, *cell_image, r, t.ref_window, crop)
+                     : ReferenceFeatures(fine_, ref_tile, r, inner);
     // SRC around what the coarse model puts there.
     t.src_window = BoundingRect(Project(H_inv, Outline(Extent(inner))), options_.tile_margin / f_src + 2) & src_rect;
     LoadOptions load;

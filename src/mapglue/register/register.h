@@ -141,7 +141,9 @@ struct RegisterResult {
   std::vector<RegisterPoint> points;
   GcpFitResult fit;                 // the global model, fitted to `points`
   double gcp_threshold = 0;         // resolved, REF pixels
-  FeatureCacheStats ref_features;   // REF's feature sets for this source: extracted, reused, read
+  // REF's feature sets for this source (one per window and ensemble member that ran: a member the
+  // early stop skips extracts none): extracted, reused, read from the cache folder.
+  FeatureCacheStats ref_features;
   std::vector<std::string> warnings;  // e.g. a corrupt cache entry that was recomputed
   RegisterSeconds seconds;
   RegisterOptions options;
@@ -156,7 +158,8 @@ using RegisterProgress = std::function<void(const std::string& stage, int done, 
 
 // Registers sources against references. Builds the matchers once (a coarse one with the options'
 // rotation search, a fine one without, both with structure refinement); REF's features are
-// extracted once per window (FeatureCache) and reused across sources.
+// extracted once per window and ensemble member, when that member first runs on the window
+// (FeatureCache), and reused across sources.
 class Registrar {
  public:
   Registrar(const MatchOptions& match, const RegisterOptions& options);
@@ -171,9 +174,12 @@ class Registrar {
   struct CoarseTry;
   std::shared_ptr<const Image> ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size,
                                               int max_side);
-  // `matcher`'s features of `image`, REF's `window`, from the cache (counted in r->ref_features).
-  FeatureCache::Entry ReferenceFeatures(ImageMatcher& matcher, const Image& image, RegisterResult* r,
-                                        const cv::Rect& window);
+  // `matcher`'s features of `image`, REF's `window`, one member at a time as the match asks for
+  // them (a member the early stop skips is never extracted), from the cache (counted in
+  // r->ref_features); with a crop (pixels of `image`), those inside it, in its pixels. Holds
+  // `image` by reference: for a Match call that follows at once.
+  ImageMatcher::MemberFeatureSource ReferenceFeatures(ImageMatcher& matcher, const Image& image, RegisterResult* r,
+                                                      const cv::Rect& window, const cv::Rect& crop = {});
   CoarseTry WholeAttempt(RegisterResult* r, double georef_scale);
   CoarseTry GridAttempt(RegisterResult* r, const std::string& kind, double scale, double ref_px_per_px, double margin);
   CoarseTry CoarseSearch(RegisterResult* r, double georef_scale, double margin);
