@@ -3,6 +3,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -187,6 +188,120 @@ TEST(CliRegister, ReferenceWithoutGeoreferencingGivesPixelOutputsAndAClearErrorF
   EXPECT_NE(out.find("georef.tif needs a georeferenced REF"), std::string::npos) << out;
   EXPECT_NE(out.find(scene.ref_png), std::string::npos) << out;
   EXPECT_FALSE(fs::exists(dir + "/out2/report.json"));
+}
+
+std::string ReadFile(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+
+TEST(CliRegister, ASecondRunWithTheCacheReadsReferenceFeaturesAndGivesTheSameResult) {
+  const std::string dir = test::TempDir("cli-register-cache");
+  const Scene scene = MakeScene(dir, 1);
+  const std::string cache = dir + "/cache";
+  auto run = [&](const std::string& out_dir, std::string* out) {
+    return test::RunCommand(Cli("register " + scene.sources[0] + " --ref " + scene.ref_tif + " --out " + out_dir +
+                                " --cache " + cache + " --outputs gcps.points"),
+                            out);
+  };
+  std::string out1, out2;
+  ASSERT_EQ(run(dir + "/out1", &out1), 0) << out1;
+  const nlohmann::json r1 = ReadJson(dir + "/out1/report.json");
+  ASSERT_TRUE(r1["success"].get<bool>()) << r1.dump(1);
+  const int extracted = r1["ref_features"]["extracted"].get<int>();
+  EXPECT_GE(extracted, 1);
+  EXPECT_EQ(r1["ref_features"]["read_from_cache"].get<int>(), 0);
+  EXPECT_EQ(r1["options"]["cache_dir"].get<std::string>(), cache);
+  int files = 0;
+  for (const auto& e : fs::directory_iterator(cache)) {
+    EXPECT_EQ(e.path().extension(), ".features") << e.path();
+    ++files;
+  }
+  EXPECT_EQ(files, extracted) << "one cache file per feature set extracted";
+  EXPECT_NE(out1.find(std::to_string(extracted) + " extracted"), std::string::npos) << out1;
+
+  // Another output folder (the same one would be skipped as done): nothing extracted, every set
+  // read from the folder, and the same control points and model.
+  ASSERT_EQ(run(dir + "/out2", &out2), 0) << out2;
+  const nlohmann::json r2 = ReadJson(dir + "/out2/report.json");
+  ASSERT_TRUE(r2["success"].get<bool>()) << r2.dump(1);
+  EXPECT_EQ(r2["ref_features"]["extracted"].get<int>(), 0);
+  EXPECT_EQ(r2["ref_features"]["read_from_cache"].get<int>(), extracted);
+  EXPECT_EQ(r2["ref_features"]["cache_entries_rejected"].get<int>(), 0);
+  EXPECT_NE(out2.find("0 extracted"), std::string::npos) << out2;
+  EXPECT_NE(out2.find(std::to_string(extracted) + " read from " + cache), std::string::npos) << out2;
+  EXPECT_EQ(r2["model"], r1["model"]);
+  EXPECT_EQ(r2["control_points"], r1["control_points"]);
+  EXPECT_EQ(ReadFile(dir + "/out2/gcps.points"), ReadFile(dir + "/out1/gcps.points"));
+
+  // A file where the cache folder should be: a clear error naming it, before any work.
+  const std::string file = dir + "/not-a-folder";
+  std::ofstream(file) << "x\n";
+  std::string out3;
+  EXPECT_EQ(test::RunCommand(Cli("register " + scene.sources[0] + " --ref " + scene.ref_tif + " --out " + dir +
+                                 "/out3 --cache " + file),
+                             &out3),
+            1)
+      << out3;
+  EXPECT_NE(out3.find(file + ": cannot create the feature cache folder"), std::string::npos) << out3;
+}
+
+TEST(CliRegister, ScalesAreParsedAndBadOnesAreClearErrors) {
+  const std::string dir = test::TempDir("cli-register-scales");
+  const Scene scene = MakeScene(dir, 1);
+  // Bad lists: exit 1 with a message naming the value, before any source is read or written.
+  struct Case {
+    std::string scales, needle;
+  };
+  const std::vector<Case> bad = {
+      {"1,abc", "--scales: 'abc' is not a number"},      {"2,,0.5", "--scales: '' is not a number"},
+      {"0", "a scale must be in [1/64, 64], got 0"},     {"-2", "a scale must be in [1/64, 64], got -2"},
+      {"100", "a scale must be in [1/64, 64], got 100"}, {"nan", "a scale must be in [1/64, 64]"},
+  };
+  for (const auto& c : bad) {
+    std::string out;
+    const std::string out_dir = dir + "/bad";
+    EXPECT_EQ(test::RunCommand(Cli("register " + scene.sources[0] + " --ref " + scene.ref_tif + " --out " + out_dir +
+                                   " --scales '" + c.scales + "'"),
+                               &out),
+              1)
+        << c.scales << "\n"
+        << out;
+    EXPECT_NE(out.find(c.needle), std::string::npos) << c.scales << "\n" << out;
+    EXPECT_FALSE(fs::exists(out_dir + "/report.json")) << c.scales;
+  }
+  // A source the first coarse match cannot verify (noise): the scale search matches exactly the
+  // scales given (spaces allowed), in order, each in one REF window; `none` searches none.
+  cv::Mat noise(400, 400, CV_8UC3);
+  cv::randu(noise, cv::Scalar::all(0), cv::Scalar::all(255));
+  const std::string noise_path = dir + "/noise.png";
+  SaveImage(noise_path, noise);
+  struct Good {
+    std::string scales;
+    std::vector<double> expected;
+  };
+  for (const Good& g : {Good{" 2, 0.5 ", {2, 0.5}}, Good{"none", {}}}) {
+    std::string out;
+    const std::string out_dir = dir + "/noise-" + std::to_string(g.expected.size());
+    EXPECT_EQ(test::RunCommand(Cli("register " + noise_path + " --ref " + scene.ref_tif + " --out " + out_dir +
+                                   " --fine off --coarse-windows 1 --scales '" + g.scales + "'"),
+                               &out),
+              1)
+        << g.scales << "\n"
+        << out;
+    const nlohmann::json r = ReadJson(out_dir + "/report.json");
+    EXPECT_FALSE(r["success"].get<bool>());
+    EXPECT_EQ(r["options"]["scales"].get<std::vector<double>>(), g.expected) << g.scales;
+    std::vector<double> tried;
+    ASSERT_FALSE(r["coarse_attempts"].empty());
+    EXPECT_EQ(r["coarse_attempts"][0]["kind"], "whole");
+    for (const auto& a : r["coarse_attempts"]) {
+      if (a["kind"] != "scale") continue;
+      tried.push_back(a["scale"].get<double>());
+      EXPECT_EQ(a["windows"].get<int>(), 1) << "matched, in one REF window: " << a.dump();
+    }
+    EXPECT_EQ(tried, g.expected) << g.scales << "\n" << r["coarse_attempts"].dump(1);
+  }
 }
 
 TEST(CliRegister, BadInputsExitOneNamingTheFile) {
