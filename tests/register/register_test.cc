@@ -497,17 +497,28 @@ TEST(Register, ABatchExtractsEachReferenceWindowOnce) {
   EXPECT_LT(CornerError(r3.fit.model, Invert(SrcFromRefAt({700, 700}, src_size, -8, 1.0)), src_size), 1.5);
 }
 
+// REF 1024 px (a 512 px scene upsampled twice), SRC 600 px of it turned 7 degrees: one coarse
+// window, read at 512 px, and no fine stage (CoarseOnly).
+GeoCase CoarseOnlyCase(const std::string& dir) {
+  const cv::Size src_size(600, 600);
+  return UpsampledCase(dir, 512, 2, src_size, SrcFromRefAt({500, 530}, src_size, 7, 1.0), 49);
+}
+
+RegisterOptions CoarseOnly() {
+  RegisterOptions o;
+  o.coarse_side = 512;
+  o.fine = false;
+  return o;
+}
+
 TEST(Register, AMemberTheEarlyStopSkipsExtractsNoReferenceFeatures) {
   // A gray pair that SIFT (the default ensemble's classical member, run first) matches past the
   // early stop: fastmapglue is skipped, and REF's features are extracted for SIFT alone. Without
   // the early stop both members run and extract; with a cache folder the second run reads SIFT's
   // set from disk and extracts only fastmapglue's.
   const std::string dir = test::TempDir("register-lazy-members");
-  const cv::Size src_size(600, 600);
-  const GeoCase c = UpsampledCase(dir, 512, 2, src_size, SrcFromRefAt({500, 530}, src_size, 7, 1.0), 49);
-  RegisterOptions o;
-  o.coarse_side = 512;
-  o.fine = false;
+  const GeoCase c = CoarseOnlyCase(dir);
+  RegisterOptions o = CoarseOnly();
   o.cache_dir = dir + "/cache";
   MatchOptions m = Quick();
   ASSERT_EQ(m.method, "fastmapglue+sift");
@@ -543,13 +554,10 @@ TEST(Register, AMemberTheEarlyStopSkipsExtractsNoReferenceFeatures) {
 
 TEST(Register, DiskCacheGivesIdenticalResultsAndACorruptEntryIsRecomputed) {
   const std::string dir = test::TempDir("register-disk-cache");
-  const cv::Size src_size(600, 600);
-  const GeoCase c = UpsampledCase(dir, 512, 2, src_size, SrcFromRefAt({500, 530}, src_size, 7, 1.0), 49);
+  const GeoCase c = CoarseOnlyCase(dir);
   const std::string cache = dir + "/cache";
   fs::remove_all(cache);
-  RegisterOptions o;
-  o.coarse_side = 512;
-  o.fine = false;
+  RegisterOptions o = CoarseOnly();
   const RegisterResult plain = Registrar(Quick(), o).Register(c.src, c.ref);
   ASSERT_TRUE(plain.success) << plain.failure;
   o.cache_dir = cache;
