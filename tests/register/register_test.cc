@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <iterator>
 #include <opencv2/imgproc.hpp>
 
 #include "mapglue/annotate/coarse.h"
@@ -298,6 +299,7 @@ TEST(Register, LargeImageGoesThroughTheFineTilesAndBeatsTheCoarseMatch) {
   RegisterOptions o;
   o.coarse_side = 512;
   o.tile_size = 1024;
+  o.max_tiles = 4;  // the four spread out (9, the default, gives 0.010 px in three times the time)
   o.fine = false;
   Registrar coarse_only(Quick(), o);
   const RegisterResult a = coarse_only.Register(c.src, c.ref);
@@ -307,15 +309,22 @@ TEST(Register, LargeImageGoesThroughTheFineTilesAndBeatsTheCoarseMatch) {
   const RegisterResult b = fine.Register(c.src, c.ref);
   ASSERT_TRUE(b.success) << b.failure;
   EXPECT_TRUE(b.fine_stage);
-  int used = 0;
-  for (const auto& t : b.tiles) used += t.used;
-  EXPECT_GE(used, 2) << "tiles used";
+  // Only 2 grid cells of 1024 px lie whole inside this SRC: the tiles must include edge cells,
+  // matched on the part SRC covers (with those 2 alone the fit extrapolated to the corners).
+  int used = 0, edge = 0;
+  for (const auto& t : b.tiles) {
+    used += t.used;
+    edge += t.used && t.ref_matched.area() < t.ref_window.area();
+    EXPECT_EQ(t.ref_matched & t.ref_window, t.ref_matched);
+  }
+  EXPECT_EQ(used, 4) << "tiles used";
+  EXPECT_GE(edge, 3) << "edge cells used";
   const double ea = CornerError(a.fit.model, c.ref_from_src, c.src_size);
   const double eb = CornerError(b.fit.model, c.ref_from_src, c.src_size);
   std::cout << "large case (REF 2400 x 2200, SRC 2000 x 1900): coarse only " << ea << " px, with " << used
-            << " fine tiles " << eb << " px (" << b.seconds.total << " s)\n";
-  EXPECT_LT(eb, ea);
-  EXPECT_LT(eb, 1.5);
+            << " fine tiles (" << edge << " edge cells) " << eb << " px (" << b.seconds.total << " s)\n";
+  EXPECT_LT(eb, 0.08);
+  EXPECT_LT(eb, 0.6 * ea) << "the fine stage must improve on the coarse match";
 }
 
 TEST(Register, ReferenceWithoutGeoreferencingWorksInPixelsAndRefusesGeorefOutputs) {
@@ -488,15 +497,67 @@ TEST(Register, ABatchExtractsEachReferenceWindowOnce) {
   EXPECT_LT(CornerError(r3.fit.model, Invert(SrcFromRefAt({700, 700}, src_size, -8, 1.0)), src_size), 1.5);
 }
 
-TEST(Register, DiskCacheGivesIdenticalResultsAndACorruptEntryIsRecomputed) {
-  const std::string dir = test::TempDir("register-disk-cache");
+// REF 1024 px (a 512 px scene upsampled twice), SRC 600 px of it turned 7 degrees: one coarse
+// window, read at 512 px, and no fine stage (CoarseOnly).
+GeoCase CoarseOnlyCase(const std::string& dir) {
   const cv::Size src_size(600, 600);
-  const GeoCase c = UpsampledCase(dir, 512, 2, src_size, SrcFromRefAt({500, 530}, src_size, 7, 1.0), 49);
-  const std::string cache = dir + "/cache";
-  fs::remove_all(cache);
+  return UpsampledCase(dir, 512, 2, src_size, SrcFromRefAt({500, 530}, src_size, 7, 1.0), 49);
+}
+
+RegisterOptions CoarseOnly() {
   RegisterOptions o;
   o.coarse_side = 512;
   o.fine = false;
+  return o;
+}
+
+TEST(Register, AMemberTheEarlyStopSkipsExtractsNoReferenceFeatures) {
+  // A gray pair that SIFT (the default ensemble's classical member, run first) matches past the
+  // early stop: fastmapglue is skipped, and REF's features are extracted for SIFT alone. Without
+  // the early stop both members run and extract; with a cache folder the second run reads SIFT's
+  // set from disk and extracts only fastmapglue's.
+  const std::string dir = test::TempDir("register-lazy-members");
+  const GeoCase c = CoarseOnlyCase(dir);
+  RegisterOptions o = CoarseOnly();
+  o.cache_dir = dir + "/cache";
+  MatchOptions m = Quick();
+  ASSERT_EQ(m.method, "fastmapglue+sift");
+  const RegisterResult stopped = Registrar(m, o).Register(c.src, c.ref);
+  ASSERT_TRUE(stopped.success) << stopped.failure;
+  ASSERT_EQ(stopped.coarse.candidates.size(), 2u);
+  EXPECT_EQ(stopped.coarse.candidates[1].method, "sift");
+  EXPECT_LE(stopped.coarse.candidates[1].log10_nfa, m.stop_nfa);
+  EXPECT_TRUE(stopped.coarse.candidates[0].skipped) << "the case must reach the early stop with SIFT";
+  EXPECT_EQ(stopped.ref_features.computed, 1) << "only the member that ran extracts REF's features";
+  // The cache's entries (each holds its key, which names the member's method).
+  auto entries = [&] {
+    std::vector<std::string> bytes;
+    for (const auto& e : fs::directory_iterator(o.cache_dir)) {
+      std::ifstream in(e.path(), std::ios::binary);
+      bytes.emplace_back(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    }
+    return bytes;
+  };
+  const std::vector<std::string> first = entries();
+  ASSERT_EQ(first.size(), 1u);
+  EXPECT_NE(first[0].find("sift["), std::string::npos);
+  EXPECT_EQ(first[0].find("fastmapglue["), std::string::npos) << "the skipped member's features were extracted";
+
+  m.stop_nfa = 0;  // every member runs
+  const RegisterResult all = Registrar(m, o).Register(c.src, c.ref);
+  ASSERT_TRUE(all.success) << all.failure;
+  EXPECT_FALSE(all.coarse.candidates[0].skipped);
+  EXPECT_EQ(all.ref_features.disk_hits, 1) << "SIFT's set, from the first run";
+  EXPECT_EQ(all.ref_features.computed, 1) << "fastmapglue's, extracted now";
+  EXPECT_EQ(entries().size(), 2u);
+}
+
+TEST(Register, DiskCacheGivesIdenticalResultsAndACorruptEntryIsRecomputed) {
+  const std::string dir = test::TempDir("register-disk-cache");
+  const GeoCase c = CoarseOnlyCase(dir);
+  const std::string cache = dir + "/cache";
+  fs::remove_all(cache);
+  RegisterOptions o = CoarseOnly();
   const RegisterResult plain = Registrar(Quick(), o).Register(c.src, c.ref);
   ASSERT_TRUE(plain.success) << plain.failure;
   o.cache_dir = cache;

@@ -53,11 +53,15 @@ struct RegisterOptions {
   std::vector<double> scales = {1, 2, 0.5, 4, 0.25};
   // The fine stage runs when the coarse match saw either image reduced. Its tiles are the cells
   // of a fixed grid over REF, tile_size px on a side at the matching resolution (the coarser of
-  // SRC's and REF's, snapped to a power of two of REF's pixels), each cell that SRC's footprint
-  // covers by at least a quarter matched against SRC warped into it by the coarse model. Cells
-  // do not depend on the source, so REF's features of a cell are extracted once per batch.
+  // SRC's and REF's, snapped to a power of two of REF's pixels), one every half cell. A cell is
+  // matched on its part that SRC's footprint covers whole (an axis-aligned rectangle), SRC warped
+  // into it by the coarse model; the tiles are the cells whose part is at least min_tile_cover of
+  // them (edge cells included). Cells do not depend on the source, so REF's features of a cell are
+  // extracted once per batch. A SRC that covers no cell that much is matched on the part of the
+  // cell holding its centre.
   bool fine = true;
   int tile_size = 1024;
+  double min_tile_cover = 0.25;
   // At most this many tiles (a larger set is thinned to cells spread over the footprint).
   int max_tiles = 9;
   // SRC is read around a cell's footprint under the coarse model with this margin (pixels at
@@ -84,7 +88,8 @@ struct RegisterOptions {
 
 struct RegisterTile {
   cv::Rect src_window;         // SRC pixels
-  cv::Rect ref_window;         // REF pixels read for it (empty when not read)
+  cv::Rect ref_window;         // REF pixels read for it: its grid cell
+  cv::Rect ref_matched;        // the part of ref_window matched (SRC covers it whole)
   double scale = 1;            // matching pixels per SRC pixel
   bool used = false;
   std::string reason;          // why it was rejected
@@ -136,7 +141,9 @@ struct RegisterResult {
   std::vector<RegisterPoint> points;
   GcpFitResult fit;                 // the global model, fitted to `points`
   double gcp_threshold = 0;         // resolved, REF pixels
-  FeatureCacheStats ref_features;   // REF's feature sets for this source: extracted, reused, read
+  // REF's feature sets for this source (one per window and ensemble member that ran: a member the
+  // early stop skips extracts none): extracted, reused, read from the cache folder.
+  FeatureCacheStats ref_features;
   std::vector<std::string> warnings;  // e.g. a corrupt cache entry that was recomputed
   RegisterSeconds seconds;
   RegisterOptions options;
@@ -151,7 +158,8 @@ using RegisterProgress = std::function<void(const std::string& stage, int done, 
 
 // Registers sources against references. Builds the matchers once (a coarse one with the options'
 // rotation search, a fine one without, both with structure refinement); REF's features are
-// extracted once per window (FeatureCache) and reused across sources.
+// extracted once per window and ensemble member, when that member first runs on the window
+// (FeatureCache), and reused across sources.
 class Registrar {
  public:
   Registrar(const MatchOptions& match, const RegisterOptions& options);
@@ -166,9 +174,12 @@ class Registrar {
   struct CoarseTry;
   std::shared_ptr<const Image> ReferenceImage(const std::string& ref, const cv::Rect& window, const cv::Size& size,
                                               int max_side);
-  // `matcher`'s features of `image`, REF's `window`, from the cache (counted in r->ref_features).
-  FeatureCache::Entry ReferenceFeatures(ImageMatcher& matcher, const Image& image, RegisterResult* r,
-                                        const cv::Rect& window);
+  // `matcher`'s features of `image`, REF's `window`, one member at a time as the match asks for
+  // them (a member the early stop skips is never extracted), from the cache (counted in
+  // r->ref_features); with a crop (pixels of `image`), those inside it, in its pixels. Holds
+  // `image` by reference: for a Match call that follows at once.
+  ImageMatcher::MemberFeatureSource ReferenceFeatures(ImageMatcher& matcher, const Image& image, RegisterResult* r,
+                                                      const cv::Rect& window, const cv::Rect& crop = {});
   CoarseTry WholeAttempt(RegisterResult* r, double georef_scale);
   CoarseTry GridAttempt(RegisterResult* r, const std::string& kind, double scale, double ref_px_per_px, double margin);
   CoarseTry CoarseSearch(RegisterResult* r, double georef_scale, double margin);
