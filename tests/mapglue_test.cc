@@ -96,12 +96,17 @@ TEST(ImageMatcher, ToJsonAndCsvAreMatchsFiles) {
   ASSERT_TRUE(r.success) << r.failure;
   const nlohmann::json j = ToJson(r);
   for (const char* key : {"image0", "image1", "method", "success", "H_1_from_0", "keypoints", "matches", "inliers",
-                          "residual_px", "verification_score", "rotation", "refinement", "ensemble", "seconds",
+                          "residual_px", "verification_score", "rotation", "rematch", "refinement", "ensemble", "seconds",
                           "options"})
     EXPECT_TRUE(j.contains(key)) << key;
   EXPECT_FALSE(j.contains("failure"));
   EXPECT_EQ(j["options"]["max_keypoints"], 2048);
   EXPECT_EQ(j["options"]["rotations"], 1);
+  EXPECT_EQ(j["options"]["rematch"], 1);
+  // The shift is found at once, beyond the early stop's bar: no re-match pass was needed.
+  EXPECT_TRUE(j["rematch"].is_null()) << j["rematch"];
+  ASSERT_EQ(j["rotation"]["candidates"].size(), 1u);
+  EXPECT_NEAR(j["rotation"]["candidates"][0]["estimate"][0][2].get<double>(), 12, 1.0);
   EXPECT_EQ(j["matches"], r.points0.size());
   EXPECT_DOUBLE_EQ(j["H_1_from_0"][0][2].get<double>(), r.H(0, 2));
   std::istringstream csv(MatchesCsv(r));

@@ -63,27 +63,9 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
   return {{"winner", candidates[winner].method}, {"candidates", list}};
 }
 
-nlohmann::json RematchJson(const PairResult& r) {
-  const RematchStats& m = r.rematch;
-  if (m.tried == 0) return nullptr;
-  return {{"tried", m.tried},
-          {"kept", m.kept},
-          {"log10_nfa_before", m.log10_nfa_before},
-          {"log10_nfa_after", m.log10_nfa_after},
-          {"matches", m.matches},
-          {"inliers", m.inliers}};
-}
-
 nlohmann::json RotationJson(const PairResult& r) {
   nlohmann::json candidates = nlohmann::json::array();
-  for (const auto& c : r.rotations)
-    candidates.push_back({{"angle_deg", c.angle_deg},
-                          {"matches", c.matches},
-                          {"inliers", c.inliers},
-                          {"residual_px", c.residual_px},
-                          {"agreeing", c.agreeing},
-                          {"log10_nfa", c.log10_nfa},
-                          {"success", c.success}});
+  for (const auto& c : r.rotations) candidates.push_back(ToJson(c));
   return {{"angle_deg", r.rotation_deg}, {"candidates", candidates}};
 }
 
@@ -104,7 +86,7 @@ nlohmann::json ToJson(const MatchResult& r) {
       {"residual_px", r.residual_px},
       {"verification_score", r.verification_score},
       {"rotation", RotationJson(p)},
-      {"rematch", RematchJson(p)},
+      {"rematch", p.rematch.tried > 0 ? ToJson(p.rematch) : nlohmann::json(nullptr)},
       {"refinement", RefinementJson(p)},
       {"ensemble", EnsembleJson(r.candidates, r.winner)},
       {"seconds",

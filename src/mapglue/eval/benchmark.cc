@@ -54,14 +54,7 @@ void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Siz
   }
   std::vector<int> inliers(r.homography.inliers.begin(), r.homography.inliers.end());
   nlohmann::json rotations = nlohmann::json::array();
-  for (const auto& k : r.rotations)
-    rotations.push_back({{"angle_deg", k.angle_deg},
-                         {"matches", k.matches},
-                         {"inliers", k.inliers},
-                         {"agreeing", k.agreeing},
-                         {"log10_nfa", k.log10_nfa},
-                         {"success", k.success},
-                         {"estimate", HomographyJson(k.H)}});
+  for (const auto& k : r.rotations) rotations.push_back(ToJson(k));
   const nlohmann::json j = {{"pair", c.pair},
                             {"difficulty", DifficultyName(c.difficulty)},
                             {"repeat", c.repeat},
@@ -73,7 +66,8 @@ void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Siz
                             {"points1", points1},
                             {"scores", r.matches.scores},
                             {"inliers", inliers},
-                            {"rotations", rotations}};
+                            {"rotations", rotations},
+                            {"rematch", ToJson(r.rematch)}};
   WriteTextAtomically((std::filesystem::path(dir) / CellFileName(c)).string(), j.dump() + "\n");
 }
 

@@ -3,12 +3,14 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <nlohmann/json.hpp>
 #include <numeric>
 #include <opencv2/imgproc.hpp>
 #include <utility>
 
 #include "mapglue/align/structure.h"
 #include "mapglue/core/error.h"
+#include "mapglue/core/json_util.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/geometry/metrics.h"
 
@@ -41,6 +43,26 @@ void RequireMatchable(const Image& image, const char* which) {
 }
 
 }  // namespace
+
+nlohmann::json ToJson(const RotationCandidate& c) {
+  return {{"angle_deg", c.angle_deg},
+          {"matches", c.matches},
+          {"inliers", c.inliers},
+          {"residual_px", c.residual_px},
+          {"agreeing", c.agreeing},
+          {"log10_nfa", c.log10_nfa},
+          {"success", c.success},
+          {"estimate", c.success ? HomographyJson(c.H) : nlohmann::json(nullptr)}};
+}
+
+nlohmann::json ToJson(const RematchStats& m) {
+  return {{"tried", m.tried},
+          {"kept", m.kept},
+          {"log10_nfa_before", m.log10_nfa_before},
+          {"log10_nfa_after", m.log10_nfa_after},
+          {"matches", m.matches},
+          {"inliers", m.inliers}};
+}
 
 PairResult MatchPair(Method& method, const Image& image0, const Image& image1, const RansacOptions& ransac) {
   RequireMatchable(image0, "image0");

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <functional>
+#include <nlohmann/json_fwd.hpp>
 #include <vector>
 
 #include "mapglue/align/refine_homography.h"
@@ -35,6 +36,10 @@ struct RematchStats {
   double log10_nfa_before = 0, log10_nfa_after = 0;
   int matches = 0, inliers = 0;  // of the last pass tried
 };
+
+// As result.json and eval's saved cells write them: every field, H as "estimate" (null without H).
+nlohmann::json ToJson(const RotationCandidate& candidate);
+nlohmann::json ToJson(const RematchStats& rematch);
 
 struct PairResult {
   Features features0, features1;  // features0 of the winning rotation, keypoints in image0's pixels
