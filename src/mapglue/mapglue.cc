@@ -58,6 +58,8 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
                     {"verification_score", c.score},
                     {"agreeing", c.agreeing},
                     {"log10_nfa", c.log10_nfa},
+                    {"cross_log10_nfa", c.cross_log10_nfa},
+                    {"null_log10_nfa", c.null_log10_nfa},
                     {"skipped", c.skipped},
                     {"seconds", c.seconds}});
   return {{"winner", candidates[winner].method}, {"candidates", list}};

@@ -196,7 +196,7 @@ TEST(Rematch, AlignedSecondPassLandsCloserOnTurnedRealPairs) {
     const double eb = MeanCornerError(b.homography.H, truth, image0.size());
     std::cout << pair.name << ": corner error " << ea << " px in one pass, " << eb << " px re-matched ("
               << b.rematch.kept << " of " << b.rematch.tried << " kept, log10 NFA " << b.rematch.log10_nfa_before
-              << " -> " << b.rematch.log10_nfa_after << ")\n" << cv::Mat(a.homography.H) << "\n" << cv::Mat(b.homography.H) << "\n";
+              << " -> " << b.rematch.log10_nfa_after << ")\n";
     EXPECT_EQ(b.rematch.tried, 1);
     EXPECT_LT(eb, ea + 0.5) << pair.name << ": the re-match made it worse";
     kept += b.rematch.kept;
@@ -243,6 +243,41 @@ TEST(Ensemble, KeepsTheRegistrationTheImagesVerify) {
       EXPECT_LT(e.candidates[e.winner].log10_nfa, other.log10_nfa);
     }
   }
+}
+
+// Members that agree: both find the shift of an aerial image against its own turned copy. The
+// ensemble keeps the classical one (sub-pixel keypoints), whatever the order given; each H is
+// supported by the other member's matches; the learned member's wrong rotation candidates give
+// its null (the strongest NFA of an H that is not its answer), weaker than its answer.
+TEST(Ensemble, AgreeingMembersKeepTheClassicalOneAndSupportEachOther) {
+  if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
+  SceneOptions so;
+  so.seed = 11;
+  const SyntheticScene scene = GenerateScene(so);
+  const Homography T = SimilarityAboutCentre(so.size, 10, 1.0, 6, -4);
+  cv::Mat warped;
+  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
+  const Image image0 = ImageFromRgb(warped), image1 = ImageFromRgb(scene.aerial);
+  MethodOptions mo;
+  mo.max_keypoints = 1024;
+  auto learned = MakeMethod("fastmapglue", mo), sift = MakeMethod("sift", mo);
+  RegistrationOptions learned_options, sift_options;
+  learned_options.rotations = 4;
+  std::vector<EnsembleMember> members{{learned.get(), learned_options, nullptr}, {sift.get(), sift_options, nullptr}};
+  const EnsembleResult e = RegisterEnsemble(members, image0, image1);
+  ASSERT_EQ(e.candidates.size(), 2u);
+  for (const EnsembleCandidate& c : e.candidates) {
+    ASSERT_TRUE(c.success) << c.method;
+    EXPECT_FALSE(c.skipped) << c.method;
+    EXPECT_LT(c.cross_log10_nfa, -10) << c.method << ": the other member's matches support its H";
+  }
+  EXPECT_EQ(e.candidates[e.winner].method, "sift");
+  EXPECT_LT(MeanCornerError(e.best.homography.H, Invert(T), image0.size()), 1.0);
+  const EnsembleCandidate& l = e.candidates[0];
+  EXPECT_EQ(e.best.rotations.size(), 1u);
+  EXPECT_LE(l.null_log10_nfa, 0);
+  EXPECT_LT(l.log10_nfa, l.null_log10_nfa - 10) << "the answer stands out from the wrong rotations";
+  EXPECT_EQ(e.candidates[1].null_log10_nfa, 0) << "SIFT searches one rotation: no null";
 }
 
 // A real pair where the members disagree: NIR-VIS-RS validation position 60 (Desert/pair4), its

@@ -305,8 +305,9 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
   std::iota(order.begin(), order.end(), size_t{0});
   std::stable_partition(order.begin(), order.end(),
                         [&](size_t i) { return !IsLearnedMethod(members[i].method->name()); });
-  double best_nfa = std::numeric_limits<double>::infinity();
-  bool stopped = false, have_best = false;
+  std::vector<PairResult> results(members.size());
+  std::vector<bool> ran(members.size(), false);
+  bool stopped = false;
   for (const size_t i : order) {
     const EnsembleMember& m = members[i];
     EnsembleCandidate& c = out.candidates[i];
@@ -316,7 +317,7 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
       continue;
     }
     Stopwatch watch;
-    PairResult r;
+    PairResult& r = results[i];
     if (m.features1) {
       Features f1;
       const double t1 = TimeSeconds([&] { f1 = m.features1(); });
@@ -325,6 +326,7 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     } else {
       r = RegisterPair(*m.method, image0, image1, m.options);
     }
+    ran[i] = true;
     c.success = r.homography.success;
     c.matches = static_cast<int>(r.matches.size());
     c.inliers = r.homography.num_inliers;
@@ -335,16 +337,50 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
                      &c.log10_nfa);
     }
     c.seconds = watch.seconds();
-    // Until a member succeeds, the first member's failure is the result.
-    const bool none_yet = best_nfa == std::numeric_limits<double>::infinity();
-    if (!have_best || (c.success && c.log10_nfa < best_nfa) || (none_yet && !c.success && i == 0)) {
-      if (c.success) best_nfa = c.log10_nfa;
-      out.best = std::move(r);
-      out.winner = i;
-      have_best = true;
-    }
     stopped = c.success && m.options.stop_nfa < 0 && c.log10_nfa <= m.options.stop_nfa;
   }
+  // The other members' matches as independent evidence for each H: a wrong H that the learned
+  // model's clustered wrong matches support finds no support among SIFT's, a right one does.
+  for (size_t i = 0; i < members.size(); ++i) {
+    EnsembleCandidate& c = out.candidates[i];
+    if (!c.success) continue;
+    for (size_t j = 0; j < members.size(); ++j) {
+      if (j == i || !ran[j]) continue;
+      int agreeing = 0;
+      double nfa = 0;
+      MatchAgreement(results[i].homography.H, results[j].points0, results[j].points1,
+                     members[i].options.ransac.threshold, image1.rgb.size(), &agreeing, &nfa);
+      c.cross_log10_nfa += nfa;
+    }
+    // The member's own null: the strongest of its rotation candidates that found another H.
+    for (const RotationCandidate& k : results[i].rotations)
+      if (k.success && MeanCornerError(k.H, results[i].homography.H, image0.size()) >= 2 * members[i].options.ransac.threshold)
+        c.null_log10_nfa = std::min(c.null_log10_nfa, k.log10_nfa);
+  }
+  // When the successful members agree (every two H within twice the RANSAC threshold at image0's
+  // corners), the first in run order (a classical member: sub-pixel keypoints); when they
+  // disagree, the strongest Evidence(); without a success, the first member's failure.
+  std::vector<size_t> succeeded;
+  for (const size_t i : order)
+    if (out.candidates[i].success) succeeded.push_back(i);
+  bool agree = true;
+  for (size_t a = 0; a < succeeded.size(); ++a)
+    for (size_t b = a + 1; b < succeeded.size(); ++b) {
+      const size_t i = succeeded[a], j = succeeded[b];
+      const double limit =
+          2 * std::max(members[i].options.ransac.threshold, members[j].options.ransac.threshold);
+      agree = agree && MeanCornerError(results[i].homography.H, results[j].homography.H, image0.size()) < limit;
+    }
+  out.winner = ran[0] ? 0 : order.front();
+  if (!succeeded.empty()) out.winner = succeeded.front();
+  if (!agree) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const size_t i : succeeded) {
+      const double evidence = out.candidates[i].Evidence();
+      if (evidence < best) best = evidence, out.winner = i;
+    }
+  }
+  out.best = std::move(results[out.winner]);
   return out;
 }
 

@@ -138,6 +138,14 @@ struct EnsembleCandidate {
   double score = -1;       // VerificationScore
   int agreeing = 0;        // matches within the member's RANSAC threshold of the final H
   double log10_nfa = 0;    // Log10MatchNfa of `agreeing` of `matches` (0 without H)
+  // The sum over the other members that ran of Log10MatchNfa of their matches under this H (0
+  // without H): what the other members' matches say about it.
+  double cross_log10_nfa = 0;
+  // The member's own null: the lowest log10 NFA among its rotation candidates whose H is not this
+  // one (0 when none): how strongly this matcher's matches agree with a wrong H on this pair.
+  double null_log10_nfa = 0;
+  // What the ensemble ranks members by when they disagree (lower is stronger).
+  double Evidence() const { return log10_nfa - null_log10_nfa + cross_log10_nfa; }
   double seconds = 0;
   bool skipped = false;    // not run: an earlier member reached its early stop
 };
@@ -149,13 +157,18 @@ struct EnsembleResult {
 };
 
 // Registers the pair with every member (RegisterFeatures, refinement as each member's options
-// say) and keeps the successful registration whose matches are the least likely to agree with
-// its final H by chance (lowest Log10MatchNfa at the member's RANSAC threshold). The structure
-// score (VerificationScore, still reported) picked the learned member's wrong estimates at large
-// rotations; on the NIR-VIS-RS validation cells this rule scores like picking the better member
-// by the truth (README, Registration). Classical members run first (they cost a fraction of a
-// learned one); one that reaches its options.stop_nfa is kept and the members after it are
-// skipped. Candidates are reported in the members' order.
+// say) and keeps one registration. Classical members run first (they cost a fraction of a learned
+// one); one that reaches its options.stop_nfa is kept and the members after it are skipped. When
+// the successful members agree (every two H within twice the RANSAC threshold at image0's
+// corners), the first of them in that order is kept: a classical member's sub-pixel keypoints
+// are more precise than the learned model's 8 px lattice. When they disagree, the one with the
+// strongest EnsembleCandidate::Evidence(): its matches' log10 NFA under its H, corrected by the
+// member's own null (its wrong rotation candidates: the learned model's wrong matches cluster, so
+// a wrong H collects 50-90 of 700 matches, NFA -100 to -200, which the binomial calls strong) and
+// joined by what the other members' matches say about that H. The structure score
+// (VerificationScore, still reported) picked the learned member's wrong estimates at large
+// rotations. Validation cells in the README (Registration). Candidates are reported in the
+// members' order.
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1);
 
 // Refines result->homography.H (which maps `image0` pixels to `image1` pixels: when the images
