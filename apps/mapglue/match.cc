@@ -21,7 +21,7 @@ class MatchCommand : public Command {
     sub->add_option("image1", path1_, "Reference image")->required();
     sub->add_option("--method", options_.method,
                     "fastmapglue, mapglue (and the ablations), sift, orb, akaze; several joined by '+' "
-                    "(fastmapglue+sift, the default) keep the registration whose matches agree with it best")
+                    "(fastmapglue+sift, the default) keep the registration the matches support best")
         ->capture_default_str();
     sub->add_option("--model", options_.model.weights, "Model file (default: the installed weights of --method)");
     sub->add_option("--semantic", options_.model.semantic_weights,

@@ -44,7 +44,7 @@ inline RansacOptions RegistrationRansac() {
 
 struct MatchOptions {
   // A name of MethodNames(), or several joined by '+' ("fastmapglue+sift": every member registers
-  // the pair and the registration whose matches agree with it best is kept, RegisterEnsemble).
+  // the pair and one registration is kept by the evidence of the matches, RegisterEnsemble).
   // The default: on the validation pairs it scores at or above its better member at every level
   // (NIR-VIS-RS, where SIFT is ahead at large rotations) and equals fastmapglue where SIFT finds
   // nothing (SRIF Optical-Map), for SIFT's fraction of the time.

@@ -383,6 +383,7 @@ TEST(Register, FinerCoarseLevelsFindASourceTheFirstCoarseMatchMisses) {
   o.tile_size = 512;
   MatchOptions m = Quick();
   m.method = "fastmapglue";  // the learned member alone: SIFT matches this gray pair even at 64 px
+  m.rematch = 0;  // the re-match under the first match's rough H rescues it at 64 px already
   Registrar registrar(m, o);
   const RegisterResult r = registrar.Register(c.src, c.ref);
   ASSERT_GE(r.coarse_attempts.size(), 1u);
