@@ -194,6 +194,9 @@ TEST(ImageMatcher, OptionsAreChecked) {
   o = Sift(100);
   o.threads = -2;
   EXPECT_THROW(ImageMatcher{o}, Error);
+  o = Sift(100);
+  o.rematch = -1;
+  EXPECT_THROW(ImageMatcher{o}, Error);
 }
 
 // A C++ caller gets the CLI's thread settings without calling InitRuntime; -1 leaves them.

@@ -160,6 +160,8 @@ class ArrayTest(unittest.TestCase):
             mapglue.Matcher(method="sift", rotations=3)
         with self.assertRaisesRegex(mapglue.Error, "early stop"):
             mapglue.Matcher(method="sift", stop_nfa=1)
+        with self.assertRaisesRegex(mapglue.Error, "re-match"):
+            mapglue.Matcher(method="sift", rematch=-1)
         with self.assertRaisesRegex(mapglue.Error, "no-model.safetensors"):
             mapglue.Matcher(model="no-model.safetensors")
         with self.assertRaises(mapglue.Error):

@@ -94,6 +94,7 @@ TEST(Cli, RegistrationOptionsAreChecked) {
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"--rotations 3", "rotations must be 1, 2, 4 or 8"},
       {"--rotations 0", "rotations must be 1, 2, 4 or 8"},
+      {"--rematch 9", "re-match passes must be in 0-8"},
       {"--ransac-sampler lo", "sampler must be uniform or prosac"},
       {"--ransac-refit -2", "refit scale must be >= 0"},
       {"--ransac-model similarity", "--ransac-model"}};
