@@ -33,14 +33,17 @@ struct WarpedPair {
   Image image0, image1;
   Homography truth;
 };
-WarpedPair MapAerialPair(uint64_t seed, const Homography& T) {
+WarpedPair ScenePair(uint64_t seed, const Homography& T, bool map_reference) {
   SceneOptions so;
   so.seed = seed;
   const SyntheticScene scene = GenerateScene(so);
   cv::Mat warped;
   cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
-  return {ImageFromRgb(warped), ImageFromRgb(scene.map), Invert(T)};
+  return {ImageFromRgb(warped), ImageFromRgb(map_reference ? scene.map : scene.aerial), Invert(T)};
 }
+WarpedPair MapAerialPair(uint64_t seed, const Homography& T) { return ScenePair(seed, T, true); }
+// The same aerial render as the reference (a same-modality pair).
+WarpedPair AerialPair(uint64_t seed, const Homography& T) { return ScenePair(seed, T, false); }
 
 TEST(RotateImage, QuarterTurnsArePixelPermutations) {
   const Image image = ImageFromRgb(Noise(7, 4, 1));
@@ -128,14 +131,7 @@ TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
 // early stop ends the search at the first candidate that reaches it. SIFT is rotation invariant,
 // so on an aerial image against its own turned copy every rotation finds the truth.
 TEST(RotationSearch, CandidatesCarryTheirEstimateAndTheSearchStopsAtAStrongOne) {
-  SceneOptions so;
-  so.seed = 11;
-  const SyntheticScene scene = GenerateScene(so);
-  const Homography T = SimilarityAboutCentre(so.size, 20, 0.95, 6, -4);
-  cv::Mat warped;
-  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
-  const Image image0 = ImageFromRgb(warped), image1 = ImageFromRgb(scene.aerial);
-  const Homography truth = Invert(T);
+  const auto [image0, image1, truth] = AerialPair(11, SimilarityAboutCentre(SceneOptions{}.size, 20, 0.95, 6, -4));
   auto sift = MakeMethod("sift", MethodOptions{});
   RegistrationOptions all;
   all.rotations = 4;
@@ -251,13 +247,7 @@ TEST(Ensemble, KeepsTheRegistrationTheImagesVerify) {
 // its null (the strongest NFA of an H that is not its answer), weaker than its answer.
 TEST(Ensemble, AgreeingMembersKeepTheClassicalOneAndSupportEachOther) {
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
-  SceneOptions so;
-  so.seed = 11;
-  const SyntheticScene scene = GenerateScene(so);
-  const Homography T = SimilarityAboutCentre(so.size, 10, 1.0, 6, -4);
-  cv::Mat warped;
-  cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
-  const Image image0 = ImageFromRgb(warped), image1 = ImageFromRgb(scene.aerial);
+  const auto [image0, image1, truth] = AerialPair(11, SimilarityAboutCentre(SceneOptions{}.size, 10, 1.0, 6, -4));
   MethodOptions mo;
   mo.max_keypoints = 1024;
   auto learned = MakeMethod("fastmapglue", mo), sift = MakeMethod("sift", mo);
@@ -272,7 +262,7 @@ TEST(Ensemble, AgreeingMembersKeepTheClassicalOneAndSupportEachOther) {
     EXPECT_LT(c.cross_log10_nfa, -10) << c.method << ": the other member's matches support its H";
   }
   EXPECT_EQ(e.candidates[e.winner].method, "sift");
-  EXPECT_LT(MeanCornerError(e.best.homography.H, Invert(T), image0.size()), 1.0);
+  EXPECT_LT(MeanCornerError(e.best.homography.H, truth, image0.size()), 1.0);
   const EnsembleCandidate& l = e.candidates[0];
   EXPECT_EQ(e.best.rotations.size(), 1u);
   EXPECT_LE(l.null_log10_nfa, 0);

@@ -28,13 +28,17 @@ void EvalOptions::Check() const {
   Require(!auc_thresholds.empty(), "at least one AUC threshold is needed");
   for (double t : auc_thresholds) Require(t > 0, "AUC thresholds must be > 0, got ", t);
   for (double t : correct_thresholds) Require(t > 0, "correct-match thresholds must be > 0, got ", t);
-  ransac.Check();
-  RegistrationOptions registration;
-  registration.rotations = rotations;
-  registration.stop_nfa = stop_nfa;
-  registration.rematch = rematch;
-  registration.ransac = ransac;
-  registration.Check();
+  Registration().Check();
+}
+
+RegistrationOptions EvalOptions::Registration() const {
+  RegistrationOptions r;
+  r.rotations = rotations;
+  r.stop_nfa = stop_nfa;
+  r.rematch = rematch;
+  r.ransac = ransac;
+  r.refine = refine;
+  return r;
 }
 
 namespace {
@@ -95,12 +99,8 @@ CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, con
     EnsembleMember m;
     m.method = methods[i];
     m.features1 = [&features1, i] { return features1[i]; };
-    m.options.rotations = options.rotations;
-    m.options.stop_nfa = options.stop_nfa;
-    m.options.ransac = options.ransac;
+    m.options = options.Registration();
     m.options.ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
-    m.options.refine = options.refine;
-    m.options.rematch = options.rematch;
     members.push_back(m);
   }
   Stopwatch watch;

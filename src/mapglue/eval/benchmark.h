@@ -14,6 +14,7 @@
 #include "mapglue/geometry/estimator.h"
 #include "mapglue/geometry/transforms.h"
 #include "mapglue/pipeline/method.h"
+#include "mapglue/pipeline/pipeline.h"
 
 namespace mapglue {
 
@@ -38,6 +39,8 @@ struct EvalOptions {
   // from it (the trainer does on SIGINT/SIGTERM, so that a validation pass does not delay a stop).
   std::function<void()> interruption_point;
   void Check() const;
+  // The registration stages each member of a cell runs with (RANSAC seed 0: a cell sets its own).
+  RegistrationOptions Registration() const;
 };
 
 // One (pair, difficulty, repeat) cell.

@@ -306,7 +306,6 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
   std::stable_partition(order.begin(), order.end(),
                         [&](size_t i) { return !IsLearnedMethod(members[i].method->name()); });
   std::vector<PairResult> results(members.size());
-  std::vector<bool> ran(members.size(), false);
   bool stopped = false;
   for (const size_t i : order) {
     const EnsembleMember& m = members[i];
@@ -326,7 +325,6 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     } else {
       r = RegisterPair(*m.method, image0, image1, m.options);
     }
-    ran[i] = true;
     c.success = r.homography.success;
     c.matches = static_cast<int>(r.matches.size());
     c.inliers = r.homography.num_inliers;
@@ -339,27 +337,33 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     c.seconds = watch.seconds();
     stopped = c.success && m.options.stop_nfa < 0 && c.log10_nfa <= m.options.stop_nfa;
   }
+  // Two registrations of image0 agree when their H are within twice the RANSAC threshold at
+  // image0's corners.
+  const auto same = [&](const Homography& a, const Homography& b, double threshold) {
+    return MeanCornerError(a, b, image0.size()) < 2 * threshold;
+  };
   // The other members' matches as independent evidence for each H: a wrong H that the learned
   // model's clustered wrong matches support finds no support among SIFT's, a right one does.
   for (size_t i = 0; i < members.size(); ++i) {
     EnsembleCandidate& c = out.candidates[i];
     if (!c.success) continue;
+    const double threshold = members[i].options.ransac.threshold;
     for (size_t j = 0; j < members.size(); ++j) {
-      if (j == i || !ran[j]) continue;
+      if (j == i || out.candidates[j].skipped) continue;
       int agreeing = 0;
       double nfa = 0;
-      MatchAgreement(results[i].homography.H, results[j].points0, results[j].points1,
-                     members[i].options.ransac.threshold, image1.rgb.size(), &agreeing, &nfa);
+      MatchAgreement(results[i].homography.H, results[j].points0, results[j].points1, threshold, image1.rgb.size(),
+                     &agreeing, &nfa);
       c.cross_log10_nfa += nfa;
     }
     // The member's own null: the strongest of its rotation candidates that found another H.
     for (const RotationCandidate& k : results[i].rotations)
-      if (k.success && MeanCornerError(k.H, results[i].homography.H, image0.size()) >= 2 * members[i].options.ransac.threshold)
+      if (k.success && !same(k.H, results[i].homography.H, threshold))
         c.null_log10_nfa = std::min(c.null_log10_nfa, k.log10_nfa);
   }
-  // When the successful members agree (every two H within twice the RANSAC threshold at image0's
-  // corners), the first in run order (a classical member: sub-pixel keypoints); when they
-  // disagree, the strongest Evidence(); without a success, the first member's failure.
+  // When the successful members agree, the first in run order (a classical member: sub-pixel
+  // keypoints); when they disagree, the strongest Evidence(); without a success, the first
+  // member's failure (no member is skipped then).
   std::vector<size_t> succeeded;
   for (const size_t i : order)
     if (out.candidates[i].success) succeeded.push_back(i);
@@ -367,12 +371,10 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
   for (size_t a = 0; a < succeeded.size(); ++a)
     for (size_t b = a + 1; b < succeeded.size(); ++b) {
       const size_t i = succeeded[a], j = succeeded[b];
-      const double limit =
-          2 * std::max(members[i].options.ransac.threshold, members[j].options.ransac.threshold);
-      agree = agree && MeanCornerError(results[i].homography.H, results[j].homography.H, image0.size()) < limit;
+      agree = agree && same(results[i].homography.H, results[j].homography.H,
+                            std::max(members[i].options.ransac.threshold, members[j].options.ransac.threshold));
     }
-  out.winner = ran[0] ? 0 : order.front();
-  if (!succeeded.empty()) out.winner = succeeded.front();
+  out.winner = succeeded.empty() ? 0 : succeeded.front();
   if (!agree) {
     double best = std::numeric_limits<double>::infinity();
     for (const size_t i : succeeded) {
