@@ -5,6 +5,9 @@
 
 #include <cmath>
 
+#include "mapglue/core/error.h"
+#include "mapglue/train/losses.h"
+
 namespace mapglue {
 namespace {
 
@@ -141,6 +144,26 @@ TEST(CellLabels, OneLabelPerCellFromTheNmsSurvivors) {
   EXPECT_TRUE(torch::equal(labels, expected)) << labels;
   // Without the border, the last peak labels cell (2, 3): channel (17 - 16) * 8 + (30 - 24) = 14.
   EXPECT_EQ(CellLabels(scores, 2, 0.2, 0)[0][2][3].item<int64_t>(), 14);
+}
+
+TEST(ConfidenceLoss, BinaryCrossEntropyAgainstWhetherTheLayerAlreadyHasTheLastMatches) {
+  // Two points per image. The last layer matches 0-0 and 1-1; the first matches 0-0 but 1 to
+  // nothing (its row 1 and column 1 peak elsewhere), so points 0 of both images are settled
+  // (target 1) and points 1 are not (target 0). Padding (a third column) is ignored.
+  const float hi = 0, lo = -5;
+  const torch::Tensor last = torch::tensor({hi, lo, -50.f, lo, hi, -50.f}).view({1, 2, 3});
+  const torch::Tensor first = torch::tensor({hi, lo, -50.f, hi, lo, -50.f}).view({1, 2, 3});
+  const torch::Tensor c0 = torch::tensor({0.9f, 0.3f, 0.5f}).view({1, 3});
+  const torch::Tensor c1 = torch::tensor({0.8f, 0.6f, 0.5f}).view({1, 3});
+  const torch::Tensor loss = ConfidenceLoss({first, last}, {c0}, {c1}, 0, 2, 2, 0.0);
+  const double expected = -(std::log(0.9) + std::log(1 - 0.3) + std::log(0.8) + std::log(1 - 0.6)) / 4;
+  EXPECT_NEAR(loss.item<double>(), expected, 1e-5);
+  // Confidences that are right lower it; a layer that already agrees everywhere wants 1s.
+  const torch::Tensor sure0 = torch::tensor({0.99f, 0.01f, 0.5f}).view({1, 3});
+  const torch::Tensor sure1 = torch::tensor({0.99f, 0.01f, 0.5f}).view({1, 3});
+  EXPECT_LT(ConfidenceLoss({first, last}, {sure0}, {sure1}, 0, 2, 2, 0.0).item<double>(), 0.02);
+  EXPECT_GT(ConfidenceLoss({last, last}, {sure0}, {sure1}, 0, 2, 2, 0.0).item<double>(), 2.0);
+  EXPECT_THROW(ConfidenceLoss({first, last}, {}, {}, 0, 2, 2, 0.0), Error);
 }
 
 }  // namespace

@@ -141,10 +141,16 @@ TEST(ConfigJson, TheProjectsConfigFilesLoadUnchanged) {
     const nlohmann::json meta = nlohmann::json::parse(weights.metadata.at("mapglue_config"));
     EXPECT_EQ(ReadModelConfig(weights).ToJson(), meta);
     for (const char* file :
-         {"scripts/campaign.json", "scripts/detector-stage.json", "weights/fastmapglue.train.json"}) {
+         {"scripts/campaign.json", "scripts/detector-stage.json", "scripts/confidence-stage.json",
+          "weights/fastmapglue.train.json"}) {
       if (!fs::exists(file)) continue;
       const nlohmann::json j = ReadJson(file);
-      if (j.contains("teacher") && !fs::exists(j.at("teacher").get<std::string>())) continue;  // its teacher is absent
+      // Skipped when a file it names (its teacher, its initial weights) is absent.
+      auto absent = [&](const char* key) {
+        const std::string path = j.value(key, std::string());
+        return !path.empty() && !fs::exists(path);
+      };
+      if (absent("teacher") || absent("init_weights")) continue;
       const nlohmann::json out = TrainConfig::FromJson(j).ToJson();
       nlohmann::json merged = out;
       merged.merge_patch(j);  // every key of the file has its value in `out`

@@ -292,6 +292,35 @@ TEST(Trainer, TrainableLimitsWhatLearns) {
   EXPECT_THROW(Trainer(c, bad, false), Error);
 }
 
+TEST(Trainer, ConfidenceStageTrainsTheConfidenceHeadsAlone) {
+  // The heads-only stage of the adaptive matcher: matcher 0 and confidence 1 still run the
+  // matcher; only token_confidence learns, its loss falls on a fixed batch, and log.csv gains
+  // the column. Confidence without deep supervision is refused.
+  TrainConfig c = TinyConfig();
+  c.model.matcher.n_layers = 3;
+  c.loss.matcher = 0, c.loss.descriptor = 0, c.loss.detector = 0;
+  c.loss.confidence = 1;
+  c.optimizer.lr = 1e-2;
+  c.init.trainable = {"matcher.token_confidence"};
+  const std::string dir = test::TempDir("train_confidence");
+  fs::remove_all(dir);
+  Trainer t(c, dir, false);
+  const double start = t.LossOn(0);
+  const auto before = RunWeights(t, dir);
+  for (int i = 0; i < 12; ++i) t.Step();
+  const auto after = RunWeights(t, dir);
+  EXPECT_TRUE(Changed(before, after, "matcher.token_confidence"));
+  EXPECT_FALSE(Changed(before, after, "matcher.transformers"));
+  EXPECT_FALSE(Changed(before, after, "superpoint."));
+  EXPECT_LT(t.LossOn(0), 0.9 * start);
+  std::ifstream log(fs::path(dir) / "log.csv");
+  std::string header;
+  std::getline(log, header);
+  EXPECT_NE(header.find(",confidence"), std::string::npos) << header;
+  c.loss.deep_supervision = false;
+  EXPECT_THROW(c.Check(), Error);
+}
+
 TEST(Trainer, Bf16ConvolutionsGiveTheFp32LossWithinRounding) {
   // The same weights (seed) and batch: SuperPoint's convolutions in bfloat16 (8 mantissa bits)
   // change the loss by rounding only, and a bad precision is a clear error.

@@ -1,5 +1,7 @@
 #include "mapglue/train/losses.h"
 
+#include "mapglue/core/error.h"
+#include "mapglue/matcher/transformer.h"
 #include "mapglue/train/ground_truth.h"
 
 namespace F = torch::nn::functional;
@@ -32,6 +34,28 @@ torch::Tensor MatcherLoss(const std::vector<torch::Tensor>& layer_log_p, int64_t
     LossTerms t = MatchingLoss(lp, positives, negative, options);
     sum = sum + t.total;
     if (l + 1 == layer_log_p.size()) *last = std::move(t);
+  }
+  return sum;
+}
+
+torch::Tensor ConfidenceLoss(const std::vector<torch::Tensor>& layer_log_p, const std::vector<torch::Tensor>& confidence0,
+                             const std::vector<torch::Tensor>& confidence1, int64_t i, int64_t m, int64_t n,
+                             double threshold) {
+  Require(!layer_log_p.empty() && confidence0.size() + 1 == layer_log_p.size() &&
+              confidence1.size() == confidence0.size(),
+          "train: the confidence loss needs every layer's log P and the confidences of all layers but the last");
+  auto predict = [&](const torch::Tensor& log_p) {
+    return FilterMatches(log_p[i].slice(0, 0, m).slice(1, 0, n).unsqueeze(0).detach(), threshold);
+  };
+  const MutualMatches last = predict(layer_log_p.back());
+  torch::Tensor sum = torch::zeros({}, layer_log_p.back().options().dtype(torch::kFloat32));
+  if (m == 0 || n == 0) return sum;
+  for (size_t l = 0; l + 1 < layer_log_p.size(); ++l) {
+    const MutualMatches now = predict(layer_log_p[l]);
+    const torch::Tensor same = torch::cat({now.matches0[0] == last.matches0[0], now.matches1[0] == last.matches1[0]});
+    const torch::Tensor confidence =
+        torch::cat({confidence0[l][i].slice(0, 0, m), confidence1[l][i].slice(0, 0, n)}).to(torch::kFloat32);
+    sum = sum + torch::binary_cross_entropy(confidence, same.to(torch::kFloat32));
   }
   return sum;
 }

@@ -21,6 +21,16 @@ torch::Tensor MatcherLoss(const std::vector<torch::Tensor>& layer_log_p, int64_t
                           const torch::Tensor& positives, const torch::Tensor& negative, const LossOptions& options,
                           LossTerms* last);
 
+// LightGlue's token-confidence loss of one pair, what adaptive depth and width (matcher_config.h:
+// depth_confidence, width_confidence) need trained: for every layer l but the last, the binary
+// cross-entropy of its confidences (sigmoid outputs from detached descriptors; confidence0[l]
+// [B, M'], confidence1[l] [B, N'], padded) against whether each point's match under layer l's
+// log P (its mutual nearest neighbour with exp(score) > threshold, or none) is the one under
+// the last layer's. The mean over the m + n points, summed over the layers.
+torch::Tensor ConfidenceLoss(const std::vector<torch::Tensor>& layer_log_p, const std::vector<torch::Tensor>& confidence0,
+                             const std::vector<torch::Tensor>& confidence1, int64_t i, int64_t m, int64_t n,
+                             double threshold);
+
 // Eq. 13-14 on the dual softmax of the raw descriptors of a pair (before the matcher), a direct
 // signal for the backbone and descriptor head. d0: [M, D], d1: [N, D] (M, N > 0);
 // sim = <d0, d1> / temperature.

@@ -25,6 +25,9 @@ void LossWeights::Check() const {
   GroundTruthOptions{positive_threshold, negative_threshold}.Check();
   LossOptions{match_threshold}.Check();
   Require(matcher >= 0, "train: matcher_weight must be >= 0");
+  Require(confidence >= 0, "train: confidence_weight must be >= 0");
+  Require(confidence == 0 || deep_supervision,
+          "train: confidence_weight needs deep_supervision (every layer's matches are its targets)");
   Require(dense_descriptor >= 0, "train: dense_descriptor_weight must be >= 0");
   Require(detector >= 0, "train: detector_weight must be >= 0");
   Require(descriptor >= 0 && descriptor_temperature > 0,
@@ -67,7 +70,8 @@ void TrainConfig::Check() const {
           "train: precision must be fp32, bf16 or auto, not '", precision, "'");
   teacher.Check();
   Require(
-      loss.matcher > 0 || loss.descriptor > 0 || loss.detector > 0 || loss.dense_descriptor > 0 || teacher.distils(),
+      loss.matcher > 0 || loss.confidence > 0 || loss.descriptor > 0 || loss.detector > 0 || loss.dense_descriptor > 0 ||
+          teacher.distils(),
       "train: every loss weight is 0");
   validation.Check();
   Require(checkpoint_every >= 1, "train: checkpoint_every must be >= 1");

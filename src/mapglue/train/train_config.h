@@ -40,10 +40,14 @@ struct LossWeights {
   double negative_threshold = 6;  // th_neg, px
   double match_threshold = 0.1;   // tau of the FP/FN sets
   bool deep_supervision = true;   // the loss on every layer's head, averaged
-  // Weight of the matcher's loss. 0 skips the matcher altogether: a backbone-only stage in which the
-  // descriptor and detector losses train SuperPoint from scratch (a random matcher's gradient is
-  // noise for the backbone), at about half the step time.
+  // Weight of the matcher's loss. 0 (with confidence 0) skips the matcher altogether: a
+  // backbone-only stage in which the descriptor and detector losses train SuperPoint from scratch
+  // (a random matcher's gradient is noise for the backbone), at about half the step time.
   double matcher = 1;
+  // Weight of ConfidenceLoss (train/losses.h), which trains the matcher's token-confidence heads
+  // for adaptive depth and width; needs deep_supervision. The heads see detached descriptors, so
+  // it changes nothing else. With matcher 0 the matcher still runs (a heads-only stage). 0: off.
+  double confidence = 0;
   bool matcher_trains_backbone = true;  // false: descriptors enter the matcher detached
   double detector = 0.5;                // auxiliary detector loss (DetectorLoss)
   double descriptor = 1;                // auxiliary: Eq. 13-14 on the dual softmax of the raw descriptors
@@ -154,6 +158,7 @@ struct TrainConfig {
     visit("deep_supervision", self.loss.deep_supervision);
     visit("matcher_weight", self.loss.matcher);
     visit("matcher_trains_backbone", self.loss.matcher_trains_backbone);
+    visit("confidence_weight", self.loss.confidence);
     visit("detector_weight", self.loss.detector);
     visit("descriptor_weight", self.loss.descriptor);
     visit("dense_descriptor_weight", self.loss.dense_descriptor);

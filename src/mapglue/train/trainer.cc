@@ -8,6 +8,7 @@
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -182,8 +183,12 @@ struct Trainer::Impl {
   // Loss of pairs [begin, end) of `batch`, scaled by (end - begin) / batch_size; stats accumulate
   // sums over pairs.
   torch::Tensor MicroLoss(const TrainBatch& batch, size_t begin, size_t end, StepStats* acc);
-  // log P of every supervised layer of the matcher (the last only without deep supervision).
-  std::vector<torch::Tensor> MatcherLayers(const ViewKeypoints& views, int64_t b, int64_t width, int64_t height);
+  // The matcher on a micro-batch: log P of every supervised layer (the last only without deep
+  // supervision) and, with the confidence loss on, every layer's token confidences but the last's.
+  struct MatcherRun {
+    std::vector<torch::Tensor> log_p, confidence0, confidence1;
+  };
+  MatcherRun MatcherLayers(const ViewKeypoints& views, int64_t b, int64_t width, int64_t height);
   // The networks of a new run (seeded; config.init), on `device`; the teacher when configured.
   void InitNetworks();
   // Adam over the parameters that learn (config.init: freeze_conv1, trainable), SuperPoint's and
@@ -199,21 +204,27 @@ struct Trainer::Impl {
   }
 };
 
-std::vector<torch::Tensor> Trainer::Impl::MatcherLayers(const ViewKeypoints& views, int64_t b, int64_t width,
+Trainer::Impl::MatcherRun Trainer::Impl::MatcherLayers(const ViewKeypoints& views, int64_t b, int64_t width,
                                                         int64_t height) {
   const TrainConfig& c = config;
   MatcherInput in = PaddedMatcherInput(views, b, c.keypoints, width, height, device);
   if (!c.loss.matcher_trains_backbone)
     in.descriptors0 = in.descriptors0.detach(), in.descriptors1 = in.descriptors1.detach();
   MatcherOutput out = matcher->forward(in, c.loss.deep_supervision);
-  std::vector<torch::Tensor> layer_log_p;
+  MatcherRun run;
   if (c.loss.deep_supervision) {
-    for (size_t l = 0; l + 1 < out.layer_descriptors.size(); ++l)
-      layer_log_p.push_back(matcher->Head(static_cast<int>(l), out.layer_descriptors[l].first,
-                                          out.layer_descriptors[l].second, in.valid0, in.valid1));
+    for (size_t l = 0; l + 1 < out.layer_descriptors.size(); ++l) {
+      const auto& [desc0, desc1] = out.layer_descriptors[l];
+      run.log_p.push_back(matcher->Head(static_cast<int>(l), desc0, desc1, in.valid0, in.valid1));
+      if (c.loss.confidence > 0) {
+        auto head = matcher->token_confidence[l]->as<TokenConfidence>();
+        run.confidence0.push_back(head->forward(desc0.to(torch::kFloat32)));
+        run.confidence1.push_back(head->forward(desc1.to(torch::kFloat32)));
+      }
+    }
   }
-  layer_log_p.push_back(out.log_scores);
-  return layer_log_p;
+  run.log_p.push_back(out.log_scores);
+  return run;
 }
 
 torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, size_t end, StepStats* acc) {
@@ -233,10 +244,10 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
         RunTeacher(*teacher, image, bf16, c.teacher.nms_radius, c.teacher.threshold, c.model.keypoints.remove_borders);
   const ViewKeypoints views = TrainingKeypoints(dense, image, c.model.keypoints, c.keypoints);
   const std::vector<torch::Tensor>& kps = views.keypoints;
-  const bool run_matcher = w.matcher > 0;
+  const bool run_matcher = w.matcher > 0 || w.confidence > 0;
   StopPoint();
-  const std::vector<torch::Tensor> layer_log_p =
-      run_matcher ? MatcherLayers(views, b, W, S) : std::vector<torch::Tensor>();
+  const MatcherRun matched = run_matcher ? MatcherLayers(views, b, W, S) : MatcherRun();
+  const std::vector<torch::Tensor>& layer_log_p = matched.log_p;
   StopPoint();
 
   // The losses of each pair, weighted, summed in this order; detector targets from the ground truth.
@@ -252,7 +263,13 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
     const GroundTruth gt = ComputeGroundTruth(kps[i].cpu(), kps[b + i].cpu(), h, size, size, gto);
     const torch::Tensor positives = gt.positives.to(device), negative = gt.negative.to(device);
     acc->positives += static_cast<double>(positives.size(0));
-    if (run_matcher) {
+    if (w.confidence > 0) {
+      const torch::Tensor cl = ConfidenceLoss(layer_log_p, matched.confidence0, matched.confidence1, i, m, n,
+                                              c.model.matcher.filter_threshold);
+      match_loss = match_loss + w.confidence * cl;
+      acc->confidence += cl.item<double>();
+    }
+    if (w.matcher > 0) {
       LossTerms t;
       const torch::Tensor pair_loss = MatcherLoss(layer_log_p, i, m, n, positives, negative, lo, &t);
       acc->loss += t.total.item<double>(), acc->pos += t.pos.item<double>(), acc->neg += t.neg.item<double>();
@@ -443,7 +460,8 @@ StepStats Trainer::Step() {
   s.grad_norm = norm;
   const double n = static_cast<double>(batch.size());
   // Every term of the objective (the matcher's may be off): one that is not finite is divergence.
-  const double loss = (s.loss + s.detector + s.descriptor + s.dense + s.teacher_descriptor + s.teacher_detector) / n;
+  const double loss =
+      (s.loss + s.detector + s.descriptor + s.dense + s.teacher_descriptor + s.teacher_detector + s.confidence) / n;
   Require(std::isfinite(loss), "train: training diverged at step ", t.step + 1, " (loss ", loss,
           "); the checkpoint of step ", t.saved_step, " is kept: lower lr, or raise warmup_steps or grad_clip");
   if (std::isfinite(norm)) {
@@ -457,7 +475,7 @@ StepStats Trainer::Step() {
   ++t.step;
   s.step = t.step;
   s.loss /= n, s.pos /= n, s.neg /= n, s.fp /= n, s.fn /= n, s.detector /= n, s.descriptor /= n, s.dense /= n,
-      s.positives /= n, s.teacher_descriptor /= n, s.teacher_detector /= n;
+      s.positives /= n, s.teacher_descriptor /= n, s.teacher_detector /= n, s.confidence /= n;
   s.seconds = watch.seconds();
   char line[320];
   int len = std::snprintf(line, sizeof line, "%" PRId64 ",%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.1f,%.4g,%.3f,%.3g,%.6f",
@@ -467,6 +485,11 @@ StepStats Trainer::Step() {
   if (t.teacher) {  // the columns of a run are fixed by its configuration
     std::snprintf(line + len, sizeof line - len, ",%.6f,%.6f", s.teacher_descriptor, s.teacher_detector);
     header += ",teacher_descriptor,teacher_detector";
+  }
+  if (t.config.loss.confidence > 0) {
+    len = static_cast<int>(std::strlen(line));
+    std::snprintf(line + len, sizeof line - len, ",%.6f", s.confidence);
+    header += ",confidence";
   }
   AppendLine(t.Path("log.csv"), header, line);
   return s;
@@ -566,6 +589,10 @@ void Trainer::Run() {
     if (t.teacher && len > 0 && len < static_cast<int>(sizeof status))
       std::snprintf(status + len, sizeof status - len, " teacher desc %.3f det %.3f", s.teacher_descriptor,
                     s.teacher_detector);
+    if (c.loss.confidence > 0) {
+      const size_t used = std::strlen(status);
+      std::snprintf(status + used, sizeof status - used, " conf %.3f", s.confidence);
+    }
     progress.Advance(1, status);
     if (t.step % c.checkpoint_every == 0) SaveCheckpoint();
     if (c.validation.enabled() && t.step % c.validation.every == 0) {

@@ -4,7 +4,8 @@
 // benchmark's AUC, atomic checkpoints and exact resume. Torch-free header.
 //
 // Run folder: config.json (the resolved configuration), log.csv (one row per step; with a teacher
-// two more columns, teacher_descriptor and teacher_detector), val.csv (one
+// two more columns, teacher_descriptor and teacher_detector; with confidence_weight > 0 one more,
+// confidence), val.csv (one
 // row per validation), checkpoint.pt (model + Adam state + step; data order is a function of the
 // seed and the step), model.safetensors (the latest checkpoint exported as a model file).
 #pragma once
@@ -23,6 +24,7 @@ struct StepStats {
   double loss = 0, pos = 0, neg = 0, fp = 0, fn = 0;    // the matcher's loss (last layer) and its terms
   double detector = 0, descriptor = 0, dense = 0;       // the auxiliary losses
   double teacher_descriptor = 0, teacher_detector = 0;  // the distillation losses (0 without a teacher)
+  double confidence = 0;                                // ConfidenceLoss (0 when off)
   double positives = 0;                                 // GT positives per pair
   double grad_norm = 0, seconds = 0, lr = 0;
 };
