@@ -1,6 +1,7 @@
 #include "test_util.h"
 
 #include "mapglue_build_info.h"
+#include "mapglue/core/files.h"
 
 #include <gdal.h>
 #include <ogr_srs_api.h>
@@ -15,6 +16,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -137,6 +139,11 @@ void WriteGeoTiff(const std::string& path, const cv::Mat& image, const std::vect
                                          static_cast<int>(image.step[0]), 1);
   GDALClose(ds);
   ASSERT_EQ(err, CE_None) << path << ": " << CPLGetLastErrorMsg();
+}
+
+nlohmann::json ReadJson(const std::string& path) {
+  const std::vector<char> bytes = ReadFileBytes(path);
+  return nlohmann::json::parse(bytes.begin(), bytes.end());
 }
 
 }  // namespace mapglue::test

@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <nlohmann/json_fwd.hpp>
 #include <random>
 #include <string>
 #include <vector>
@@ -37,6 +38,9 @@ std::string EpsgWkt(int epsg);
 // h moved by displacing the four corners of an image of `size` (their images under h) by exactly
 // `px` in directions drawn from `rng`.
 Homography PerturbCorners(const Homography& h, const cv::Size& size, double px, std::mt19937_64& rng);
+
+// The JSON file at `path` (an Error naming it when it cannot be read).
+nlohmann::json ReadJson(const std::string& path);
 
 }  // namespace mapglue::test
 

@@ -46,25 +46,6 @@ nlohmann::json RefinementJson(const PairResult& r) {
   return j;
 }
 
-nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, size_t winner) {
-  if (candidates.size() < 2) return nullptr;
-  nlohmann::json list = nlohmann::json::array();
-  for (const auto& c : candidates)
-    list.push_back({{"method", c.method},
-                    {"success", c.success},
-                    {"matches", c.matches},
-                    {"inliers", c.inliers},
-                    {"rotation_deg", c.rotation_deg},
-                    {"verification_score", c.score},
-                    {"agreeing", c.agreeing},
-                    {"log10_nfa", c.log10_nfa},
-                    {"cross_log10_nfa", c.cross_log10_nfa},
-                    {"null_log10_nfa", c.null_log10_nfa},
-                    {"skipped", c.skipped},
-                    {"seconds", c.seconds}});
-  return {{"winner", candidates[winner].method}, {"candidates", list}};
-}
-
 nlohmann::json RotationJson(const PairResult& r) {
   nlohmann::json candidates = nlohmann::json::array();
   for (const auto& c : r.rotations) candidates.push_back(ToJson(c));

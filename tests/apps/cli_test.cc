@@ -21,14 +21,11 @@
 namespace mapglue {
 namespace {
 
+using test::ReadJson;
+
 namespace fs = std::filesystem;
 
 std::string Cli(const std::string& args) { return std::string(MAPGLUE_CLI) + " " + args; }
-
-nlohmann::json ReadJson(const std::string& path) {
-  std::ifstream in(path);
-  return nlohmann::json::parse(in);
-}
 
 // dir/a.png, a 320 x 240 synthetic aerial image, and dir/b.png, it shifted by (dx, dy) px.
 void WriteShiftedPair(const std::string& dir, double dx, double dy) {

@@ -19,16 +19,13 @@
 namespace mapglue {
 namespace {
 
+using test::ReadJson;
+
 namespace fs = std::filesystem;
 
 // Without rotation search and with fewer keypoints (the rotations here are within 30 degrees).
 std::string Cli(const std::string& args) {
   return std::string(MAPGLUE_CLI) + " " + args + " --rotations 1 --max-keypoints 1024";
-}
-
-nlohmann::json ReadJson(const fs::path& path) {
-  std::ifstream in(path);
-  return nlohmann::json::parse(in);
 }
 
 // REF: a generated aerial scene as a UTM GeoTIFF (and as a plain PNG); SRC_k: its map rotated by

@@ -127,6 +127,39 @@ TEST(Benchmark, SavedMatchesReproduceTheCellsError) {
   }
 }
 
+TEST(Benchmark, SavedCellsOfAnEnsembleNameEveryMembersRegistration) {
+  // Two members: the saved cell names the winner and gives each member's H, the winner's being
+  // the cell's estimate; one method saves no ensemble.
+  const std::string dir = test::TempDir("bench-saved-ensemble");
+  const Dataset d = SyntheticDataset(dir + "/images", 1);
+  auto sift = MakeMethod("sift"), orb = MakeMethod("orb");
+  EvalOptions o = Quick();
+  o.repeats = 1;
+  o.difficulties = {Difficulty::kEasy};
+  o.matches_dir = dir + "/matches";
+  const EvalReport r = RunBenchmark(d, "test:synthetic", {sift.get(), orb.get()}, o);
+  ASSERT_EQ(r.cells.size(), 1u);
+  const nlohmann::json j = test::ReadJson(o.matches_dir + "/synthetic_0_easy_0.json");
+  ASSERT_TRUE(j.contains("ensemble") && j["ensemble"].is_object()) << j.dump().substr(0, 300);
+  const nlohmann::json& e = j["ensemble"];
+  ASSERT_EQ(e["candidates"].size(), 2u);
+  EXPECT_EQ(e["winner"], r.cells[0].winner);
+  bool winner_seen = false;
+  for (const auto& c : e["candidates"]) {
+    if (c["success"].get<bool>()) {
+      EXPECT_TRUE(c["estimate"].is_array());
+    }
+    if (c["method"] == e["winner"]) {
+      winner_seen = true;
+      EXPECT_EQ(c["estimate"], j["estimate"]);
+    }
+  }
+  EXPECT_TRUE(winner_seen);
+  o.matches_dir = dir + "/single";
+  RunBenchmark(d, "test:synthetic", *sift, o);
+  EXPECT_TRUE(test::ReadJson(o.matches_dir + "/synthetic_0_easy_0.json")["ensemble"].is_null());
+}
+
 TEST(Benchmark, WrongGroundTruthScoresZero) {
   // The same pairs with the truth shifted by 15 px: every estimate is ~15 px off.
   const Dataset d = SyntheticDataset(test::TempDir("bench-wrong"), 1, /*wrong_truth=*/true);

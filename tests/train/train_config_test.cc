@@ -21,6 +21,8 @@ namespace fs = std::filesystem;
 namespace mapglue {
 namespace {
 
+using test::ReadJson;
+
 std::string ErrorOf(const std::function<void()>& f) {
   try {
     f();
@@ -28,11 +30,6 @@ std::string ErrorOf(const std::function<void()>& f) {
     return e.what();
   }
   return "(no error)";
-}
-
-nlohmann::json ReadJson(const std::string& path) {
-  const std::vector<char> bytes = ReadFileBytes(path);
-  return nlohmann::json::parse(bytes.begin(), bytes.end());
 }
 
 // Runs `f` with the source tree as the working directory (the files' relative paths start there).

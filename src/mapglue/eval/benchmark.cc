@@ -50,7 +50,8 @@ std::string CellFileName(const CellRecord& c) {
 }
 
 void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Size& size, const Homography& truth,
-                      const PairResult& r) {
+                      const EnsembleResult& ensemble) {
+  const PairResult& r = ensemble.best;
   nlohmann::json points0 = nlohmann::json::array(), points1 = nlohmann::json::array();
   for (size_t i = 0; i < r.points0.size(); ++i) {
     points0.push_back({r.points0[i].x, r.points0[i].y});
@@ -71,7 +72,8 @@ void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Siz
                             {"scores", r.matches.scores},
                             {"inliers", inliers},
                             {"rotations", rotations},
-                            {"rematch", ToJson(r.rematch)}};
+                            {"rematch", ToJson(r.rematch)},
+                            {"ensemble", EnsembleJson(ensemble.candidates, ensemble.winner)}};
   WriteTextAtomically((std::filesystem::path(dir) / CellFileName(c)).string(), j.dump() + "\n");
 }
 
@@ -122,7 +124,7 @@ CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, con
   c.failure = r.homography.failure;
   c.error = c.success ? MeanCornerError(r.homography.H, truth, source.size()) : std::numeric_limits<double>::infinity();
   c.seconds = register_seconds + extract1_seconds;
-  if (!options.matches_dir.empty()) WriteCellMatches(options.matches_dir, c, source.size(), truth, r);
+  if (!options.matches_dir.empty()) WriteCellMatches(options.matches_dir, c, source.size(), truth, ensemble);
   return c;
 }
 

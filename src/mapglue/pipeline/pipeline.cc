@@ -64,6 +64,26 @@ nlohmann::json ToJson(const RematchStats& m) {
           {"inliers", m.inliers}};
 }
 
+nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, size_t winner) {
+  if (candidates.size() < 2) return nullptr;
+  nlohmann::json list = nlohmann::json::array();
+  for (const auto& c : candidates)
+    list.push_back({{"method", c.method},
+                    {"success", c.success},
+                    {"matches", c.matches},
+                    {"inliers", c.inliers},
+                    {"rotation_deg", c.rotation_deg},
+                    {"verification_score", c.score},
+                    {"agreeing", c.agreeing},
+                    {"log10_nfa", c.log10_nfa},
+                    {"cross_log10_nfa", c.cross_log10_nfa},
+                    {"null_log10_nfa", c.null_log10_nfa},
+                    {"skipped", c.skipped},
+                    {"seconds", c.seconds},
+                    {"estimate", c.success ? HomographyJson(c.H) : nlohmann::json(nullptr)}});
+  return {{"winner", candidates[winner].method}, {"candidates", list}};
+}
+
 PairResult MatchPair(Method& method, const Image& image0, const Image& image1, const RansacOptions& ransac) {
   RequireMatchable(image0, "image0");
   RequireMatchable(image1, "image1");
@@ -329,6 +349,7 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     c.matches = static_cast<int>(r.matches.size());
     c.inliers = r.homography.num_inliers;
     c.rotation_deg = r.rotation_deg;
+    c.H = r.homography.H;
     c.score = members.size() > 1 ? VerificationScore(r, image0, image1) : (c.success ? 0.0 : -1.0);
     if (c.success) {
       MatchAgreement(r.homography.H, r.points0, r.points1, m.options.ransac.threshold, image1.rgb.size(), &c.agreeing,

@@ -148,6 +148,7 @@ struct EnsembleCandidate {
   double Evidence() const { return log10_nfa - null_log10_nfa + cross_log10_nfa; }
   double seconds = 0;
   bool skipped = false;    // not run: an earlier member reached its early stop
+  Homography H = Homography::eye();  // the member's registration (meaningful when success)
 };
 
 struct EnsembleResult {
@@ -155,6 +156,10 @@ struct EnsembleResult {
   size_t winner = 0;
   std::vector<EnsembleCandidate> candidates;  // one per member, in order
 };
+
+// As result.json and eval's saved cells write an ensemble: {"winner": its method, "candidates":
+// every field of each, its H as "estimate" (null without success)}; null for fewer than two.
+nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, size_t winner);
 
 // Registers the pair with every member (RegisterFeatures, refinement as each member's options
 // say) and keeps one registration. Classical members run first (they cost a fraction of a learned
