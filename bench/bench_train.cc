@@ -2,8 +2,11 @@
 // Arguments: image size, keypoints per image, conv1 frozen, dense descriptor loss weight, matcher
 // weight (0: the backbone-only step, the baseline of the row above it), bf16 convolutions (1) or
 // fp32 (0), ALIKE-t teacher detector loss (1, when ../shared/weights/alike is there) or none (0).
-// Row 2 is the shipped model's stage 2 (weights/fastmapglue.md); the last two rows are the
-// campaign's step (scripts/campaign.json) in fp32 and bf16. ./build/bench/bench_train
+// Last argument: the campaign's stage 2 (1: only the descriptor head and the matcher learn, the
+// confidence loss on; scripts/campaign.json) or everything learns (0).
+// Row 2 is the shipped model's stage 2 (weights/fastmapglue.md); rows 6-7 are the old campaign's
+// step (all of it learning, the ALIKE detector loss) in fp32 and bf16, row 8 the campaign's stage 2
+// in bf16. ./build/bench/bench_train
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 
@@ -51,18 +54,23 @@ void TrainStep(benchmark::State& state) {
     if (!fs::exists(teacher)) return state.SkipWithError("the ALIKE teacher is absent");
     c.teacher.weights = teacher, c.teacher.descriptor_weight = 0, c.teacher.detector_weight = 0.25;
   }
+  if (state.range(7) != 0) {
+    c.init.trainable = {"superpoint.convDa", "superpoint.convDb", "matcher."};
+    c.loss.detector = 0, c.loss.confidence = 1;
+  }
   Trainer trainer(c, (dir / "run").string(), false);
   for (auto _ : state) benchmark::DoNotOptimize(trainer.Step().loss);
   state.counters["pairs"] = c.optimizer.batch_size;
 }
 BENCHMARK(TrainStep)
-    ->Args({256, 512, 1, 0, 1, 0, 0})
-    ->Args({256, 512, 0, 1, 1, 0, 0})
-    ->Args({256, 512, 0, 1, 0, 0, 0})
-    ->Args({320, 1024, 0, 0, 1, 0, 0})
-    ->Args({256, 512, 0, 1, 1, 1, 0})
-    ->Args({256, 512, 0, 1, 1, 0, 1})
-    ->Args({256, 512, 0, 1, 1, 1, 1})
+    ->Args({256, 512, 1, 0, 1, 0, 0, 0})
+    ->Args({256, 512, 0, 1, 1, 0, 0, 0})
+    ->Args({256, 512, 0, 1, 0, 0, 0, 0})
+    ->Args({320, 1024, 0, 0, 1, 0, 0, 0})
+    ->Args({256, 512, 0, 1, 1, 1, 0, 0})
+    ->Args({256, 512, 0, 1, 1, 0, 1, 0})
+    ->Args({256, 512, 0, 1, 1, 1, 1, 0})
+    ->Args({256, 512, 0, 1, 1, 1, 0, 1})
     ->Unit(benchmark::kSecond)
     ->Iterations(3);
 
