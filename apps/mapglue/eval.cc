@@ -55,6 +55,11 @@ class EvalCommand : public Command {
     sub->add_option("--refine", refine_, "Structure refinement of each estimate: on or off (the paper's protocol)")
         ->check(CLI::IsMember({"on", "off"}))
         ->capture_default_str();
+    sub->add_option("--refine-points", refine_points_,
+                    "Sub-cell refinement of the matched points on image1's descriptor map: on or off (the paper's "
+                    "protocol)")
+        ->check(CLI::IsMember({"on", "off"}))
+        ->capture_default_str();
     sub->add_option("--rematch", options_.rematch,
                     "Re-match passes under the estimate: image0 warped onto image1 by H and matched again "
                     "(0: the paper's protocol)")
@@ -83,6 +88,7 @@ class EvalCommand : public Command {
     for (const auto& d : SplitCommas(difficulties_)) options_.difficulties.push_back(ParseDifficulty(d));
     options_.progress = !quiet_;
     options_.refine = refine_ == "on";
+    options_.refine_points = refine_points_ == "on";
     options_.Check();
     Dataset dataset = OpenDataset(dataset_);
     if (!pairs_.empty()) dataset = SelectPairs(dataset, pairs_);
@@ -125,7 +131,7 @@ class EvalCommand : public Command {
  private:
   std::string dataset_, methods_ = "sift", difficulties_ = "easy,normal,hard", pairs_, out_;
   bool quiet_ = false;
-  std::string refine_ = "off";
+  std::string refine_ = "off", refine_points_ = "off";
   EvalOptions options_;
   MethodOptions method_options_;
 };

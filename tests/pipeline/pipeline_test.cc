@@ -162,6 +162,40 @@ TEST(RotationSearch, CandidatesCarryTheirEstimateAndTheSearchStopsAtAStrongOne) 
 // stays in image0's own pixels. (With the shipped detector's keypoints on one 8 px lattice, an
 // aligned pass matches lattice point to lattice point: it corrects what is off by half a cell or
 // more and leaves the rest to the structure refinement.)
+TEST(RefinePoints, MoreMatchesLandWithin3PxOnRealNirVisiblePairs) {
+  // NIR-VIS-RS training pairs, whose truth is exact by construction, turned 12 deg and scaled
+  // 0.95: the same features and matches, image1's points refined or not. The lattice keypoints
+  // put a match up to about 5 px off; the descriptor peak brings more of them within 3 px.
+  MAPGLUE_REQUIRE_SHARED(nirvis, "nir-vis-rs");
+  if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
+  Dataset ds = SelectPairs(OpenDataset("nirvis:" + nirvis), "10,20,25,30");
+  MethodOptions mo;
+  mo.max_keypoints = 1024;
+  auto method = MakeMethod("fastmapglue", mo);
+  int plain = 0, refined = 0;
+  for (const ImagePair& pair : ds.pairs) {
+    LoadOptions lo;
+    lo.max_side = 640;
+    const Image source = LoadImage(pair.path0, lo), target = LoadImage(pair.path1, lo);
+    const Homography T = SimilarityAboutCentre(source.size(), 12, 0.95, 10, -8);
+    cv::Mat warped;
+    cv::warpPerspective(source.rgb, warped, cv::Mat(T), source.size());
+    const Image image0 = ImageFromRgb(warped);
+    const Homography truth =
+        Normalize(target.from_original * pair.H_1_from_0 * Invert(source.from_original) * Invert(T));
+    const Features f0 = method->extractor().Extract(image0), f1 = method->extractor().Extract(target);
+    ASSERT_FALSE(f1.dense.empty());
+    const PairResult a = MatchFeatures(*method, f0, f1, RegistrationRansac(), false);
+    const PairResult b = MatchFeatures(*method, f0, f1, RegistrationRansac(), true);
+    ASSERT_EQ(a.points1.size(), b.points1.size());
+    const int ca = CountBelow(ReprojectionErrors(truth, a.points0, a.points1), 3.0);
+    const int cb = CountBelow(ReprojectionErrors(truth, b.points0, b.points1), 3.0);
+    std::cout << pair.name << ": " << ca << " -> " << cb << " of " << a.points1.size() << " matches within 3 px\n";
+    plain += ca, refined += cb;
+  }
+  EXPECT_GT(refined, 1.1 * plain) << plain << " -> " << refined;
+}
+
 TEST(Rematch, AlignedSecondPassLandsCloserOnTurnedRealPairs) {
   MAPGLUE_REQUIRE_SHARED(srif, "srif/Optical-Map");
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";

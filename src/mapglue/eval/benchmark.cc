@@ -38,6 +38,7 @@ RegistrationOptions EvalOptions::Registration() const {
   r.rematch = rematch;
   r.ransac = ransac;
   r.refine = refine;
+  r.refine_points = refine_points;
   return r;
 }
 
@@ -320,6 +321,7 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"rotations", o.rotations},
                   {"stop_nfa", o.stop_nfa},
                   {"refine", o.refine},
+                  {"refine_points", o.refine_points},
                   {"rematch", o.rematch}};
   json summary = json::object();
   for (const auto& s : report.summary) {

@@ -27,6 +27,7 @@ struct EvalOptions {
   int rotations = 1;        // rotation search (pipeline.h RegistrationOptions); 1 = the paper's protocol
   double stop_nfa = 0;  // its early stop (RegistrationOptions); 0 tries every rotation
   bool refine = false;      // structure refinement of each estimate (off: the paper's protocol)
+  bool refine_points = false;  // sub-cell refinement of the matched points (RegistrationOptions)
   int rematch = 0;          // re-match passes under the estimate (RegistrationOptions); 0: the paper's
   std::vector<double> auc_thresholds{3, 5, 10};
   std::vector<double> correct_thresholds{3, 5, 10};

@@ -15,6 +15,12 @@ struct Features {
   cv::Mat descriptors;                 // [N, D]: CV_32F (real) or CV_8U (binary, Hamming)
   cv::Mat semantic;                    // [N, 256] CV_32F semantic descriptors, or empty
   cv::Size image_size;                 // size of the image the keypoints live in
+  // The dense descriptor map of a SuperPoint-type extractor (else empty): one L2-normalised row
+  // per 8 x 8 cell, [cells.height * cells.width, D] CV_32F row-major over the cells, of the image
+  // scaled by dense_scale (network pixels per image pixel, x and y). Read by RefineMatchPoints.
+  cv::Mat dense;
+  cv::Size cells;
+  cv::Point2d dense_scale{1, 1};
 
   size_t size() const { return keypoints.size(); }
   bool binary() const { return descriptors.type() == CV_8U; }

@@ -107,6 +107,10 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
                              static_cast<float>((kp[i][1] + 0.5) / sy - 0.5));
     f.scores.push_back(sc[i]);
   }
+  // The cell descriptors as rows, for the sub-cell refinement of matches (RefineMatchPoints).
+  f.cells = cv::Size(static_cast<int>(descriptors.size(3)), static_cast<int>(descriptors.size(2)));
+  f.dense = TensorToMat(descriptors[0].flatten(1).t().contiguous());
+  f.dense_scale = cv::Point2d(sx, sy);
   if (dense) {
     dense->scores = FromTorch(scores);
     dense->descriptors = FromTorch(descriptors[0]);

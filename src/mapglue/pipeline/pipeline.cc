@@ -12,6 +12,7 @@
 #include "mapglue/core/error.h"
 #include "mapglue/core/json_util.h"
 #include "mapglue/core/timer.h"
+#include "mapglue/features/refine_points.h"
 #include "mapglue/geometry/metrics.h"
 
 namespace mapglue {
@@ -96,7 +97,8 @@ PairResult MatchPair(Method& method, const Image& image0, const Image& image1, c
   return r;
 }
 
-PairResult MatchFeatures(Method& method, Features features0, Features features1, const RansacOptions& ransac) {
+PairResult MatchFeatures(Method& method, Features features0, Features features1, const RansacOptions& ransac,
+                         bool refine_points) {
   PairResult r;
   r.features0 = std::move(features0);
   r.features1 = std::move(features1);
@@ -108,6 +110,7 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
     r.points0.push_back(r.features0.keypoints[a]);
     r.points1.push_back(r.features1.keypoints[b]);
   }
+  if (refine_points) RefineMatchPoints(r.features0, r.features1, r.matches, &r.points1);
   r.times.estimate =
       TimeSeconds([&] { r.homography = EstimateHomography(r.points0, r.points1, ransac, r.matches.scores); });
   RotationCandidate c;
@@ -195,7 +198,7 @@ void Rematch(Method& method, const Image& image0, const Features& features1, con
     cv::warpPerspective(image0.rgb, warped, cv::Mat(H), size1, cv::INTER_LINEAR, cv::BORDER_CONSTANT);
     Features f0;
     const double extract = TimeSeconds([&] { f0 = method.extractor().Extract(ImageFromRgb(warped, image0.source)); });
-    PairResult r = MatchFeatures(method, std::move(f0), features1, options.ransac);
+    PairResult r = MatchFeatures(method, std::move(f0), features1, options.ransac, options.refine_points);
     best->times.extract0 += extract, best->times.match += r.times.match, best->times.estimate += r.times.estimate;
     ++best->rematch.tried;
     best->rematch.matches = static_cast<int>(r.matches.size());
@@ -241,7 +244,7 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
       const Image turned = RotateImage(image0, angle, &R);
       extract = TimeSeconds([&] { f0 = method.extractor().Extract(turned); });
     }
-    PairResult r = MatchFeatures(method, std::move(f0), features1, options.ransac);
+    PairResult r = MatchFeatures(method, std::move(f0), features1, options.ransac, options.refine_points);
     times.extract0 += extract, times.match += r.times.match, times.estimate += r.times.estimate;
     RotationCandidate& c = r.rotations.front();
     c.angle_deg = angle;

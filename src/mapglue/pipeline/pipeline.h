@@ -57,8 +57,10 @@ struct PairResult {
 
 PairResult MatchPair(Method& method, const Image& image0, const Image& image1, const RansacOptions& ransac = {});
 
-// The same from features already extracted (times.extract* are left at zero).
-PairResult MatchFeatures(Method& method, Features features0, Features features1, const RansacOptions& ransac = {});
+// The same from features already extracted (times.extract* are left at zero). refine_points:
+// image1's matched points are moved to their descriptor peak first (RegistrationOptions).
+PairResult MatchFeatures(Method& method, Features features0, Features features1, const RansacOptions& ransac = {},
+                         bool refine_points = false);
 
 struct RegistrationOptions {
   // Rotation search: image0 is turned by k * 360 / rotations degrees (k = 0 .. rotations - 1,
@@ -83,6 +85,10 @@ struct RegistrationOptions {
   // only when the structure agreement of the two images rises (align/refine_homography.h).
   bool refine = false;
   RefineHomographyOptions refine_options;
+  // Before each estimate, image1's matched points are moved to the peak of their descriptor
+  // similarity over image1's cells (RefineMatchPoints, features/refine_points.h): sub-cell
+  // positions for keypoints on the 8 px lattice. Methods without a dense map are unchanged.
+  bool refine_points = false;
   void Check() const;
   // refine_options, affine when the estimator fits affine maps (so refinement keeps the model).
   RefineHomographyOptions Refinement() const;

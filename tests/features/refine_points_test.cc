@@ -1,0 +1,78 @@
+#include "mapglue/features/refine_points.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace mapglue {
+namespace {
+
+// SampleDescriptors' cell-to-pixel convention for an n-cell row (features/superpoint.h).
+double CellPixel(double c, int n) { return 3.5 + c * (8.0 * n - 4.5) / (n - 1); }
+
+// image1: a 12 x 10 cell map whose similarity to image0's one descriptor e0 is exactly
+// 1 - 0.05 ((x - px)^2 + (y - py)^2) at cell (x, y): its peak is at cell (px, py). A network
+// scale of 0.5 (the image was halved before extraction) is undone on the way back.
+struct Scene {
+  Features f0, f1;
+  Matches m;
+};
+Scene Peaked(double px, double py, cv::Point2f keypoint1) {
+  Scene s;
+  const int w = 12, h = 10;
+  s.f0.keypoints = {{100, 100}};
+  s.f0.descriptors = (cv::Mat_<float>(1, 3) << 1, 0, 0);
+  s.f1.keypoints = {keypoint1};
+  s.f1.descriptors = (cv::Mat_<float>(1, 3) << 1, 0, 0);
+  s.f1.cells = cv::Size(w, h);
+  s.f1.dense_scale = cv::Point2d(0.5, 0.5);
+  s.f1.dense.create(w * h, 3, CV_32F);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      const double sim = 1 - 0.05 * ((x - px) * (x - px) + (y - py) * (y - py));
+      float* row = s.f1.dense.ptr<float>(y * w + x);
+      row[0] = static_cast<float>(sim), row[1] = static_cast<float>(std::sqrt(std::max(0.0, 1 - sim * sim))), row[2] = 0;
+    }
+  s.m.indices0 = {0}, s.m.indices1 = {0}, s.m.scores = {1};
+  return s;
+}
+// Image pixel of cell coordinates (cx, cy) at scale 0.5.
+cv::Point2d ImagePixel(double cx, double cy) {
+  return {(CellPixel(cx, 12) + 0.5) / 0.5 - 0.5, (CellPixel(cy, 10) + 0.5) / 0.5 - 0.5};
+}
+
+TEST(RefineMatchPoints, MovesAPointToTheSubCellPeakOfItsDescriptorSimilarity) {
+  const cv::Point2d start = ImagePixel(5.0, 4.0);
+  Scene s = Peaked(5.3, 3.8, cv::Point2f(static_cast<float>(start.x + 3), static_cast<float>(start.y - 2)));
+  std::vector<cv::Point2f> points1 = s.f1.keypoints;
+  const PointRefinementStats stats = RefineMatchPoints(s.f0, s.f1, s.m, &points1);
+  const cv::Point2d expected = ImagePixel(5.3, 3.8);
+  EXPECT_NEAR(points1[0].x, expected.x, 0.05);
+  EXPECT_NEAR(points1[0].y, expected.y, 0.05);
+  EXPECT_EQ(stats.refined, 1);
+}
+
+TEST(RefineMatchPoints, MovesAtMostTheAllowedCellsAndKeepsPointsWithoutAPeak) {
+  // The peak two cells away: the point moves one cell towards it, no further.
+  const cv::Point2d start = ImagePixel(5.0, 4.0);
+  Scene far = Peaked(7.0, 4.0, cv::Point2f(static_cast<float>(start.x), static_cast<float>(start.y)));
+  std::vector<cv::Point2f> points1 = far.f1.keypoints;
+  RefineMatchPoints(far.f0, far.f1, far.m, &points1, 1.0);
+  EXPECT_NEAR(points1[0].x, ImagePixel(6.0, 4.0).x, 0.05);
+  EXPECT_NEAR(points1[0].y, start.y, 0.05);
+  // Flat similarities (no peak): nothing moves.
+  Scene flat = Peaked(5.0, 4.0, cv::Point2f(static_cast<float>(start.x + 3), static_cast<float>(start.y)));
+  for (int r = 0; r < flat.f1.dense.rows; ++r) flat.f1.dense.row(r) = cv::Scalar(0.5, std::sqrt(0.75), 0);
+  points1 = flat.f1.keypoints;
+  EXPECT_EQ(RefineMatchPoints(flat.f0, flat.f1, flat.m, &points1).refined, 0);
+  EXPECT_EQ(points1[0], flat.f1.keypoints[0]);
+  // Without a dense map (a classical method) nothing changes either.
+  Scene none = Peaked(5.3, 3.8, cv::Point2f(static_cast<float>(start.x), static_cast<float>(start.y)));
+  none.f1.dense = cv::Mat();
+  points1 = none.f1.keypoints;
+  EXPECT_EQ(RefineMatchPoints(none.f0, none.f1, none.m, &points1).refined, 0);
+  EXPECT_EQ(points1[0], none.f1.keypoints[0]);
+}
+
+}  // namespace
+}  // namespace mapglue
