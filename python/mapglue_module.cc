@@ -102,7 +102,7 @@ MatchOptions MakeOptions(const std::string& method, const py::object& model, con
                          std::optional<int> rotations, bool refine, int refine_max_side, double ransac_threshold,
                          int ransac_iterations, double ransac_confidence, const std::string& ransac_sampler,
                          const std::string& ransac_model, double ransac_refit, int min_inliers,
-                         double min_verification, double stop_nfa, int rematch) {
+                         double min_verification, double stop_nfa, int rematch, bool refine_points) {
   MatchOptions o;
   o.method = method;
   if (!model.is_none()) o.model.weights = PathOf(model);
@@ -124,6 +124,7 @@ MatchOptions MakeOptions(const std::string& method, const py::object& model, con
   o.verify.min_score = min_verification;
   o.stop_nfa = stop_nfa;
   o.rematch = rematch;
+  o.refine_points = refine_points;
   return o;
 }
 
@@ -303,7 +304,7 @@ PYBIND11_MODULE(mapglue, m) {
                            py::arg("ransac_model") = d.ransac.model, py::arg("ransac_refit") = d.ransac.refit_scale,
                            py::arg("min_inliers") = d.verify.min_inliers,
                            py::arg("min_verification") = d.verify.min_score, py::arg("stop_nfa") = d.stop_nfa,
-                           py::arg("rematch") = d.rematch);
+                           py::arg("rematch") = d.rematch, py::arg("refine_points") = d.refine_points);
   };
   auto define = [](auto& scope, const char* name, auto&& f, const char* doc, auto args) {
     std::apply([&](auto&&... a) { scope.def(name, f, doc, a...); }, args);
@@ -319,11 +320,13 @@ PYBIND11_MODULE(mapglue, m) {
                                 const std::string& precision, std::optional<int> rotations, bool refine, int refine_max_side,
                                 double ransac_threshold, int ransac_iterations, double ransac_confidence,
                                 const std::string& ransac_sampler, const std::string& ransac_model, double ransac_refit,
-                                int min_inliers, double min_verification, double stop_nfa, int rematch) {
+                                int min_inliers, double min_verification, double stop_nfa, int rematch,
+                                bool refine_points) {
                       return std::make_unique<PyMatcher>(MakeOptions(
                           method, model, semantic, max_keypoints, max_side, device, precision, rotations, refine,
                           refine_max_side, ransac_threshold, ransac_iterations, ransac_confidence, ransac_sampler,
-                          ransac_model, ransac_refit, min_inliers, min_verification, stop_nfa, rematch));
+                          ransac_model, ransac_refit, min_inliers, min_verification, stop_nfa, rematch,
+                          refine_points));
                     }),
                     a...);
       },
@@ -346,11 +349,12 @@ PYBIND11_MODULE(mapglue, m) {
             int max_keypoints, int max_side, const std::string& device, const std::string& precision,
             std::optional<int> rotations, bool refine, int refine_max_side, double ransac_threshold, int ransac_iterations,
             double ransac_confidence, const std::string& ransac_sampler, const std::string& ransac_model,
-            double ransac_refit, int min_inliers, double min_verification, double stop_nfa, int rematch) {
+            double ransac_refit, int min_inliers, double min_verification, double stop_nfa, int rematch,
+            bool refine_points) {
            PyMatcher p(MakeOptions(method, model, semantic, max_keypoints, max_side, device, precision, rotations,
                                    refine, refine_max_side, ransac_threshold, ransac_iterations, ransac_confidence,
                                    ransac_sampler, ransac_model, ransac_refit, min_inliers, min_verification,
-                                   stop_nfa, rematch));
+                                   stop_nfa, rematch, refine_points));
            return p.Extract(image);
          },
          "Features of one image (array or path) with a method: a dict of NumPy arrays (Matcher.extract)",

@@ -10,7 +10,7 @@ namespace mapglue::cli {
 
 // The registration stages' flags of `match` and `demo`, bound to a MatchOptions.
 struct RegistrationFlags {
-  std::string refine = "on";
+  std::string refine = "on", refine_points = "on";
   bool draw_outliers = false;
 
   void Add(CLI::App* sub, MatchOptions* options) {
@@ -39,6 +39,11 @@ struct RegistrationFlags {
     sub->add_option("--refine", refine, "Structure refinement of the homography: on or off")
         ->check(CLI::IsMember({"on", "off"}))
         ->capture_default_str();
+    sub->add_option("--refine-points", refine_points,
+                    "Sub-cell refinement of the matched points on image1's descriptor map (learned methods): on or "
+                    "off")
+        ->check(CLI::IsMember({"on", "off"}))
+        ->capture_default_str();
     sub->add_flag("--draw-outliers", draw_outliers, "matches.png: draw the outliers too (faint red)");
     sub->add_option("--min-inliers", options->verify.min_inliers, "A success needs at least this many inliers")
         ->capture_default_str();
@@ -47,7 +52,10 @@ struct RegistrationFlags {
         ->capture_default_str();
   }
   // The flags that are not bound directly, into `options`.
-  void Apply(MatchOptions* options) const { options->refine = refine == "on"; }
+  void Apply(MatchOptions* options) const {
+    options->refine = refine == "on";
+    options->refine_points = refine_points == "on";
+  }
 };
 
 }  // namespace mapglue::cli

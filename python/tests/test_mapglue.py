@@ -66,6 +66,7 @@ class ModuleTest(unittest.TestCase):
         self.assertEqual(options["max_keypoints"], 2048)
         self.assertEqual(options["max_side"], 1024)
         self.assertEqual(options["refine"], True)
+        self.assertEqual(options["refine_points"], True)
         self.assertEqual(options["refine_max_side"], 4096)
         self.assertEqual(options["ransac"]["threshold"], 5.0)
         self.assertEqual(options["ransac"]["model"], "affine")

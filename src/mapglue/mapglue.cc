@@ -31,6 +31,7 @@ RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string
   r.rematch = o.rematch;
   r.ransac = o.ransac;
   r.refine = o.refine;
+  r.refine_points = o.refine_points;
   r.Check();
   return r;
 }
@@ -98,6 +99,7 @@ nlohmann::json ToJson(const MatchResult& r) {
         {"stop_nfa", o.stop_nfa},
         {"rematch", o.rematch},
         {"refine", o.refine},
+        {"refine_points", o.refine_points},
         {"refine_max_side", o.refine_max_side}}}};
   if (!r.success) j["failure"] = r.failure;
   return j;

@@ -77,6 +77,10 @@ struct MatchOptions {
   // images were scaled for matching it runs once more on the inputs scaled to refine_max_side.
   bool refine = true;
   int refine_max_side = 4096;
+  // Sub-cell refinement of the matched points on image1's descriptor map before each estimate
+  // (RegistrationOptions::refine_points; learned methods only, classical keypoints are sub-pixel
+  // already).
+  bool refine_points = true;
   // What a success must show beyond RANSAC finding a model.
   VerifyOptions verify;
   // Threads of libtorch, OpenMP and OpenCV for the whole process, set when an ImageMatcher is

@@ -94,7 +94,8 @@ TEST(Cli, RegistrationOptionsAreChecked) {
       {"--rematch 9", "re-match passes must be in 0-8"},
       {"--ransac-sampler lo", "sampler must be uniform or prosac"},
       {"--ransac-refit -2", "refit scale must be >= 0"},
-      {"--ransac-model similarity", "--ransac-model"}};
+      {"--ransac-model similarity", "--ransac-model"},
+      {"--refine-points maybe", "--refine-points"}};
   for (const auto& [bad, message] : cases) {
     std::string out;
     EXPECT_EQ(test::RunCommand(Cli("demo --method sift " + bad + " --out " + dir), &out), 1) << bad << ": " << out;

@@ -8,7 +8,9 @@ namespace mapglue {
 namespace {
 
 // SampleDescriptors' cell-to-pixel convention for an n-cell row (features/superpoint.h).
-double CellPixel(double c, int n) { return 3.5 + c * (8.0 * n - 4.5) / (n - 1); }
+double CellPixel(double c, int n) {
+  return 3.5 + c * (8.0 * n - 4.5) / (n - 1);
+}
 
 // image1: a 12 x 10 cell map whose similarity to image0's one descriptor e0 is exactly
 // 1 - 0.05 ((x - px)^2 + (y - py)^2) at cell (x, y): its peak is at cell (px, py). A network
@@ -31,7 +33,8 @@ Scene Peaked(double px, double py, cv::Point2f keypoint1) {
     for (int x = 0; x < w; ++x) {
       const double sim = 1 - 0.05 * ((x - px) * (x - px) + (y - py) * (y - py));
       float* row = s.f1.dense.ptr<float>(y * w + x);
-      row[0] = static_cast<float>(sim), row[1] = static_cast<float>(std::sqrt(std::max(0.0, 1 - sim * sim))), row[2] = 0;
+      row[0] = static_cast<float>(sim), row[1] = static_cast<float>(std::sqrt(std::max(0.0, 1 - sim * sim))),
+      row[2] = 0;
     }
   s.m.indices0 = {0}, s.m.indices1 = {0}, s.m.scores = {1};
   return s;

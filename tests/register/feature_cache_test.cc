@@ -13,7 +13,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Two members' features: real descriptors with semantics, and binary ones.
+// Two members' features: real descriptors with semantics and a dense map, and binary ones.
 std::vector<Features> Sample() {
   Features a;
   cv::RNG rng(3);
@@ -26,6 +26,10 @@ std::vector<Features> Sample() {
   a.semantic = cv::Mat(7, 4, CV_32F);
   rng.fill(a.semantic, cv::RNG::UNIFORM, -1, 1);
   a.image_size = {100, 80};
+  a.cells = {5, 3};
+  a.dense = cv::Mat(15, 16, CV_32F);
+  rng.fill(a.dense, cv::RNG::NORMAL, 0, 1);
+  a.dense_scale = {0.5, 0.25};
   Features b;
   b.keypoints = {{1, 2}, {3, 4}};
   b.scores = {0.5f, 0.25f};
@@ -39,7 +43,9 @@ bool Same(const Features& x, const Features& y) {
   return x.keypoints == y.keypoints && x.scores == y.scores && x.image_size == y.image_size &&
          x.descriptors.type() == y.descriptors.type() && x.descriptors.size() == y.descriptors.size() &&
          cv::norm(x.descriptors, y.descriptors, cv::NORM_INF) == 0 && x.semantic.size() == y.semantic.size() &&
-         (x.semantic.empty() || cv::norm(x.semantic, y.semantic, cv::NORM_INF) == 0);
+         (x.semantic.empty() || cv::norm(x.semantic, y.semantic, cv::NORM_INF) == 0) && x.cells == y.cells &&
+         x.dense_scale == y.dense_scale && x.dense.size() == y.dense.size() &&
+         (x.dense.empty() || cv::norm(x.dense, y.dense, cv::NORM_INF) == 0);
 }
 
 TEST(FeatureCache, AnEntryReadsBackExactlyAndABadOneSaysWhy) {

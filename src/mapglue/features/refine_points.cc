@@ -9,8 +9,12 @@ namespace {
 
 // SampleDescriptors' convention (features/superpoint.h): cell c of an n-cell row is read at
 // network pixel 3.5 + c (8 n - 4.5) / (n - 1).
-double CellToPixel(double c, int n) { return n > 1 ? 3.5 + c * (8.0 * n - 4.5) / (n - 1) : 3.5; }
-double PixelToCell(double px, int n) { return n > 1 ? (px - 3.5) * (n - 1) / (8.0 * n - 4.5) : 0.0; }
+double CellToPixel(double c, int n) {
+  return n > 1 ? 3.5 + c * (8.0 * n - 4.5) / (n - 1) : 3.5;
+}
+double PixelToCell(double px, int n) {
+  return n > 1 ? (px - 3.5) * (n - 1) / (8.0 * n - 4.5) : 0.0;
+}
 
 // Vertex of the parabola through (-1, l), (0, c), (1, r) into *offset, for a maximum at the
 // centre; false when the three are not curved down (no clear peak).

@@ -16,7 +16,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr char kMagic[] = "MAPGLUE-FEATURES 1\n";
+constexpr char kMagic[] = "MAPGLUE-FEATURES 2\n";  // 2: with the dense descriptor map
 
 uint64_t Fnv1a(const char* data, size_t n) {
   uint64_t h = 1469598103934665603ull;
@@ -82,7 +82,7 @@ int64_t HeldBytes(const std::vector<Features>& features) {
   for (const Features& f : features)
     bytes +=
         static_cast<int64_t>(f.keypoints.size() * 3 * sizeof(float) + f.descriptors.total() * f.descriptors.elemSize() +
-                             f.semantic.total() * f.semantic.elemSize());
+                             f.semantic.total() * f.semantic.elemSize() + f.dense.total() * f.dense.elemSize());
   return bytes;
 }
 
@@ -116,6 +116,11 @@ std::string FeatureEntryBytes(const std::string& key, const std::vector<Features
     PutBytes(&out, f.scores.data(), f.scores.size() * sizeof(float));
     PutMat(&out, f.descriptors);
     PutMat(&out, f.semantic);
+    Put(&out, static_cast<int32_t>(f.cells.width));
+    Put(&out, static_cast<int32_t>(f.cells.height));
+    Put(&out, f.dense_scale.x);
+    Put(&out, f.dense_scale.y);
+    PutMat(&out, f.dense);
   }
   Put(&out, static_cast<uint64_t>(out.size() + sizeof(uint64_t)));  // the length up to the checksum
   Put(&out, Fnv1a(out.data(), out.size()));
@@ -177,6 +182,14 @@ bool ParseFeatureEntry(const std::string& bytes, const std::string& key, std::ve
       *why = "corrupt (bad descriptors)";
       return false;
     }
+    int32_t cw = 0, ch = 0;
+    if (!in.Get(&cw) || !in.Get(&ch) || !in.Get(&f.dense_scale.x) || !in.Get(&f.dense_scale.y) ||
+        !GetMat(&in, &f.dense) || cw < 0 || ch < 0 ||
+        (!f.dense.empty() && static_cast<int64_t>(f.dense.rows) != static_cast<int64_t>(cw) * ch)) {
+      *why = "corrupt (bad dense map)";
+      return false;
+    }
+    f.cells = {cw, ch};
   }
   if (in.left() != 0) {
     *why = "corrupt (trailing bytes)";
