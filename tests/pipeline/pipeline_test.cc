@@ -156,12 +156,23 @@ TEST(RotationSearch, CandidatesCarryTheirEstimateAndTheSearchStopsAtAStrongOne) 
   EXPECT_THROW(early.Check(), Error);
 }
 
-// Re-matching under the estimate on real map/photo pairs (SRIF Optical-Map, training range) that
-// the protocol's Normal level turns by 30-40 degrees and scales: the first pass of the shipped model
-// is rough there, the pass on image0 warped by its H (an aligned pair) lands closer, and the result
-// stays in image0's own pixels. (With the shipped detector's keypoints on one 8 px lattice, an
-// aligned pass matches lattice point to lattice point: it corrects what is off by half a cell or
-// more and leaves the rest to the structure refinement.)
+// A real pair at 640 px with its source turned by T = SimilarityAboutCentre(angle, scale, tx, ty):
+// image0 is the turned source, image1 the target, truth maps image0's pixels to image1's.
+struct TurnedPair {
+  Image image0, image1;
+  Homography truth;
+};
+TurnedPair TurnPair(const ImagePair& pair, double angle_deg, double scale, double tx, double ty) {
+  LoadOptions lo;
+  lo.max_side = 640;
+  const Image source = LoadImage(pair.path0, lo), target = LoadImage(pair.path1, lo);
+  const Homography T = SimilarityAboutCentre(source.size(), angle_deg, scale, tx, ty);
+  cv::Mat warped;
+  cv::warpPerspective(source.rgb, warped, cv::Mat(T), source.size());
+  return {ImageFromRgb(warped), target,
+          Normalize(target.from_original * pair.H_1_from_0 * Invert(source.from_original) * Invert(T))};
+}
+
 TEST(RefinePoints, MoreMatchesLandWithin3PxOnRealNirVisiblePairs) {
   // NIR-VIS-RS training pairs, whose truth is exact by construction, turned 12 deg and scaled
   // 0.95: the same features and matches, image1's points refined or not. The lattice keypoints
@@ -174,15 +185,7 @@ TEST(RefinePoints, MoreMatchesLandWithin3PxOnRealNirVisiblePairs) {
   auto method = MakeMethod("fastmapglue", mo);
   int plain = 0, refined = 0;
   for (const ImagePair& pair : ds.pairs) {
-    LoadOptions lo;
-    lo.max_side = 640;
-    const Image source = LoadImage(pair.path0, lo), target = LoadImage(pair.path1, lo);
-    const Homography T = SimilarityAboutCentre(source.size(), 12, 0.95, 10, -8);
-    cv::Mat warped;
-    cv::warpPerspective(source.rgb, warped, cv::Mat(T), source.size());
-    const Image image0 = ImageFromRgb(warped);
-    const Homography truth =
-        Normalize(target.from_original * pair.H_1_from_0 * Invert(source.from_original) * Invert(T));
+    const auto [image0, target, truth] = TurnPair(pair, 12, 0.95, 10, -8);
     const Features f0 = method->extractor().Extract(image0), f1 = method->extractor().Extract(target);
     ASSERT_FALSE(f1.dense.empty());
     const PairResult a = MatchFeatures(*method, f0, f1, RegistrationRansac(), false);
@@ -196,6 +199,12 @@ TEST(RefinePoints, MoreMatchesLandWithin3PxOnRealNirVisiblePairs) {
   EXPECT_GT(refined, 1.1 * plain) << plain << " -> " << refined;
 }
 
+// Re-matching under the estimate on real map/photo pairs (SRIF Optical-Map, training range) that
+// the protocol's Normal level turns by 30-40 degrees and scales: the first pass of the shipped model
+// is rough there, the pass on image0 warped by its H (an aligned pair) lands closer, and the result
+// stays in image0's own pixels. (With the shipped detector's keypoints on one 8 px lattice, an
+// aligned pass matches lattice point to lattice point: it corrects what is off by half a cell or
+// more and leaves the rest to the structure refinement.)
 TEST(Rematch, AlignedSecondPassLandsCloserOnTurnedRealPairs) {
   MAPGLUE_REQUIRE_SHARED(srif, "srif/Optical-Map");
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
@@ -211,14 +220,7 @@ TEST(Rematch, AlignedSecondPassLandsCloserOnTurnedRealPairs) {
   double sum_plain = 0, sum_again = 0;
   int kept = 0, n = 0;
   for (const ImagePair& pair : ds.pairs) {
-    LoadOptions lo;
-    lo.max_side = 640;
-    const Image photo = LoadImage(pair.path0, lo), map = LoadImage(pair.path1, lo);
-    const Homography T = SimilarityAboutCentre(photo.size(), 30 + 5 * n, 0.85, 25, -15);
-    cv::Mat warped;
-    cv::warpPerspective(photo.rgb, warped, cv::Mat(T), photo.size());
-    const Image image0 = ImageFromRgb(warped);
-    const Homography truth = Normalize(map.from_original * pair.H_1_from_0 * Invert(photo.from_original) * Invert(T));
+    const auto [image0, map, truth] = TurnPair(pair, 30 + 5 * n, 0.85, 25, -15);
     const PairResult a = RegisterPair(*method, image0, map, plain);
     const PairResult b = RegisterPair(*method, image0, map, again);
     ASSERT_TRUE(b.homography.success) << pair.name << ": " << b.homography.failure;
