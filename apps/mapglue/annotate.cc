@@ -123,18 +123,28 @@ class AnnotateCommand : public Command {
   }
 
   void AddRefineOptions(CLI::App* sub) {
-    sub->add_option("--patch-size", options_.refine.patch_size)->capture_default_str();
-    sub->add_option("--patch-step", options_.refine.patch_step)->capture_default_str();
+    sub->add_option_function<std::string>(
+           "--refine-method", [this](const std::string& m) { options_.refine.method = ParseRefineMethod(m); },
+           "dense (align all of the tile's structure; default) or patches (template-match a grid of patches); "
+           "validation tests the same way")
+        ->check(CLI::IsMember({"dense", "patches"}));
+    sub->add_option("--patch-size", options_.refine.patch_size, "patches: template side (px)")->capture_default_str();
+    sub->add_option("--patch-step", options_.refine.patch_step, "patches: grid step (px)")->capture_default_str();
     sub->add_option("--search-radius", options_.refine.search_radius, "Largest displacement searched (px)")
         ->capture_default_str();
     sub->add_option("--iterations", options_.refine.max_iterations)->capture_default_str();
     sub->add_option("--converge-px", options_.refine.converge_px, "Stop when the corners move less (px)")
         ->capture_default_str();
-    sub->add_option("--min-score", options_.refine.min_score, "Smallest NCC peak used")->capture_default_str();
+    sub->add_option("--min-score", options_.refine.min_score, "patches: smallest NCC peak used")->capture_default_str();
   }
 
   void AddValidateOptions(CLI::App* sub) {
-    sub->add_option("--max-log10-nfa", options_.validate.max_log10_nfa, "Accept when log10 NFA is below this")
+    sub->add_option("--min-psr", options_.validate.min_psr, "dense: peak-to-sidelobe ratio needed")
+        ->capture_default_str();
+    sub->add_option("--max-offset", options_.validate.max_offset_px,
+                    "dense: reject when the alignment would move H further than this (px)")
+        ->capture_default_str();
+    sub->add_option("--max-log10-nfa", options_.validate.max_log10_nfa, "patches: accept when log10 NFA is below this")
         ->capture_default_str();
     sub->add_option("--max-drift", options_.validate.max_drift_px,
                     "Reject when refinement moved the corners further from the coarse H (px; 0: off)")
@@ -146,7 +156,8 @@ class AnnotateCommand : public Command {
     if (!ref_.empty()) geotransform = ReadGeotransform(ref_);
     bool qgis = false;
     const auto points = ReadControlPoints(points_, geotransform, &qgis);
-    Require(!qgis || !ref_.empty(), points_, ": a QGIS .points file holds map coordinates (mapX, mapY), not "
+    Require(!qgis || !ref_.empty(), points_,
+            ": a QGIS .points file holds map coordinates (mapX, mapY), not "
             "pixels: give --ref, the reference image, whose geotransform turns them into its pixels (for an "
             "ungeoreferenced reference, QGIS's pixel coordinates of it are used)");
     CoarseResult r = EstimateCoarse(points, coarse_options_);

@@ -184,52 +184,57 @@ TEST(AnnotateTile, TileHomographiesMatchTheTruth) {
 
 TEST(AnnotateRefine, BringsPerturbedTilesWithinOnePixel) {
   const Fixture& f = Pair();
-  std::mt19937_64 rng(5);
-  std::uniform_real_distribution<double> amount(3.0, 5.0);
-  double worst = 0, sum = 0;
-  int n = 0;
-  for (const auto& p : InsidePlans(f)) {
-    const cv::Mat L = f.src(p.src_rect), R = f.ref(p.ref_rect);
-    const Homography start = test::PerturbCorners(p.H_tile, L.size(), amount(rng), rng);
-    const double before = MeanCornerError(start, p.H_tile, L.size());
-    const RefineResult r = RefineTile(L, R, start);
-    ASSERT_TRUE(r.success) << "tile " << p.index << ": " << r.failure;
-    const double after = MeanCornerError(r.H, p.H_tile, L.size());
-    std::cout << cv::format(
-        "[refine] tile %2d: corner error %.2f -> %.3f px (%d iterations, %d/%d inliers, rms %.2f)\n", p.index, before,
-        after, r.iterations, r.num_inliers, r.num_patches, r.residual_rms_px);
-    EXPECT_LT(after, 1.0) << "tile " << p.index;
-    worst = std::max(worst, after);
-    sum += after;
-    ++n;
+  for (const RefineMethod method : {RefineMethod::kDense, RefineMethod::kPatches}) {
+    RefineOptions options;
+    options.method = method;
+    const std::string name = RefineMethodName(method);
+    std::mt19937_64 rng(5);
+    std::uniform_real_distribution<double> amount(3.0, 5.0);
+    double worst = 0, sum = 0;
+    int n = 0;
+    for (const auto& p : InsidePlans(f)) {
+      const cv::Mat L = f.src(p.src_rect), R = f.ref(p.ref_rect);
+      const Homography start = test::PerturbCorners(p.H_tile, L.size(), amount(rng), rng);
+      const double before = MeanCornerError(start, p.H_tile, L.size());
+      const RefineResult r = RefineTile(L, R, start, options);
+      ASSERT_TRUE(r.success) << name << " tile " << p.index << ": " << r.failure;
+      const double after = MeanCornerError(r.H, p.H_tile, L.size());
+      std::cout << cv::format("[refine %s] tile %2d: corner error %.2f -> %.3f px (%d iterations)\n", name.c_str(),
+                              p.index, before, after, r.iterations);
+      EXPECT_LT(after, 1.0) << name << " tile " << p.index;
+      worst = std::max(worst, after);
+      sum += after;
+      ++n;
+    }
+    ASSERT_GT(n, 4);
+    std::cout << "[refine " << name << "] " << n << " tiles: mean " << sum / n << " px, worst " << worst << " px\n";
   }
-  ASSERT_GT(n, 4);
-  std::cout << "[refine] " << n << " tiles: mean " << sum / n << " px, worst " << worst << " px\n";
 }
 
 TEST(AnnotateValidate, AcceptsTruePairsAndRejectsMismatchedOnes) {
   const Fixture& f = Pair();
   const auto plans = InsidePlans(f);
-  const RefineOptions matching;
-  for (size_t i = 0; i < plans.size(); ++i) {
-    const auto& p = plans[i];
-    const cv::Mat L = f.src(p.src_rect);
-    const ValidationResult good = ValidateTile(L, f.ref(p.ref_rect), p.H_tile, matching);
-    // The wrong location: the reference tile of another cell, with this cell's homography.
-    const auto& other = plans[(i + plans.size() / 2) % plans.size()];
-    const ValidationResult bad = ValidateTile(L, f.ref(other.ref_rect), p.H_tile, matching);
-    // The wrong location after refinement too (what the pipeline would do).
-    const RefineResult moved = RefineTile(L, f.ref(other.ref_rect), p.H_tile);
-    const ValidationResult bad_refined = ValidateTile(L, f.ref(other.ref_rect), moved.H, matching, {}, &p.H_tile);
-    std::cout << cv::format(
-        "[validate] tile %2d: true log10 NFA %.1f (%s); mismatched %.1f (%s); "
-        "mismatched+refined %.1f (%s)\n",
-        p.index, good.nfa.log10_nfa, good.accepted ? "accepted" : "rejected", bad.nfa.log10_nfa,
-        bad.accepted ? "accepted" : "rejected", bad_refined.nfa.log10_nfa,
-        bad_refined.accepted ? "accepted" : "rejected");
-    EXPECT_TRUE(good.accepted) << p.index << ": " << good.reason;
-    EXPECT_FALSE(bad.accepted) << p.index << ": " << bad.reason;
-    EXPECT_FALSE(bad_refined.accepted) << p.index << ": " << bad_refined.reason;
+  for (const RefineMethod method : {RefineMethod::kDense, RefineMethod::kPatches}) {
+    RefineOptions matching;
+    matching.method = method;
+    const std::string name = RefineMethodName(method);
+    for (size_t i = 0; i < plans.size(); ++i) {
+      const auto& p = plans[i];
+      const cv::Mat L = f.src(p.src_rect);
+      const ValidationResult good = ValidateTile(L, f.ref(p.ref_rect), p.H_tile, matching);
+      // The wrong location: the reference tile of another cell, with this cell's homography.
+      const auto& other = plans[(i + plans.size() / 2) % plans.size()];
+      const ValidationResult bad = ValidateTile(L, f.ref(other.ref_rect), p.H_tile, matching);
+      // The wrong location after refinement too (what the pipeline would do).
+      const RefineResult moved = RefineTile(L, f.ref(other.ref_rect), p.H_tile, matching);
+      const ValidationResult bad_refined = ValidateTile(L, f.ref(other.ref_rect), moved.H, matching, {}, &p.H_tile);
+      std::cout << cv::format("[validate %s] tile %2d: true %s; mismatched %s; mismatched+refined %s\n", name.c_str(),
+                              p.index, good.reason.c_str(), bad.accepted ? "accepted" : "rejected",
+                              bad_refined.accepted ? "accepted" : "rejected");
+      EXPECT_TRUE(good.accepted) << name << " " << p.index << ": " << good.reason;
+      EXPECT_FALSE(bad.accepted) << name << " " << p.index << ": " << bad.reason;
+      EXPECT_FALSE(bad_refined.accepted) << name << " " << p.index << ": " << bad_refined.reason;
+    }
   }
 }
 
@@ -272,8 +277,10 @@ TEST(AnnotatePipeline, RunWritesMapDataThatReadsBackAndResumes) {
     const Homography truth = TileHomography(f.H, t.src_rect.tl(), t.ref_rect.tl());
     const double coarse_err = MeanCornerError(t.H_coarse, truth, {512, 512});
     const double err = MeanCornerError(pair.H_1_from_0, truth, {512, 512});
-    std::cout << cv::format("[pipeline] %s: coarse %.2f px -> refined %.3f px, log10 NFA %.1f\n", pair.name.c_str(),
-                            coarse_err, err, t.log10_nfa);
+    std::cout << cv::format("[pipeline] %s: coarse %.2f px -> refined %.3f px, PSR %.1f, optimum within %.2f px\n",
+                            pair.name.c_str(), coarse_err, err, t.psr, t.offset_px);
+    EXPECT_EQ(t.refine_method, "dense");
+    EXPECT_GT(t.psr, 2.0);
     EXPECT_LT(err, 1.0) << pair.name;
     EXPECT_EQ(LoadImage(pair.path0).size(), cv::Size(512, 512));
   }
@@ -351,6 +358,9 @@ TEST(AnnotateCli, CoarseThenRunAndRefusal) {
   EXPECT_GT(OpenDataset("mapdata:" + dir + "/out").pairs.size(), 0u);
   ASSERT_EQ(test::RunCommand(cli + " annotate validate --quiet --dir " + dir + "/out", &output), 0) << output;
   EXPECT_NE(output.find("0 processed"), std::string::npos) << output;
+  EXPECT_NE(test::RunCommand(cli + " annotate validate --quiet --refine-method bogus --dir " + dir + "/out", &output),
+            0);
+  EXPECT_NE(output.find("refine-method"), std::string::npos) << output;
 }
 
 }  // namespace

@@ -259,10 +259,10 @@ bool AllFinite(const Vec8& v) {
   return true;
 }
 
-// Zero-mean NCC of F0 and F1 warped by each of `hs`, over the pixels of image0 that every h maps
-// at least `guard` px inside image1 (so the scores compare like with like). *count: pixels used.
-std::vector<double> JointScores(const cv::Mat& F0, const cv::Mat& F1, const std::vector<Homography>& hs, int guard,
-                                int* count) {
+}  // namespace
+
+std::vector<double> StructureScores(const cv::Mat& F0, const cv::Mat& F1, const std::vector<Homography>& hs, int guard,
+                                    int* count) {
   Require(F0.type() == CV_32FC2 && F1.type() == CV_32FC2, "StructureScore: expected CV_32FC2 feature fields");
   const int m = static_cast<int>(hs.size());
   std::vector<double> scores(m, 0.0);
@@ -327,10 +327,8 @@ std::vector<double> JointScores(const cv::Mat& F0, const cv::Mat& F1, const std:
   return scores;
 }
 
-}  // namespace
-
 double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_1_from_0, int guard, int* count) {
-  return JointScores(F0, F1, {H_1_from_0}, guard, count)[0];
+  return StructureScores(F0, F1, {H_1_from_0}, guard, count)[0];
 }
 
 RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& image1, const Homography& H_1_from_0,
@@ -430,7 +428,7 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
   if (!std::isfinite(res.update_px)) return refuse("the refined homography is not finite");
   const double overlap_after = OverlapFraction(h, image0.size(), image1.size());
   // Both scores over the pixels that overlap under both homographies.
-  const std::vector<double> scores = JointScores(F0, F1, {h_in, h}, guard, nullptr);
+  const std::vector<double> scores = StructureScores(F0, F1, {h_in, h}, guard, nullptr);
   res.score_before = scores[0];
   res.score_after = scores[1];
   if (res.update_px > options.max_update_px)
@@ -439,9 +437,11 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
   if (overlap_after < options.min_overlap)
     return refuse(detail::Concat("the images overlap too little under the refined H (", overlap_after, " < ",
                                  options.min_overlap, ")"));
-  if (res.score_after < res.score_before + options.min_gain)
+  if (res.score_after < res.score_before + options.min_gain) {
+    res.no_gain = true;
     return refuse(detail::Concat("the refined H does not score better (NCC ", res.score_after, " vs ", res.score_before,
                                  " for the input, margin ", options.min_gain, ")"));
+  }
   if (res.score_after < options.min_score)
     return refuse(detail::Concat("the structure barely correlates (NCC ", res.score_after, " < ", options.min_score,
                                  "): the images may not show the same scene"));

@@ -6,6 +6,7 @@
 
 #include <opencv2/core.hpp>
 #include <string>
+#include <vector>
 
 #include "mapglue/geometry/homography.h"
 
@@ -43,7 +44,10 @@ struct RefineHomographyOptions {
 struct RefineHomographyResult {
   Homography H = Homography::eye();  // the refined H_1_from_0, or the input when not accepted
   bool accepted = false;
-  std::string reason;   // why the input was kept ("" when accepted)
+  std::string reason;  // why the input was kept ("" when accepted)
+  // True when the input was kept only because the refined H did not score better: the input is
+  // already as good as the optimum the refinement found (every other check passed).
+  bool no_gain = false;
   int iterations = 0;   // Levenberg-Marquardt iterations, all levels
   int num_samples = 0;  // samples used at the finest level (valid at the final H)
   // Zero-mean NCC of the structure features over the common overlap at full resolution, for the
@@ -90,5 +94,10 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
 // constant there. *count (optional): the pixels used.
 double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_1_from_0, int guard = 1,
                       int* count = nullptr);
+
+// The same score for several homographies at once, each over the pixels of image0 that every one
+// of them maps inside image1 (so the scores compare like with like). All 0 when one is not finite.
+std::vector<double> StructureScores(const cv::Mat& F0, const cv::Mat& F1, const std::vector<Homography>& Hs_1_from_0,
+                                    int guard = 1, int* count = nullptr);
 
 }  // namespace mapglue

@@ -22,7 +22,11 @@ void AdvanceTile(const std::string& out_dir, TileRecord* t, const cv::Mat& L, co
   if (t->stage < AnnotateStage::kRefined && stage >= AnnotateStage::kRefined && t->status != "rejected") {
     const RefineResult r = RefineTile(L, R, t->H, options.refine);
     t->refined = true;
+    t->refine_method = RefineMethodName(options.refine.method);
     t->refine_iterations = r.iterations;
+    t->refine_samples = r.num_samples;
+    t->refine_score_before = r.score_before;
+    t->refine_score_after = r.score_after;
     t->refine_matches = r.num_matches;
     t->refine_inliers = r.num_inliers;
     t->refine_rms_px = r.residual_rms_px;
@@ -40,6 +44,11 @@ void AdvanceTile(const std::string& out_dir, TileRecord* t, const cv::Mat& L, co
     if (t->status != "rejected") {
       const ValidationResult v = ValidateTile(L, R, t->H, options.refine, options.validate, &t->H_coarse);
       t->validated = true;
+      t->refine_method = RefineMethodName(options.refine.method);
+      t->score = v.score;
+      t->psr = v.psr;
+      t->sidelobe_max = v.sidelobe_max;
+      t->offset_px = v.offset_px;
       t->log10_nfa = v.nfa.log10_nfa;
       t->nfa_n = v.nfa.n;
       t->nfa_k = v.nfa.k;
@@ -71,8 +80,7 @@ AnnotateSummary AnnotateScene(const std::string& src_path, const std::string& re
                               const AnnotateOptions& options, AnnotateStage stage) {
   options.Check();
   const RasterReader src(src_path), ref(ref_path);
-  RecordSceneSettings(out_dir, options.scene, options.tile, src_path, ref_path, src.size(), ref.size(),
-                      H_ref_from_src);
+  RecordSceneSettings(out_dir, options.scene, options.tile, src_path, ref_path, src.size(), ref.size(), H_ref_from_src);
   const auto plans = PlanTiles(src.size(), ref.size(), H_ref_from_src, options.tile);
   AnnotateSummary s;
   s.tiles = static_cast<int>(plans.size());
@@ -176,10 +184,14 @@ void WriteCoarseJson(const std::string& path, const CoarseResult& result, const 
                    {"residual_px", NumberOrNull(r.residual)},
                    {"inlier", r.inlier}});
   }
-  const json j = {{"points_file", points_file},      {"H_ref_from_src", HomographyJson(result.H_ref_from_src)},
-                  {"num_points", result.num_points}, {"num_inliers", result.num_inliers},
-                  {"rms_px", NumberOrNull(result.rms_px)}, {"max_px", NumberOrNull(result.max_px)},
-                  {"warnings", result.warnings},     {"points", pts}};
+  const json j = {{"points_file", points_file},
+                  {"H_ref_from_src", HomographyJson(result.H_ref_from_src)},
+                  {"num_points", result.num_points},
+                  {"num_inliers", result.num_inliers},
+                  {"rms_px", NumberOrNull(result.rms_px)},
+                  {"max_px", NumberOrNull(result.max_px)},
+                  {"warnings", result.warnings},
+                  {"points", pts}};
   WriteTextAtomically(path, j.dump(1) + "\n");
 }
 

@@ -11,6 +11,24 @@
 
 namespace mapglue {
 
+RefineMethod ParseRefineMethod(const std::string& name) {
+  if (name == "dense") return RefineMethod::kDense;
+  if (name == "patches") return RefineMethod::kPatches;
+  Fail("refine method must be dense or patches, got '", name, "'");
+}
+
+std::string RefineMethodName(RefineMethod method) {
+  return method == RefineMethod::kDense ? "dense" : "patches";
+}
+
+RefineHomographyOptions DenseTileOptions(const RefineOptions& options) {
+  RefineHomographyOptions o;
+  o.feature_sigma = options.feature_sigma;
+  o.feature_blur = options.feature_blur;
+  o.max_update_px = options.search_radius;
+  return o;
+}
+
 void RefineOptions::Check() const {
   Require(patch_size >= 16, "refine: patch size must be >= 16 px, got ", patch_size);
   Require(patch_step >= 1, "refine: patch step must be >= 1 px, got ", patch_step);
@@ -95,9 +113,49 @@ std::vector<PatchMatch> MatchPatches(const cv::Mat& L, const cv::Mat& R, const H
   return out;
 }
 
+namespace {
+
+// The dense method: alignment passes from the last result until one moves the corners less than
+// converge_px, refuses for want of gain (the optimum is reached), or the passes run out.
+RefineResult RefineTileDense(const cv::Mat& L, const cv::Mat& R, const Homography& H_R_from_L,
+                             const RefineOptions& options) {
+  RefineResult res;
+  res.H = H_R_from_L;
+  const RefineHomographyOptions dense = DenseTileOptions(options);
+  Homography H = H_R_from_L;
+  for (int pass = 0; pass < options.max_iterations; ++pass) {
+    const RefineHomographyResult r = RefineHomography(L, R, H, dense);
+    res.iterations = pass + 1;
+    if (pass == 0) res.score_before = r.score_before;
+    res.num_samples = r.num_samples;
+    if (!r.accepted) {
+      if (r.no_gain) break;  // nothing scores better than H: it is at the optimum
+      res.failure = "dense alignment refused: " + r.reason;
+      return res;
+    }
+    res.last_update_px = r.update_px;
+    res.score_after = r.score_after;
+    H = r.H;
+    if (r.update_px < options.converge_px) break;
+  }
+  if (res.score_after == 0) res.score_after = res.score_before;
+  res.total_update_px = CornerShift(H_R_from_L, H, L.size());
+  if (res.total_update_px > options.search_radius) {
+    res.failure = cv::format("the alignment moved the tile corners by %.1f px in all (limit %d px)",
+                             res.total_update_px, options.search_radius);
+    return res;
+  }
+  res.H = H;
+  res.success = true;
+  return res;
+}
+
+}  // namespace
+
 RefineResult RefineTile(const cv::Mat& L, const cv::Mat& R, const Homography& H_R_from_L,
                         const RefineOptions& options) {
   options.Check();
+  if (options.method == RefineMethod::kDense) return RefineTileDense(L, R, H_R_from_L, options);
   RefineResult res;
   res.H = H_R_from_L;
   Homography H = H_R_from_L;

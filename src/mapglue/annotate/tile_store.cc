@@ -51,14 +51,23 @@ json RecordJson(const TileRecord& t) {
             {"H_coarse", HomographyJson(t.H_coarse)},
             {"H_R_from_L", HomographyJson(t.H)}};
   if (t.refined)
-    j["refine"] = {{"iterations", t.refine_iterations},
+    j["refine"] = {{"method", t.refine_method},
+                   {"iterations", t.refine_iterations},
+                   {"samples", t.refine_samples},
+                   {"score_before", t.refine_score_before},
+                   {"score_after", t.refine_score_after},
                    {"matches", t.refine_matches},
                    {"inliers", t.refine_inliers},
                    {"residual_rms_px", NumberOrNull(t.refine_rms_px)},
                    {"last_update_px", NumberOrNull(t.refine_last_update_px)},
                    {"shift_from_coarse_px", NumberOrNull(t.refine_shift_px)}};
   if (t.validated)
-    j["validate"] = {{"log10_nfa", NumberOrNull(t.log10_nfa)},
+    j["validate"] = {{"method", t.refine_method},
+                     {"score", t.score},
+                     {"psr", NumberOrNull(t.psr)},
+                     {"sidelobe_max", t.sidelobe_max},
+                     {"offset_px", NumberOrNull(t.offset_px)},
+                     {"log10_nfa", NumberOrNull(t.log10_nfa)},
                      {"patches", t.nfa_n},
                      {"group", t.nfa_k},
                      {"epsilon_px", NumberOrNull(t.nfa_epsilon_px)},
@@ -86,7 +95,11 @@ TileRecord RecordFromJson(const json& j, const std::string& where) {
     if (j.contains("refine")) {
       const json& r = j["refine"];
       t.refined = true;
+      t.refine_method = r.value("method", "patches");  // records before the dense method were patches
       t.refine_iterations = r.at("iterations").get<int>();
+      t.refine_samples = r.value("samples", 0);
+      t.refine_score_before = NumberFrom(r, "score_before");
+      t.refine_score_after = NumberFrom(r, "score_after");
       t.refine_matches = r.at("matches").get<int>();
       t.refine_inliers = r.at("inliers").get<int>();
       t.refine_rms_px = NumberFrom(r, "residual_rms_px");
@@ -96,6 +109,11 @@ TileRecord RecordFromJson(const json& j, const std::string& where) {
     if (j.contains("validate")) {
       const json& v = j["validate"];
       t.validated = true;
+      t.refine_method = v.value("method", t.refine_method);
+      t.score = NumberFrom(v, "score");
+      t.psr = NumberFrom(v, "psr");
+      t.sidelobe_max = NumberFrom(v, "sidelobe_max");
+      t.offset_px = NumberFrom(v, "offset_px");
       t.log10_nfa = NumberFrom(v, "log10_nfa");
       t.nfa_n = v.at("patches").get<int>();
       t.nfa_k = v.at("group").get<int>();

@@ -29,11 +29,16 @@ struct TileRecord {
   Homography H = Homography::eye();         // current (refined) tile homography
   // Refinement (when run).
   bool refined = false;
-  int refine_iterations = 0, refine_matches = 0, refine_inliers = 0;
+  std::string refine_method = "dense";                                // and the validation's
+  int refine_iterations = 0, refine_matches = 0, refine_inliers = 0;  // matches, inliers: patches
   double refine_rms_px = 0, refine_last_update_px = 0, refine_shift_px = 0;
+  int refine_samples = 0;                                  // dense
+  double refine_score_before = 0, refine_score_after = 0;  // dense
   // Validation (when run).
   bool validated = false;
-  double log10_nfa = 0, nfa_epsilon_px = 0, drift_px = 0;
+  double drift_px = 0;
+  double score = 0, psr = 0, sidelobe_max = 0, offset_px = 0;  // dense
+  double log10_nfa = 0, nfa_epsilon_px = 0;                    // patches
   int nfa_n = 0, nfa_k = 0;
 };
 
@@ -59,8 +64,7 @@ bool LoadTileImages(const std::string& out_dir, TileRecord* record, cv::Mat* L, 
 // Puts the tile in the folder its status calls for (kept or rejected): moves the folder it is in
 // when `images_written`, else writes L and R there; then writes its H_R_from_L.txt and, last, its
 // record.
-void SaveTile(const std::string& out_dir, TileRecord* record, const cv::Mat& L, const cv::Mat& R,
-              bool images_written);
+void SaveTile(const std::string& out_dir, TileRecord* record, const cv::Mat& L, const cv::Mat& R, bool images_written);
 
 // Records OUT/NNN/annotate.json (inputs, coarse H, tile geometry) for a new scene, or checks that an
 // existing scene was made the same way, so a resumed run cannot mix two setups. Throws Error when

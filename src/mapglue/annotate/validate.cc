@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "mapglue/core/error.h"
+#include "mapglue/geometry/homography.h"
 
 namespace mapglue {
 
@@ -12,12 +13,72 @@ void ValidateOptions::Check() const {
   Require(std::isfinite(max_log10_nfa), "validate: max log10 NFA must be finite, got ", max_log10_nfa);
   Require(min_patches >= 5, "validate: min patches must be >= 5, got ", min_patches);
   Require(min_residual_px > 0, "validate: min residual must be > 0 px, got ", min_residual_px);
+  Require(std::isfinite(min_psr), "validate: min PSR must be finite, got ", min_psr);
+  Require(sidelobe_radius_px > 0, "validate: sidelobe radius must be > 0 px, got ", sidelobe_radius_px);
+  Require(max_offset_px > 0, "validate: max offset must be > 0 px, got ", max_offset_px);
+  Require(std::isfinite(basin_px), "validate: basin must be finite, got ", basin_px);
+  Require(min_score > -1 && min_score < 1, "validate: min score must be in (-1, 1), got ", min_score);
 }
 
 namespace {
 
 double Log10Choose(int n, int k) {
   return (std::lgamma(n + 1.0) - std::lgamma(k + 1.0) - std::lgamma(n - k + 1.0)) / std::log(10.0);
+}
+
+// The dense tests (see validate.h); fills v's dense fields, returns the reason to reject ("" to
+// accept).
+std::string DenseChecks(const cv::Mat& L, const cv::Mat& R, const Homography& H, const RefineOptions& matching,
+                        const ValidateOptions& options, ValidationResult* v) {
+  constexpr int kDirections = 16;
+  const RefineHomographyOptions dense = DenseTileOptions(matching);
+  const cv::Mat fl = StructureFeatures(L, dense.feature_sigma, dense.feature_blur);
+  const cv::Mat fr = StructureFeatures(R, dense.feature_sigma, dense.feature_blur);
+  std::vector<Homography> hs{H};
+  for (const double radius : {options.sidelobe_radius_px, 2 * options.sidelobe_radius_px})
+    for (int k = 0; k < kDirections; ++k) {
+      const double a = 2 * CV_PI * k / kDirections;
+      hs.push_back(H * Translation(radius * std::cos(a), radius * std::sin(a)));
+    }
+  const int guard = static_cast<int>(std::ceil(3.0 * (dense.feature_sigma + dense.feature_blur))) + 1;
+  const std::vector<double> s = StructureScores(fl, fr, hs, guard);
+  v->score = s[0];
+  double sum = 0, sum2 = 0;
+  v->sidelobe_max = -1;
+  for (size_t i = 1; i < s.size(); ++i) {
+    sum += s[i];
+    sum2 += s[i] * s[i];
+    v->sidelobe_max = std::max(v->sidelobe_max, s[i]);
+  }
+  const double n = static_cast<double>(s.size() - 1);
+  v->sidelobe_mean = sum / n;
+  const double sd = std::sqrt(std::max(sum2 / n - v->sidelobe_mean * v->sidelobe_mean, 0.0));
+  v->psr = (v->score - v->sidelobe_mean) / std::max(sd, 1e-6);
+  // The fixed-point test: alignments from H and from H shifted by basin_px must all end near H.
+  std::vector<cv::Point2d> starts{{0, 0}};
+  if (options.basin_px > 0)
+    for (int k = 0; k < 4; ++k)
+      starts.push_back(
+          {options.basin_px * ((k + 1) % 2) * (k < 2 ? 1 : -1), options.basin_px * (k % 2) * (k < 2 ? 1 : -1)});
+  v->offset_px = 0;
+  for (const auto& d : starts) {
+    const RefineResult r = RefineTile(L, R, H * Translation(d.x, d.y), matching);
+    if (!r.success) return "the dense alignment cannot test it: " + r.failure;
+    v->offset_px = std::max(v->offset_px, CornerShift(H, r.H, L.size()));
+  }
+  if (v->score < options.min_score)
+    return cv::format("the structure barely correlates at H (NCC %.3f < %.3f)", v->score, options.min_score);
+  if (v->psr < options.min_psr)
+    return cv::format(
+        "no distinct peak at H: peak-to-sidelobe ratio %.2f < %.2f (NCC %.3f, sidelobes %.3f mean, "
+        "%.3f max)",
+        v->psr, options.min_psr, v->score, v->sidelobe_mean, v->sidelobe_max);
+  if (v->offset_px > options.max_offset_px)
+    return cv::format(
+        "H is not the structure optimum of its neighbourhood: an alignment from H or from %.1f px "
+        "around it ends %.2f px away (limit %.2f px)",
+        options.basin_px, v->offset_px, options.max_offset_px);
+  return "";
 }
 
 }  // namespace
@@ -52,14 +113,26 @@ ValidationResult ValidateTile(const cv::Mat& L, const cv::Mat& R, const Homograp
   options.Check();
   ValidationResult v;
   if (H_coarse) v.drift_px = CornerShift(*H_coarse, H_R_from_L, L.size());
+  const bool drifted = H_coarse && options.max_drift_px > 0 && v.drift_px > options.max_drift_px;
+  const std::string drift_reason =
+      cv::format("the homography moved the tile corners by %.1f px from the coarse one (limit %.1f px)", v.drift_px,
+                 options.max_drift_px);
+  if (matching.method == RefineMethod::kDense) {
+    const std::string why = DenseChecks(L, R, H_R_from_L, matching, options, &v);
+    v.accepted = !drifted && why.empty();
+    v.reason = drifted      ? drift_reason
+               : v.accepted ? cv::format("peak-to-sidelobe ratio %.1f (NCC %.3f), the optimum %.2f px away", v.psr,
+                                         v.score, v.offset_px)
+                            : why;
+    return v;
+  }
   const auto matches = MatchPatches(L, R, H_R_from_L, matching);
   std::vector<double> residuals;
   for (const auto& m : matches)
     residuals.push_back(m.found ? cv::norm(m.shift) : std::numeric_limits<double>::infinity());
   v.nfa = Log10Nfa(residuals, matching.search_radius, options.min_residual_px);
-  if (H_coarse && options.max_drift_px > 0 && v.drift_px > options.max_drift_px) {
-    v.reason = cv::format("the homography moved the tile corners by %.1f px from the coarse one (limit %.1f px)",
-                          v.drift_px, options.max_drift_px);
+  if (drifted) {
+    v.reason = drift_reason;
   } else if (v.nfa.n < options.min_patches) {
     v.reason = detail::Concat("only ", v.nfa.n, " patches with structure could be tested (need ", options.min_patches,
                               "): too little texture or overlap to decide");
