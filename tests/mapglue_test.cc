@@ -76,8 +76,8 @@ TEST(ImageMatcher, ResultsAreInTheInputImagesPixels) {
 // inside the shipped model's training), none for the classical ones, which are rotation invariant.
 TEST(ImageMatcher, LearnedMethodsSearchEightRotationsByDefault) {
   const ShiftedPair pair = Shifted(12, 7);
-  for (const auto& [method, rotations] : std::vector<std::pair<std::string, int>>{
-           {"fastmapglue", 8}, {"fastmapglue+sift", 8}, {"orb", 1}}) {
+  for (const auto& [method, rotations] :
+       std::vector<std::pair<std::string, int>>{{"fastmapglue", 8}, {"fastmapglue+sift", 8}, {"orb", 1}}) {
     MatchOptions o;
     o.method = method;
     o.model.max_keypoints = 256;
@@ -96,8 +96,8 @@ TEST(ImageMatcher, ToJsonAndCsvAreMatchsFiles) {
   ASSERT_TRUE(r.success) << r.failure;
   const nlohmann::json j = ToJson(r);
   for (const char* key : {"image0", "image1", "method", "success", "H_1_from_0", "keypoints", "matches", "inliers",
-                          "residual_px", "verification_score", "rotation", "rematch", "refinement", "ensemble", "seconds",
-                          "options"})
+                          "residual_px", "verification_score", "rotation", "rematch", "refinement", "point_refinement",
+                          "ensemble", "seconds", "options"})
     EXPECT_TRUE(j.contains(key)) << key;
   EXPECT_FALSE(j.contains("failure"));
   EXPECT_EQ(j["options"]["max_keypoints"], 2048);

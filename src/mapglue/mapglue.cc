@@ -39,12 +39,18 @@ RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string
 nlohmann::json RefinementJson(const PairResult& r) {
   if (!r.refined) return nullptr;
   const RefineHomographyResult& f = r.refinement;
-  nlohmann::json j = {{"accepted", f.accepted},         {"iterations", f.iterations},
-                      {"samples", f.num_samples},       {"score_before", f.score_before},
-                      {"score_after", f.score_after},   {"update_px", f.update_px},
+  nlohmann::json j = {{"accepted", f.accepted},         {"iterations", f.iterations},   {"samples", f.num_samples},
+                      {"score_before", f.score_before}, {"score_after", f.score_after}, {"update_px", f.update_px},
                       {"overlap", f.overlap},           {"seconds", r.refine_seconds}};
   if (!f.accepted) j["reason"] = f.reason;
   return j;
+}
+
+nlohmann::json PointRefinementJson(const PairResult& r) {
+  if (!r.points_refined) return nullptr;
+  return {{"refined", r.point_refinement.refined},
+          {"matches", r.matches.size()},
+          {"mean_move_px", r.point_refinement.mean_move}};
 }
 
 nlohmann::json RotationJson(const PairResult& r) {
@@ -72,6 +78,7 @@ nlohmann::json ToJson(const MatchResult& r) {
       {"rotation", RotationJson(p)},
       {"rematch", p.rematch.tried > 0 ? ToJson(p.rematch) : nlohmann::json(nullptr)},
       {"refinement", RefinementJson(p)},
+      {"point_refinement", PointRefinementJson(p)},
       {"ensemble", EnsembleJson(r.candidates, r.winner)},
       {"seconds",
        {{"load", r.seconds.load},
@@ -92,8 +99,7 @@ nlohmann::json ToJson(const MatchResult& r) {
         {"precision", o.model.precision},
         {"extractor", r.extractor},
         {"matcher", r.matcher},
-        {"matched_sizes",
-         {{r.matched0.width(), r.matched0.height()}, {r.matched1.width(), r.matched1.height()}}},
+        {"matched_sizes", {{r.matched0.width(), r.matched0.height()}, {r.matched1.width(), r.matched1.height()}}},
         {"ransac", RansacJson(o.ransac)},
         {"rotations", r.rotations},
         {"stop_nfa", o.stop_nfa},

@@ -41,9 +41,13 @@ WarpedPair ScenePair(uint64_t seed, const Homography& T, bool map_reference) {
   cv::warpPerspective(scene.aerial, warped, cv::Mat(T), so.size);
   return {ImageFromRgb(warped), ImageFromRgb(map_reference ? scene.map : scene.aerial), Invert(T)};
 }
-WarpedPair MapAerialPair(uint64_t seed, const Homography& T) { return ScenePair(seed, T, true); }
+WarpedPair MapAerialPair(uint64_t seed, const Homography& T) {
+  return ScenePair(seed, T, true);
+}
 // The same aerial render as the reference (a same-modality pair).
-WarpedPair AerialPair(uint64_t seed, const Homography& T) { return ScenePair(seed, T, false); }
+WarpedPair AerialPair(uint64_t seed, const Homography& T) {
+  return ScenePair(seed, T, false);
+}
 
 TEST(RotateImage, QuarterTurnsArePixelPermutations) {
   const Image image = ImageFromRgb(Noise(7, 4, 1));
@@ -107,8 +111,7 @@ TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
   auto method = MakeMethod("fastmapglue", mo);
   RegistrationOptions one;
   const PairResult plain = RegisterPair(*method, image0, image1, one);
-  const double plain_error =
-      plain.homography.success ? MeanCornerError(plain.homography.H, truth, image0.size()) : 1e9;
+  const double plain_error = plain.homography.success ? MeanCornerError(plain.homography.H, truth, image0.size()) : 1e9;
   RegistrationOptions four;
   four.rotations = 4;
   const PairResult searched = RegisterPair(*method, image0, image1, four);
@@ -121,8 +124,8 @@ TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
   // The result is in image0's own pixels: the inlier points map onto their partners by H.
   for (size_t i = 0; i < searched.points0.size(); ++i) {
     if (!searched.homography.inliers[i]) continue;
-    const cv::Point2d d = Project(searched.homography.H, cv::Point2d(searched.points0[i])) -
-                          cv::Point2d(searched.points1[i]);
+    const cv::Point2d d =
+        Project(searched.homography.H, cv::Point2d(searched.points0[i])) - cv::Point2d(searched.points1[i]);
     EXPECT_LT(std::hypot(d.x, d.y), 3.0);
   }
 }
@@ -191,6 +194,11 @@ TEST(RefinePoints, MoreMatchesLandWithin3PxOnRealNirVisiblePairs) {
     const PairResult a = MatchFeatures(*method, f0, f1, RegistrationRansac(), false);
     const PairResult b = MatchFeatures(*method, f0, f1, RegistrationRansac(), true);
     ASSERT_EQ(a.points1.size(), b.points1.size());
+    EXPECT_FALSE(a.points_refined);
+    ASSERT_TRUE(b.points_refined);
+    EXPECT_GT(b.point_refinement.refined, 0);
+    EXPECT_GT(b.point_refinement.mean_move, 0.0);
+    EXPECT_LE(b.point_refinement.mean_move, 8 * std::sqrt(2.0));  // at most one cell in x and in y
     const int ca = CountBelow(ReprojectionErrors(truth, a.points0, a.points1), 3.0);
     const int cb = CountBelow(ReprojectionErrors(truth, b.points0, b.points1), 3.0);
     std::cout << pair.name << ": " << ca << " -> " << cb << " of " << a.points1.size() << " matches within 3 px\n";
@@ -388,8 +396,8 @@ TEST(Verify, EmptyAndUnrelatedPairsCannotReportASuccess) {
     r.homography.num_inliers = inliers;
     return r;
   };
-  for (const auto& [a, b] : {std::make_pair(&black, &black), std::make_pair(&black, &map),
-                             std::make_pair(&unrelated, &map)}) {
+  for (const auto& [a, b] :
+       {std::make_pair(&black, &black), std::make_pair(&black, &map), std::make_pair(&unrelated, &map)}) {
     PairResult r = fake(truth, 40);
     VerifyRegistration(&r, *a, *b);
     EXPECT_FALSE(r.homography.success);

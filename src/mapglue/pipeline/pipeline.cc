@@ -46,14 +46,10 @@ void RequireMatchable(const Image& image, const char* which) {
 }  // namespace
 
 nlohmann::json ToJson(const RotationCandidate& c) {
-  return {{"angle_deg", c.angle_deg},
-          {"matches", c.matches},
-          {"inliers", c.inliers},
-          {"residual_px", c.residual_px},
-          {"agreeing", c.agreeing},
-          {"log10_nfa", c.log10_nfa},
-          {"success", c.success},
-          {"estimate", c.success ? HomographyJson(c.H) : nlohmann::json(nullptr)}};
+  return {{"angle_deg", c.angle_deg}, {"matches", c.matches},
+          {"inliers", c.inliers},     {"residual_px", c.residual_px},
+          {"agreeing", c.agreeing},   {"log10_nfa", c.log10_nfa},
+          {"success", c.success},     {"estimate", c.success ? HomographyJson(c.H) : nlohmann::json(nullptr)}};
 }
 
 nlohmann::json ToJson(const RematchStats& m) {
@@ -110,7 +106,10 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
     r.points0.push_back(r.features0.keypoints[a]);
     r.points1.push_back(r.features1.keypoints[b]);
   }
-  if (refine_points) RefineMatchPoints(r.features0, r.features1, r.matches, &r.points1);
+  if (refine_points) {
+    r.points_refined = true;
+    r.point_refinement = RefineMatchPoints(r.features0, r.features1, r.matches, &r.points1);
+  }
   r.times.estimate =
       TimeSeconds([&] { r.homography = EstimateHomography(r.points0, r.points1, ransac, r.matches.scores); });
   RotationCandidate c;
@@ -127,8 +126,8 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
 }
 
 void RegistrationOptions::Check() const {
-  Require(rotations == 1 || rotations == 2 || rotations == 4 || rotations == 8,
-          "rotations must be 1, 2, 4 or 8, got ", rotations);
+  Require(rotations == 1 || rotations == 2 || rotations == 4 || rotations == 8, "rotations must be 1, 2, 4 or 8, got ",
+          rotations);
   Require(stop_nfa <= 0, "the early stop's log10 NFA must be <= 0 (0: never stop early), got ", stop_nfa);
   Require(rematch >= 0 && rematch <= 8, "re-match passes must be in 0-8, got ", rematch);
   ransac.Check();
@@ -161,7 +160,7 @@ Image RotateImage(const Image& image, double angle_deg, Homography* rotated_from
   if (quarter && (k == 0)) {
     out = image.rgb.clone();
   } else if (quarter) {
-    const int code = (k == 1 || k == -3)    ? cv::ROTATE_90_COUNTERCLOCKWISE
+    const int code = (k == 1 || k == -3)   ? cv::ROTATE_90_COUNTERCLOCKWISE
                      : (k == 2 || k == -2) ? cv::ROTATE_180
                                            : cv::ROTATE_90_CLOCKWISE;
     cv::rotate(image.rgb, out, code);
@@ -312,8 +311,8 @@ double VerifyRegistration(PairResult* result, const Image& image0, const Image& 
                 std::to_string(options.min_inliers) + ")";
   } else if (score < options.min_score) {
     h.success = false;
-    h.failure = "not verified: the images do not agree under H (structure NCC " + std::to_string(score) +
-                ", need " + std::to_string(options.min_score) + ")";
+    h.failure = "not verified: the images do not agree under H (structure NCC " + std::to_string(score) + ", need " +
+                std::to_string(options.min_score) + ")";
   }
   return score;
 }

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "mapglue/align/refine_homography.h"
+#include "mapglue/features/refine_points.h"
 #include "mapglue/geometry/estimator.h"
 #include "mapglue/io/image.h"
 #include "mapglue/pipeline/method.h"
@@ -24,8 +25,8 @@ struct RotationCandidate {
   int matches = 0, inliers = 0;
   double residual_px = 0;  // RMS over the inliers (0 when no homography was found)
   bool success = false;
-  int agreeing = 0;        // matches within the RANSAC threshold of H
-  double log10_nfa = 0;    // Log10MatchNfa of `agreeing` of `matches` (0 without H)
+  int agreeing = 0;                  // matches within the RANSAC threshold of H
+  double log10_nfa = 0;              // Log10MatchNfa of `agreeing` of `matches` (0 without H)
   Homography H = Homography::eye();  // this candidate's estimate in image0's own pixels (unrefined)
 };
 
@@ -47,11 +48,13 @@ struct PairResult {
   std::vector<cv::Point2f> points0, points1;  // [M] matched keypoints, pixels of the given images
   HomographyResult homography;                // H maps image0 pixels to image1 pixels
   StageTimes times;
-  double rotation_deg = 0;                    // the winning rotation of image0 (0 without a search)
-  std::vector<RotationCandidate> rotations;   // every candidate tried, in order (one without a search)
-  RematchStats rematch;                       // the re-match passes under the estimate
-  bool refined = false;                       // structure refinement ran (RefineRegistration)
-  RefineHomographyResult refinement;          // its outcome; homography.H is its H when accepted
+  double rotation_deg = 0;                   // the winning rotation of image0 (0 without a search)
+  std::vector<RotationCandidate> rotations;  // every candidate tried, in order (one without a search)
+  RematchStats rematch;                      // the re-match passes under the estimate
+  bool points_refined = false;               // RefineMatchPoints ran on these matches
+  PointRefinementStats point_refinement;     // its outcome (refined points, their mean move)
+  bool refined = false;                      // structure refinement ran (RefineRegistration)
+  RefineHomographyResult refinement;         // its outcome; homography.H is its H when accepted
   double refine_seconds = 0;
 };
 
@@ -141,9 +144,9 @@ struct EnsembleCandidate {
   bool success = false;
   int matches = 0, inliers = 0;
   double rotation_deg = 0;
-  double score = -1;       // VerificationScore
-  int agreeing = 0;        // matches within the member's RANSAC threshold of the final H
-  double log10_nfa = 0;    // Log10MatchNfa of `agreeing` of `matches` (0 without H)
+  double score = -1;     // VerificationScore
+  int agreeing = 0;      // matches within the member's RANSAC threshold of the final H
+  double log10_nfa = 0;  // Log10MatchNfa of `agreeing` of `matches` (0 without H)
   // The sum over the other members that ran of Log10MatchNfa of their matches under this H (0
   // without H): what the other members' matches say about it.
   double cross_log10_nfa = 0;
@@ -153,7 +156,7 @@ struct EnsembleCandidate {
   // What the ensemble ranks members by when they disagree (lower is stronger).
   double Evidence() const { return log10_nfa - null_log10_nfa + cross_log10_nfa; }
   double seconds = 0;
-  bool skipped = false;    // not run: an earlier member reached its early stop
+  bool skipped = false;              // not run: an earlier member reached its early stop
   Homography H = Homography::eye();  // the member's registration (meaningful when success)
 };
 
