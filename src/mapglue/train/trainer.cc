@@ -170,7 +170,7 @@ struct Trainer::Impl {
   torch::Device device{torch::kCPU};
   SuperPointNet sp;
   MapGlueNet matcher{nullptr};
-  ALNet teacher{nullptr};  // frozen, eval mode; null without config.teacher
+  ALNet teacher{nullptr};                                // frozen, eval mode; null without config.teacher
   std::vector<torch::Tensor> sp_params, matcher_params;  // Adam's param groups 0 and 1
   std::unique_ptr<torch::optim::Adam> adam;
   std::unique_ptr<TrainData> data;
@@ -205,7 +205,7 @@ struct Trainer::Impl {
 };
 
 Trainer::Impl::MatcherRun Trainer::Impl::MatcherLayers(const ViewKeypoints& views, int64_t b, int64_t width,
-                                                        int64_t height) {
+                                                       int64_t height) {
   const TrainConfig& c = config;
   MatcherInput in = PaddedMatcherInput(views, b, c.keypoints, width, height, device);
   if (!c.loss.matcher_trains_backbone)
@@ -477,21 +477,33 @@ StepStats Trainer::Step() {
   s.loss /= n, s.pos /= n, s.neg /= n, s.fp /= n, s.fn /= n, s.detector /= n, s.descriptor /= n, s.dense /= n,
       s.positives /= n, s.teacher_descriptor /= n, s.teacher_detector /= n, s.confidence /= n;
   s.seconds = watch.seconds();
-  char line[320];
-  int len = std::snprintf(line, sizeof line, "%" PRId64 ",%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.6f,%.1f,%.4g,%.3f,%.3g,%.6f",
-                          s.step, s.loss, s.pos, s.neg, s.fp, s.fn, s.detector, s.descriptor, s.positives, s.grad_norm,
-                          s.seconds, s.lr, s.dense);
-  std::string header = "step,loss,pos,neg,fp,fn,detector,descriptor,positives,grad_norm,seconds,lr,dense";
-  if (t.teacher) {  // the columns of a run are fixed by its configuration
-    std::snprintf(line + len, sizeof line - len, ",%.6f,%.6f", s.teacher_descriptor, s.teacher_detector);
-    header += ",teacher_descriptor,teacher_detector";
+  // One row of log.csv; the columns of a run are fixed by its configuration.
+  std::string header = "step", row = std::to_string(s.step);
+  auto column = [&](const char* name, const char* format, double value) {
+    char text[48];
+    std::snprintf(text, sizeof text, format, value);
+    header += std::string(",") + name;
+    row += std::string(",") + text;
+  };
+  for (const auto& [name, value] : {std::pair<const char*, double>{"loss", s.loss},
+                                    {"pos", s.pos},
+                                    {"neg", s.neg},
+                                    {"fp", s.fp},
+                                    {"fn", s.fn},
+                                    {"detector", s.detector},
+                                    {"descriptor", s.descriptor}})
+    column(name, "%.6f", value);
+  column("positives", "%.1f", s.positives);
+  column("grad_norm", "%.4g", s.grad_norm);
+  column("seconds", "%.3f", s.seconds);
+  column("lr", "%.3g", s.lr);
+  column("dense", "%.6f", s.dense);
+  if (t.teacher) {
+    column("teacher_descriptor", "%.6f", s.teacher_descriptor);
+    column("teacher_detector", "%.6f", s.teacher_detector);
   }
-  if (t.config.loss.confidence > 0) {
-    len = static_cast<int>(std::strlen(line));
-    std::snprintf(line + len, sizeof line - len, ",%.6f", s.confidence);
-    header += ",confidence";
-  }
-  AppendLine(t.Path("log.csv"), header, line);
+  if (t.config.loss.confidence > 0) column("confidence", "%.6f", s.confidence);
+  AppendLine(t.Path("log.csv"), header, row);
   return s;
 }
 
