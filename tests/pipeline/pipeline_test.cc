@@ -285,6 +285,44 @@ TEST(Ensemble, KeepsTheRegistrationTheImagesVerify) {
   }
 }
 
+// The choice between disagreeing members, on candidates shaped like SRIF Optical-Optical
+// validation cells (`result.json` numbers): SIFT first in run order, fastmapglue second.
+TEST(Ensemble, ChoiceKeepsAMeaningfulClassicalAnswerOverAnUnsupportedLearnedOne) {
+  auto candidate = [](const char* method, double nfa, double null_nfa, double cross) {
+    EnsembleCandidate c;
+    c.method = method;
+    c.success = true;
+    c.log10_nfa = nfa;
+    c.null_log10_nfa = null_nfa;
+    c.cross_log10_nfa = cross;
+    return c;
+  };
+  // Pair 124: the learned H (repeated structure) has 131 of 441 matches but none of SIFT's.
+  const std::vector<EnsembleCandidate> alias{candidate("sift", -101, 0, -5), candidate("fastmapglue", -346, -49, -2)};
+  EXPECT_LT(alias[1].Evidence(), alias[0].Evidence());  // the evidence alone picks the alias
+  EXPECT_EQ(ChooseEnsembleWinner(alias, {0, 1}, false), 0u);
+  // Pair 133: SIFT's estimate is weak (not meaningful), the learned one is backed by SIFT's matches.
+  const std::vector<EnsembleCandidate> right{candidate("sift", -34, -34, 0), candidate("fastmapglue", -672, -104, -21)};
+  EXPECT_EQ(ChooseEnsembleWinner(right, {0, 1}, false), 1u);
+  // A meaningful SIFT answer does not veto a learned H that SIFT's matches support: evidence decides.
+  const std::vector<EnsembleCandidate> supported{candidate("sift", -60, 0, -3),
+                                                 candidate("fastmapglue", -300, -50, -30)};
+  EXPECT_EQ(ChooseEnsembleWinner(supported, {0, 1}, false), 1u);
+  // The bar is inclusive and the support strict.
+  EXPECT_EQ(ChooseEnsembleWinner({candidate("sift", kEnsembleFirstMeaningful, 0, 0),
+                                  candidate("fastmapglue", -300, 0, kEnsembleMinCrossSupport + 0.5)},
+                                 {0, 1}, false),
+            0u);
+  EXPECT_EQ(
+      ChooseEnsembleWinner(
+          {candidate("sift", kEnsembleFirstMeaningful + 1, 0, 0), candidate("fastmapglue", -300, 0, 0)}, {0, 1}, false),
+      1u);
+  // Agreeing members keep the first; a single success is kept; none: the first member.
+  EXPECT_EQ(ChooseEnsembleWinner(right, {0, 1}, true), 0u);
+  EXPECT_EQ(ChooseEnsembleWinner(right, {1}, false), 1u);
+  EXPECT_EQ(ChooseEnsembleWinner(right, {}, false), 0u);
+}
+
 // Members that agree: both find the shift of an aerial image against its own turned copy. The
 // ensemble keeps the classical one (sub-pixel keypoints), whatever the order given; each H is
 // supported by the other member's matches; the learned member's wrong rotation candidates give

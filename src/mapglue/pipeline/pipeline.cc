@@ -93,6 +93,24 @@ PairResult MatchPair(Method& method, const Image& image0, const Image& image1, c
   return r;
 }
 
+size_t ChooseEnsembleWinner(const std::vector<EnsembleCandidate>& candidates, const std::vector<size_t>& succeeded,
+                            bool agree) {
+  if (succeeded.empty()) return 0;
+  const size_t first = succeeded.front();
+  if (agree) return first;
+  bool others_unsupported = true;
+  for (size_t a = 1; a < succeeded.size(); ++a)
+    others_unsupported = others_unsupported && candidates[succeeded[a]].cross_log10_nfa > kEnsembleMinCrossSupport;
+  if (others_unsupported && candidates[first].log10_nfa <= kEnsembleFirstMeaningful) return first;
+  size_t winner = first;
+  double best = std::numeric_limits<double>::infinity();
+  for (const size_t i : succeeded) {
+    const double evidence = candidates[i].Evidence();
+    if (evidence < best) best = evidence, winner = i;
+  }
+  return winner;
+}
+
 PairResult MatchFeatures(Method& method, Features features0, Features features1, const RansacOptions& ransac,
                          bool refine_points) {
   PairResult r;
@@ -384,9 +402,6 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
       if (k.success && !same(k.H, results[i].homography.H, threshold))
         c.null_log10_nfa = std::min(c.null_log10_nfa, k.log10_nfa);
   }
-  // When the successful members agree, the first in run order (a classical member: sub-pixel
-  // keypoints); when they disagree, the strongest Evidence(); without a success, the first
-  // member's failure (no member is skipped then).
   std::vector<size_t> succeeded;
   for (const size_t i : order)
     if (out.candidates[i].success) succeeded.push_back(i);
@@ -397,14 +412,7 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
       agree = agree && same(results[i].homography.H, results[j].homography.H,
                             std::max(members[i].options.ransac.threshold, members[j].options.ransac.threshold));
     }
-  out.winner = succeeded.empty() ? 0 : succeeded.front();
-  if (!agree) {
-    double best = std::numeric_limits<double>::infinity();
-    for (const size_t i : succeeded) {
-      const double evidence = out.candidates[i].Evidence();
-      if (evidence < best) best = evidence, out.winner = i;
-    }
-  }
+  out.winner = ChooseEnsembleWinner(out.candidates, succeeded, agree);
   out.best = std::move(results[out.winner]);
   return out;
 }

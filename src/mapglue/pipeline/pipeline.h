@@ -175,8 +175,9 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
 // one); one that reaches its options.stop_nfa is kept and the members after it are skipped. When
 // the successful members agree (every two H within twice the RANSAC threshold at image0's
 // corners), the first of them in that order is kept: a classical member's sub-pixel keypoints
-// are more precise than the learned model's 8 px lattice. When they disagree, the one with the
-// strongest EnsembleCandidate::Evidence(): its matches' log10 NFA under its H, corrected by the
+// are more precise than the learned model's 8 px lattice. When they disagree, ChooseEnsembleWinner
+// (below): the first when it is meaningful and the others' H are unsupported by its matches, else
+// the one with the strongest EnsembleCandidate::Evidence(): its matches' log10 NFA under its H, corrected by the
 // member's own null (its wrong rotation candidates: the learned model's wrong matches cluster, so
 // a wrong H collects 50-90 of 700 matches, NFA -100 to -200, which the binomial calls strong) and
 // joined by what the other members' matches say about that H. The structure score
@@ -184,6 +185,21 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
 // rotations. Validation cells in the README (Registration). Candidates are reported in the
 // members' order.
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1);
+
+// RegisterEnsemble's choice. `succeeded`: the successful candidates' indices in run order; `agree`:
+// their H agree. Without a success: 0. When they agree: the first. When they disagree:
+//   - the first (a classical member when there is one) when its own registration is meaningful
+//     (log10 NFA <= kEnsembleFirstMeaningful) and none of the others' H finds support among its
+//     matches (every other cross log10 NFA > kEnsembleMinCrossSupport). The learned model's wrong
+//     H on repeated structure is backed by hundreds of its own clustered matches (log10 NFA -150
+//     to -350, beyond its null), but by none of SIFT's independent keypoints; a right learned H
+//     finds some of SIFT's matches agreeing even where SIFT's own estimate fails (cross -5 to
+//     -66 on SRIF Optical-Optical validation pairs). Measured in the README (Registration);
+//   - otherwise the strongest Evidence().
+constexpr double kEnsembleFirstMeaningful = -40;
+constexpr double kEnsembleMinCrossSupport = -5;
+size_t ChooseEnsembleWinner(const std::vector<EnsembleCandidate>& candidates, const std::vector<size_t>& succeeded,
+                            bool agree);
 
 // Refines result->homography.H (which maps `image0` pixels to `image1` pixels: when the images
 // given are other resolutions of the ones matched, convert H first) by dense structure alignment;
