@@ -297,7 +297,8 @@ TEST(Ensemble, ChoiceKeepsAMeaningfulClassicalAnswerOverAnUnsupportedLearnedOne)
     c.cross_log10_nfa = cross;
     return c;
   };
-  // Pair 124: the learned H (repeated structure) has 131 of 441 matches but none of SIFT's.
+  // Optical-Optical pair 124: the learned H (repeated structure) has 131 of 441 of its matches
+  // but none of SIFT's; -101 is more than a quarter of its -346 + 49.
   const std::vector<EnsembleCandidate> alias{candidate("sift", -101, 0, -5), candidate("fastmapglue", -346, -49, -2)};
   EXPECT_LT(alias[1].Evidence(), alias[0].Evidence());  // the evidence alone picks the alias
   EXPECT_EQ(ChooseEnsembleWinner(alias, {0, 1}, false), 0u);
@@ -308,15 +309,22 @@ TEST(Ensemble, ChoiceKeepsAMeaningfulClassicalAnswerOverAnUnsupportedLearnedOne)
   const std::vector<EnsembleCandidate> supported{candidate("sift", -60, 0, -3),
                                                  candidate("fastmapglue", -300, -50, -30)};
   EXPECT_EQ(ChooseEnsembleWinner(supported, {0, 1}, false), 1u);
-  // The bar is inclusive and the support strict.
+  // Optical-Map pair 121: SIFT's matches are noise, and their chance consensus (-92) is far below
+  // the learned model's unsupported but right answer (-820, null -35).
+  const std::vector<EnsembleCandidate> map{candidate("sift", -92, 0, 0), candidate("fastmapglue", -820, -35, 0)};
+  EXPECT_EQ(ChooseEnsembleWinner(map, {0, 1}, false), 1u);
+  // The bars: meaningful inclusive, support strict, the share inclusive.
   EXPECT_EQ(ChooseEnsembleWinner({candidate("sift", kEnsembleFirstMeaningful, 0, 0),
-                                  candidate("fastmapglue", -300, 0, kEnsembleMinCrossSupport + 0.5)},
+                                  candidate("fastmapglue", kEnsembleFirstMeaningful / kEnsembleUnsupportedShare, 0,
+                                            kEnsembleMinCrossSupport + 0.5)},
                                  {0, 1}, false),
             0u);
   EXPECT_EQ(
       ChooseEnsembleWinner(
-          {candidate("sift", kEnsembleFirstMeaningful + 1, 0, 0), candidate("fastmapglue", -300, 0, 0)}, {0, 1}, false),
+          {candidate("sift", kEnsembleFirstMeaningful + 1, 0, 0), candidate("fastmapglue", -100, 0, 0)}, {0, 1}, false),
       1u);
+  EXPECT_EQ(ChooseEnsembleWinner({candidate("sift", -50, 0, 0), candidate("fastmapglue", -201, 0, 0)}, {0, 1}, false),
+            1u);
   // Agreeing members keep the first; a single success is kept; none: the first member.
   EXPECT_EQ(ChooseEnsembleWinner(right, {0, 1}, true), 0u);
   EXPECT_EQ(ChooseEnsembleWinner(right, {1}, false), 1u);

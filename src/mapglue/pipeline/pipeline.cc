@@ -98,10 +98,15 @@ size_t ChooseEnsembleWinner(const std::vector<EnsembleCandidate>& candidates, co
   if (succeeded.empty()) return 0;
   const size_t first = succeeded.front();
   if (agree) return first;
-  bool others_unsupported = true;
-  for (size_t a = 1; a < succeeded.size(); ++a)
-    others_unsupported = others_unsupported && candidates[succeeded[a]].cross_log10_nfa > kEnsembleMinCrossSupport;
-  if (others_unsupported && candidates[first].log10_nfa <= kEnsembleFirstMeaningful) return first;
+  // The first is kept over others that none of its matches support and whose own evidence, net
+  // of their null, is less than 1 / kEnsembleUnsupportedShare times its own.
+  bool keep_first = candidates[first].log10_nfa <= kEnsembleFirstMeaningful;
+  for (size_t a = 1; a < succeeded.size() && keep_first; ++a) {
+    const EnsembleCandidate& other = candidates[succeeded[a]];
+    keep_first = other.cross_log10_nfa > kEnsembleMinCrossSupport &&
+                 candidates[first].log10_nfa <= kEnsembleUnsupportedShare * (other.log10_nfa - other.null_log10_nfa);
+  }
+  if (keep_first) return first;
   size_t winner = first;
   double best = std::numeric_limits<double>::infinity();
   for (const size_t i : succeeded) {

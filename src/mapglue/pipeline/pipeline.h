@@ -189,15 +189,22 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
 // RegisterEnsemble's choice. `succeeded`: the successful candidates' indices in run order; `agree`:
 // their H agree. Without a success: 0. When they agree: the first. When they disagree:
 //   - the first (a classical member when there is one) when its own registration is meaningful
-//     (log10 NFA <= kEnsembleFirstMeaningful) and none of the others' H finds support among its
-//     matches (every other cross log10 NFA > kEnsembleMinCrossSupport). The learned model's wrong
-//     H on repeated structure is backed by hundreds of its own clustered matches (log10 NFA -150
-//     to -350, beyond its null), but by none of SIFT's independent keypoints; a right learned H
-//     finds some of SIFT's matches agreeing even where SIFT's own estimate fails (cross -5 to
-//     -66 on SRIF Optical-Optical validation pairs). Measured in the README (Registration);
+//     (log10 NFA <= kEnsembleFirstMeaningful) and, for every other member, none of the first's
+//     matches support its H (cross log10 NFA > kEnsembleMinCrossSupport) and its own evidence
+//     net of its null is less than 1 / kEnsembleUnsupportedShare times the first's log10 NFA.
+//     Why: the learned model's wrong H on repeated structure is backed by hundreds of its own
+//     clustered matches (log10 NFA -150 to -350, beyond its null) but by none of SIFT's
+//     independent keypoints, and its clustered matches are not the independent trials the
+//     binomial counts; a right learned H either finds some of SIFT's matches agreeing (cross -5
+//     to -66 on SRIF Optical-Optical) or, where SIFT's matches are noise (map against photo),
+//     out-scores SIFT's chance consensus (log10 NFA -43 to -92 there) by 5x or more;
 //   - otherwise the strongest Evidence().
+// The constants were chosen on the validation pairs' saved cells (README, Registration); the
+// share has little margin there: 0.28 for an Optical-Optical cell where SIFT is right, 0.215 for
+// an Optical-Map cell where the learned model is.
 constexpr double kEnsembleFirstMeaningful = -40;
 constexpr double kEnsembleMinCrossSupport = -5;
+constexpr double kEnsembleUnsupportedShare = 0.25;
 size_t ChooseEnsembleWinner(const std::vector<EnsembleCandidate>& candidates, const std::vector<size_t>& succeeded,
                             bool agree);
 
