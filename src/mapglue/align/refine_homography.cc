@@ -34,11 +34,6 @@ void RefineHomographyOptions::Check() const {
 
 namespace {
 
-// Border (px) inside which features are shaped by the image edge (blur extrapolation).
-int FeatureGuard(double sigma, double blur) {
-  return static_cast<int>(std::ceil(3.0 * (sigma + blur))) + 1;
-}
-
 // Maps p by h; false when p lands at or beyond the horizon (w <= 0 for a normalised h).
 inline bool ProjectFront(const Homography& h, double x, double y, double* u, double* v) {
   const double w = h(2, 0) * x + h(2, 1) * y + h(2, 2);
@@ -133,7 +128,7 @@ Level MakeLevel(const cv::Mat& image0, const cv::Mat& image1, double scale, cons
   l.norm = std::max(l.size0.width, l.size0.height) / 2.0;
 
   // Structured pixels away from image0's border, thinned evenly (raster order) to max_samples.
-  const int guard = FeatureGuard(o.feature_sigma, o.feature_blur);
+  const int guard = StructureGuard(o.feature_sigma, o.feature_blur);
   const float t2 = static_cast<float>(o.min_structure * o.min_structure);
   auto structured = [&](int x, int y) {
     const cv::Vec2f f = l.F0.at<cv::Vec2f>(y, x);
@@ -173,7 +168,7 @@ struct Evaluation {
 // Residuals of all samples at h (level pixels); with `jacobian`, the IRLS normal equations too.
 Evaluation Evaluate(const Level& l, const Homography& h, const RefineHomographyOptions& o, bool jacobian) {
   const int n = static_cast<int>(l.pos.size());
-  const double guard = FeatureGuard(o.feature_sigma, o.feature_blur);
+  const double guard = StructureGuard(o.feature_sigma, o.feature_blur);
   Evaluation e;
   e.A = Mat8::zeros();
   e.b = Vec8::all(0);
@@ -359,7 +354,7 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
     if (side < options.min_level_side) break;
     levels.push_back(MakeLevel(image0, image1, s, options));
   }
-  const int guard = FeatureGuard(options.feature_sigma, options.feature_blur);
+  const int guard = StructureGuard(options.feature_sigma, options.feature_blur);
   const cv::Mat& F0 = levels.front().F0;
   const cv::Mat& F1 = levels.front().F1;
 

@@ -7,6 +7,10 @@
 
 namespace mapglue {
 
+int StructureGuard(double sigma, double blur) {
+  return static_cast<int>(std::ceil(3.0 * (sigma + blur))) + 1;
+}
+
 cv::Mat StructureFeatures(const cv::Mat& image, double sigma, double blur) {
   Require(!image.empty(), "StructureFeatures: empty image");
   Require(image.channels() == 1 || image.channels() == 3, "StructureFeatures: expected a gray or RGB image, got ",

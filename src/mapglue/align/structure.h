@@ -17,6 +17,10 @@ namespace mapglue {
 // feature of norm <= 1.
 cv::Mat StructureFeatures(const cv::Mat& image, double sigma, double blur);
 
+// Border (px) of an image inside which StructureFeatures(image, sigma, blur) is shaped by the
+// image edge (the blurs' extrapolation): samples and scores keep this far from it.
+int StructureGuard(double sigma, double blur);
+
 // Mean distance the four corners of an image of `size` move between two homographies.
 double CornerShift(const Homography& a, const Homography& b, const cv::Size& size);
 

@@ -65,7 +65,7 @@ std::vector<PatchMatch> MatchPatches(const cv::Mat& L, const cv::Mat& R, const H
   cv::warpPerspective(cv::Mat(R.size(), CV_8U, cv::Scalar(255)), valid, h, L.size(),
                       cv::INTER_NEAREST | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT);
   // The border of the warp is an artificial edge: keep the search clear of it.
-  const int guard = static_cast<int>(std::ceil(3 * (options.feature_sigma + options.feature_blur))) + 2;
+  const int guard = StructureGuard(options.feature_sigma, options.feature_blur) + 1;
   cv::erode(valid, valid, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * guard + 1, 2 * guard + 1)));
   const cv::Mat fl = StructureFeatures(L, options.feature_sigma, options.feature_blur);
   const cv::Mat fr = StructureFeatures(warped, options.feature_sigma, options.feature_blur);
@@ -126,7 +126,7 @@ RefineResult RefineTileDense(const cv::Mat& L, const cv::Mat& R, const Homograph
   for (int pass = 0; pass < options.max_iterations; ++pass) {
     const RefineHomographyResult r = RefineHomography(L, R, H, dense);
     res.iterations = pass + 1;
-    if (pass == 0) res.score_before = r.score_before;
+    if (pass == 0) res.score_before = res.score_after = r.score_before;  // the input's, until a pass is kept
     res.num_samples = r.num_samples;
     if (!r.accepted) {
       if (r.no_gain) break;  // nothing scores better than H: it is at the optimum
@@ -138,7 +138,6 @@ RefineResult RefineTileDense(const cv::Mat& L, const cv::Mat& R, const Homograph
     H = r.H;
     if (r.update_px < options.converge_px) break;
   }
-  if (res.score_after == 0) res.score_after = res.score_before;
   res.total_update_px = CornerShift(H_R_from_L, H, L.size());
   if (res.total_update_px > options.search_radius) {
     res.failure = cv::format("the alignment moved the tile corners by %.1f px in all (limit %d px)",

@@ -40,8 +40,7 @@ std::string DenseChecks(const cv::Mat& L, const cv::Mat& R, const Homography& H,
       const double a = 2 * CV_PI * k / kDirections;
       hs.push_back(H * Translation(radius * std::cos(a), radius * std::sin(a)));
     }
-  const int guard = static_cast<int>(std::ceil(3.0 * (dense.feature_sigma + dense.feature_blur))) + 1;
-  const std::vector<double> s = StructureScores(fl, fr, hs, guard);
+  const std::vector<double> s = StructureScores(fl, fr, hs, StructureGuard(dense.feature_sigma, dense.feature_blur));
   v->score = s[0];
   double sum = 0, sum2 = 0;
   v->sidelobe_max = -1;
@@ -55,11 +54,9 @@ std::string DenseChecks(const cv::Mat& L, const cv::Mat& R, const Homography& H,
   const double sd = std::sqrt(std::max(sum2 / n - v->sidelobe_mean * v->sidelobe_mean, 0.0));
   v->psr = (v->score - v->sidelobe_mean) / std::max(sd, 1e-6);
   // The fixed-point test: alignments from H and from H shifted by basin_px must all end near H.
+  const double b = options.basin_px;
   std::vector<cv::Point2d> starts{{0, 0}};
-  if (options.basin_px > 0)
-    for (int k = 0; k < 4; ++k)
-      starts.push_back(
-          {options.basin_px * ((k + 1) % 2) * (k < 2 ? 1 : -1), options.basin_px * (k % 2) * (k < 2 ? 1 : -1)});
+  if (b > 0) starts.insert(starts.end(), {{b, 0}, {0, b}, {-b, 0}, {0, -b}});
   v->offset_px = 0;
   for (const auto& d : starts) {
     const RefineResult r = RefineTile(L, R, H * Translation(d.x, d.y), matching);
