@@ -5,17 +5,22 @@
 // the share of keypoints on the most common (x mod 8, y mod 8) position, and how many SES
 // keypoints SuperPoint's NMS also selects.
 //
-// ./build/bench/bench_repeatability MODEL.safetensors DATASET_SPEC PAIRS [ALIKE.pth]
+// ./build/bench/bench_repeatability MODEL.safetensors DATASET_SPEC PAIRS [ALIKE.pth|-] [KEYPOINTS]
 //   e.g. weights/fastmapglue.safetensors srif:../shared/data/srif/Optical-Map 121-150
 // Methods: SES and NMS keypoints of the model's SuperPoint, SIFT, and ALIKE (NMS radius 2, the top
-// 2,048 of its score map) when a checkpoint is given. Prints one row per method.
+// KEYPOINTS of its score map) when a checkpoint is given, each at most KEYPOINTS (default 2,048)
+// per image; and "chance": as many points as SES found, uniformly at random, the repeatability a
+// set that dense reaches by luck (at 2,048 points on 400 x 400 px about a third). Prints one row
+// per method.
 #include <torch/torch.h>
 
 #include <cstdio>
+#include <string>
 #include <map>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "mapglue/core/error.h"
 #include "mapglue/core/runtime.h"
 #include "mapglue/core/safetensors.h"
 #include "mapglue/core/torch_util.h"
@@ -32,7 +37,7 @@
 namespace mapglue {
 namespace {
 
-constexpr int kKeypoints = 2048;
+int kKeypoints = 2048;  // per image (argument 5)
 constexpr double kTolerance = 3.0;
 
 using Points = std::vector<cv::Point2f>;
@@ -93,9 +98,11 @@ struct Tally {
 
 int Run(int argc, char** argv) {
   if (argc < 4) {
-    std::fprintf(stderr, "usage: %s MODEL.safetensors DATASET_SPEC PAIRS [ALIKE.pth]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s MODEL.safetensors DATASET_SPEC PAIRS [ALIKE.pth|-] [KEYPOINTS]\n", argv[0]);
     return 1;
   }
+  if (argc > 5) kKeypoints = std::stoi(argv[5]);
+  Require(kKeypoints > 0, "bench_repeatability: KEYPOINTS must be > 0");
   InitRuntime();
   const SafeTensors file = ReadSafetensors(argv[1]);
   auto extractor = [&](bool ses) {
@@ -112,7 +119,14 @@ int Run(int argc, char** argv) {
   so.max_keypoints = kKeypoints;
   auto sift = MakeClassicalExtractor(so);
   ALNet alike{nullptr};
-  if (argc > 4) alike = LoadAlike(argv[4], "");
+  if (argc > 4 && std::string(argv[4]) != "-") alike = LoadAlike(argv[4], "");
+  std::mt19937 chance_rng(7);
+  auto uniform = [&](size_t n, const cv::Size& size) {
+    std::uniform_real_distribution<float> x(0, size.width - 1), y(0, size.height - 1);
+    Points out(n);
+    for (auto& p : out) p = cv::Point2f(x(chance_rng), y(chance_rng));
+    return out;
+  };
 
   Dataset ds = SelectPairs(OpenDataset(argv[2]), argv[3]);
   LoadOptions load;
@@ -135,6 +149,7 @@ int Run(int argc, char** argv) {
     const Points n0 = nms->Extract(source).keypoints, n1 = nms->Extract(image1).keypoints;
     add("ses", s0, s1);
     add("superpoint-nms", n0, n1);
+    add("chance", uniform(s0.size(), source.size()), uniform(s1.size(), image1.size()));
     add("sift", sift->Extract(source).keypoints, sift->Extract(image1).keypoints);
     if (alike) add("alike", AlikePoints(alike, source), AlikePoints(alike, image1));
     for (const auto& [a, b] : {std::make_pair(&s0, &n0), std::make_pair(&s1, &n1)}) {
@@ -147,7 +162,8 @@ int Run(int argc, char** argv) {
           }
     }
   }
-  std::printf("%s, pairs %s, Easy warps, %d px tolerance\n", argv[2], argv[3], static_cast<int>(kTolerance));
+  std::printf("%s, pairs %s, Easy warps, %d px tolerance, at most %d keypoints\n", argv[2], argv[3],
+              static_cast<int>(kTolerance), kKeypoints);
   std::printf("%-16s %14s %14s %18s %18s\n", "method", "repeatability", "kp/image", "lattice mean %", "lattice worst %");
   for (const auto& [name, t] : tally)
     std::printf("%-16s %13.1f%% %14.0f %18.1f %18.1f\n", name.c_str(), 100.0 * t.repeated / std::max<int64_t>(1, t.covisible),

@@ -146,6 +146,57 @@ TEST(CellLabels, OneLabelPerCellFromTheNmsSurvivors) {
   EXPECT_EQ(CellLabels(scores, 2, 0.2, 0)[0][2][3].item<int64_t>(), 14);
 }
 
+TEST(CrossViewScores, HighOnlyWhereBothViewsFireAtTheSameGroundPoint) {
+  const cv::Matx33d shift(1, 0, 5, 0, 1, 3, 0, 0, 1);  // view-1 pixel = view-0 pixel + (5, 3)
+  torch::Tensor own = torch::zeros({24, 32}), other = torch::zeros({24, 32});
+  own[10][10] = 0.64;  // its counterpart (15, 13) has a view-1 keypoint 1 px away, at (16, 13)
+  other[13][16] = 1.0;
+  own[18][4] = 0.9;  // no view-1 keypoint near (9, 21)
+  const torch::Tensor s = CrossViewScores(own, other, shift, 2);
+  EXPECT_NEAR(s[10][10].item<double>(), 0.8, 1e-6);  // sqrt(0.64 * 1)
+  EXPECT_EQ(s[18][4].item<double>(), 0);
+  // Pixels whose counterpart is outside view 1 (x + 5 > 31 or y + 3 > 23) are -1, the rest >= 0.
+  EXPECT_EQ(s[0][27].item<double>(), -1);
+  EXPECT_EQ(s[21][0].item<double>(), -1);
+  EXPECT_GE(s.slice(0, 0, 21).slice(1, 0, 27).min().item<double>(), 0);
+  // Without the tolerance the 1 px offset loses it.
+  EXPECT_EQ(CrossViewScores(own, other, shift, 0)[10][10].item<double>(), 0);
+}
+
+TEST(CrossViewCellLabels, LabelsTheRepeatedKeypointInBothViewsAndIgnoresCellsOutsideTheOther) {
+  const cv::Matx33d shift(1, 0, 5, 0, 1, 3, 0, 0, 1);
+  torch::Tensor scores = torch::zeros({2, 24, 32});  // view 0, view 1 of one pair: 3 x 4 cells
+  scores[0][10][10] = 0.5;                           // cell (1, 1), channel 2 * 8 + 2 = 18
+  scores[1][13][15] = 0.5;                           // its counterpart: cell (1, 1), channel 5 * 8 + 7 = 47
+  scores[0][4][20] = 0.9;                            // view 0 alone: not a label
+  const torch::Tensor labels = CrossViewCellLabels(scores, {shift}, 2, 0.2, 0, 2);
+  torch::Tensor expected = torch::full({2, 3, 4}, 64, torch::kLong);
+  expected[0][1][1] = 18;
+  expected[1][1][1] = 47;
+  // View 0's cells whose centre x 28 lands at 33, beyond view 1 (y 20 lands at 23, its last row);
+  // view 1's whose centre x 4 comes from x -1 of view 0.
+  expected.select(0, 0).select(1, 3).fill_(kIgnoredCell);
+  expected.select(0, 1).select(1, 0).fill_(kIgnoredCell);
+  EXPECT_TRUE(torch::equal(labels, expected)) << labels;
+  // Per view, CellLabels would label view 0's lone keypoint too (cell (0, 2), channel 4 * 8 + 4 = 36).
+  EXPECT_EQ(CellLabels(scores, 2, 0.2, 0)[0][0][2].item<int64_t>(), 36);
+}
+
+TEST(TeacherDetectorLoss, IgnoredCellsCountForNothing) {
+  torch::manual_seed(3);
+  const torch::Tensor logits = torch::randn({2, 65, 3, 4});
+  torch::Tensor labels = torch::randint(0, 65, {2, 3, 4}, torch::kLong);
+  const double all = TeacherDetectorLoss(logits, labels).item<double>();
+  // The mean over the kept cells of each view: ignoring view 0's first row changes only view 0's term.
+  torch::Tensor some = labels.clone();
+  some.select(0, 0).select(0, 0).fill_(kIgnoredCell);
+  namespace F = torch::nn::functional;
+  const torch::Tensor ce = F::cross_entropy(logits, labels, F::CrossEntropyFuncOptions().reduction(torch::kNone));
+  const double view0 = ce[0].slice(0, 1, 3).mean().item<double>(), view1 = ce[1].mean().item<double>();
+  EXPECT_NEAR(TeacherDetectorLoss(logits, some).item<double>(), (view0 + view1) / 2, 1e-5);
+  EXPECT_NEAR(all, (ce[0].mean().item<double>() + view1) / 2, 1e-5);
+}
+
 TEST(ConfidenceLoss, BinaryCrossEntropyAgainstWhetherTheLayerAlreadyHasTheLastMatches) {
   // Two points per image. The last layer matches 0-0 and 1-1; the first matches 0-0 but 1 to
   // nothing (its row 1 and column 1 peak elsewhere), so points 0 of both images are settled

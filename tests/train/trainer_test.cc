@@ -398,6 +398,31 @@ TEST(Trainer, DistillationStepsLowerTheDistillationLoss) {
   EXPECT_EQ(header.find("teacher"), std::string::npos) << header;
 }
 
+TEST(Trainer, CrossViewDetectorDistillationLearnsAndChecksItsKeys) {
+  // The detector distillation on keypoints that repeat across the pair: it lowers its own loss on a
+  // fixed batch, and its keys round-trip and are checked.
+  bool published = false;
+  TrainConfig c = TinyConfig();
+  c.teacher.weights = TeacherFile("alike-t", &published);
+  c.loss.matcher = c.loss.descriptor = c.loss.detector = 0;
+  c.teacher.descriptor_weight = 0;
+  c.teacher.cross_view = true;
+  c.teacher.threshold = published ? 0.2 : 0.45;
+  const std::string dir = test::TempDir("train_cross_view");
+  fs::remove_all(dir);
+  Trainer trainer(c, dir, false);
+  const double before = trainer.LossOn(0);
+  StepStats s;
+  for (int i = 0; i < 8; ++i) s = trainer.Step();
+  EXPECT_LT(trainer.LossOn(0), before) << (published ? "published" : "random") << " teacher";
+  EXPECT_GT(s.teacher_detector, 0);
+  const TrainConfig back = TrainConfig::FromJson(c.ToJson());
+  EXPECT_TRUE(back.teacher.cross_view);
+  EXPECT_EQ(back.teacher.cross_view_px, c.teacher.cross_view_px);
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"teacher", c.teacher.weights}, {"teacher_cross_view_px", -1}}),
+               Error);
+}
+
 TEST(TrainData, ViewScaleOneCropsAtTheNativeResolution) {
   // view_scale 1: view 1 is a window of the source image at its own scale (the 160 x 128 synthetic
   // images are cropped to 96 x 96, not resized), so it is found in the source with correlation ~1.

@@ -57,7 +57,8 @@ TeacherTargets RunTeacher(ALNetImpl& teacher, const torch::Tensor& image, bool b
   }
   TeacherTargets t;
   t.cells = AtCellPixels(descriptors.to(torch::kFloat32));
-  t.labels = CellLabels(scores.to(torch::kFloat32), nms_radius, threshold, border);
+  t.scores = scores.to(torch::kFloat32);
+  t.labels = CellLabels(t.scores, nms_radius, threshold, border);
   return t;
 }
 

@@ -44,6 +44,7 @@ torch::Tensor AtCellPixels(const torch::Tensor& map);
 struct TeacherTargets {
   torch::Tensor cells;   // [B, Dt, H/8, W/8] its descriptors at the cell pixels (AtCellPixels)
   torch::Tensor labels;  // [B, H/8, W/8] int64 CellLabels of its score map
+  torch::Tensor scores;  // [B, H, W] float its score map
 };
 TeacherTargets RunTeacher(ALNetImpl& teacher, const torch::Tensor& image, bool bf16, int nms_radius, double threshold,
                           int border);

@@ -8,6 +8,8 @@
 #include "mapglue/features/superpoint.h"
 #include "mapglue/train/ground_truth.h"
 
+namespace F = torch::nn::functional;
+
 namespace mapglue {
 
 void LossOptions::Check() const {
@@ -138,6 +140,52 @@ torch::Tensor CellLabels(const torch::Tensor& scores, int nms_radius, double thr
   const torch::Tensor cells = s.view({b, h, 8, w, 8}).permute({0, 1, 3, 2, 4}).reshape({b, h, w, 64});
   const auto best = cells.max(3);
   return torch::where(std::get<0>(best) > 0, std::get<1>(best), torch::full_like(std::get<1>(best), 64));
+}
+
+torch::Tensor CrossViewScores(const torch::Tensor& own, const torch::Tensor& other, const cv::Matx33d& h_other_from_own,
+                              int tolerance) {
+  Require(own.dim() == 2 && other.dim() == 2, "CrossViewScores: expected [H, W] score maps");
+  Require(tolerance >= 0, "CrossViewScores: tolerance must be >= 0, got ", tolerance);
+  torch::NoGradGuard no_grad;
+  const int64_t h = own.size(0), w = own.size(1), h1 = other.size(0), w1 = other.size(1);
+  const torch::Tensor ys = torch::arange(h, torch::kFloat64), xs = torch::arange(w, torch::kFloat64);
+  const std::vector<torch::Tensor> yx = torch::meshgrid({ys, xs}, "ij");
+  const torch::Tensor px = torch::stack({yx[1].reshape(-1), yx[0].reshape(-1)}, 1);  // [H W, 2] as (x, y)
+  const torch::Tensor q = ProjectPoints(px, h_other_from_own);
+  const torch::Tensor qx = q.select(1, 0), qy = q.select(1, 1);
+  const torch::Tensor inside = ((qx >= 0) & (qx <= w1 - 1) & (qy >= 0) & (qy <= h1 - 1)).view({h, w}).to(own.device());
+  // align_corners: -1 and 1 are the centres of the first and last pixel; a point at infinity
+  // (behind the homography's horizon) is outside and is clamped so grid_sample stays finite.
+  const torch::Tensor grid = torch::stack({qx * (2.0 / (w1 - 1)) - 1, qy * (2.0 / (h1 - 1)) - 1}, 1)
+                                 .clamp(-2, 2)
+                                 .to(other.device(), other.scalar_type())
+                                 .view({1, h, w, 2});
+  torch::Tensor other_here =
+      F::grid_sample(other.view({1, 1, h1, w1}), grid,
+                     F::GridSampleFuncOptions().mode(torch::kBilinear).align_corners(true).padding_mode(torch::kZeros));
+  if (tolerance > 0)
+    other_here = F::max_pool2d(other_here, F::MaxPool2dFuncOptions(2 * tolerance + 1).stride(1).padding(tolerance));
+  const torch::Tensor both = (own.clamp_min(0) * other_here.view({h, w}).clamp_min(0)).sqrt();
+  return torch::where(inside, both, torch::full_like(both, -1));
+}
+
+torch::Tensor CrossViewCellLabels(const torch::Tensor& scores, const std::vector<cv::Matx33d>& h_1_from_0,
+                                  int nms_radius, double threshold, int border, int tolerance) {
+  const int64_t b = static_cast<int64_t>(h_1_from_0.size());
+  Require(scores.dim() == 3 && scores.size(0) == 2 * b, "CrossViewCellLabels: expected [2B, H, W] scores of B pairs");
+  torch::NoGradGuard no_grad;
+  std::vector<torch::Tensor> cross(static_cast<size_t>(2 * b));
+  for (int64_t i = 0; i < b; ++i) {
+    const cv::Matx33d& h = h_1_from_0[static_cast<size_t>(i)];
+    cross[static_cast<size_t>(i)] = CrossViewScores(scores[i], scores[b + i], h, tolerance);
+    cross[static_cast<size_t>(b + i)] = CrossViewScores(scores[b + i], scores[i], h.inv(), tolerance);
+  }
+  const torch::Tensor s = torch::stack(cross);
+  torch::Tensor labels = CellLabels(s, nms_radius, threshold, border);
+  // A cell is ignored when its centre pixel (4, 4 inside it) has no counterpart in the other view.
+  const int64_t h = labels.size(1), w = labels.size(2);
+  const torch::Tensor centre = s.slice(1, 4, h * 8, 8).slice(2, 4, w * 8, 8) < 0;
+  return labels.masked_fill(centre, kIgnoredCell);
 }
 
 }  // namespace mapglue

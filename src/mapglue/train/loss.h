@@ -4,6 +4,7 @@
 #include <torch/torch.h>
 
 #include <cstdint>
+#include <vector>
 #include <opencv2/core.hpp>
 
 namespace mapglue {
@@ -62,6 +63,24 @@ torch::Tensor SimilarityDistillationLoss(const torch::Tensor& student, const tor
 // `border` px inside the image, 64 (the dustbin) for a cell with none. scores: [B, H, W] (rows and
 // columns beyond a multiple of 8 are ignored).
 torch::Tensor CellLabels(const torch::Tensor& scores, int nms_radius, double threshold, int border);
+
+// Teacher scores that repeat across a pair (issue 13: per view, ALIKE's keypoints on a map and on
+// a photo of the same ground need not be the same places): the geometric mean of the teacher's
+// map of one view, `own` [H, W], and the other view's map `other` [H', W'] warped into it by
+// `h_other_from_own` (bilinear) and max-pooled over (2 tolerance + 1)^2 px, so it is high only
+// where both views' teacher fires within `tolerance` px of the same ground point, and a threshold
+// on it reads as one on both maps. Pixels that project outside the other view are -1.
+torch::Tensor CrossViewScores(const torch::Tensor& own, const torch::Tensor& other, const cv::Matx33d& h_other_from_own,
+                              int tolerance);
+
+// The label of a cell the detector distillation ignores (cross_entropy's ignore_index).
+constexpr int64_t kIgnoredCell = -100;
+
+// CellLabels of CrossViewScores for both views of each pair: scores [2B, H, W] (views 0 of the B
+// pairs, then views 1), h_1_from_0[i] pair i's homography; a cell whose centre pixel has no
+// counterpart in the other view is kIgnoredCell.
+torch::Tensor CrossViewCellLabels(const torch::Tensor& scores, const std::vector<cv::Matx33d>& h_1_from_0,
+                                  int nms_radius, double threshold, int border, int tolerance);
 
 // The predicted-match mask Pr above: [M, N] bool.
 torch::Tensor PredictedMatches(const torch::Tensor& log_p, double threshold);

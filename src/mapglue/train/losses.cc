@@ -78,9 +78,11 @@ torch::Tensor TeacherDescriptorLoss(const torch::Tensor& student0, const torch::
 }
 
 torch::Tensor TeacherDetectorLoss(const torch::Tensor& logits, const torch::Tensor& labels) {
-  const torch::Tensor per_view =
-      F::cross_entropy(logits, labels, F::CrossEntropyFuncOptions().reduction(torch::kNone)).mean({1, 2});
-  return per_view.sum() / 2;
+  // The mean over each view's cells that are not ignored (all of them for per-view labels).
+  const torch::Tensor per_cell = F::cross_entropy(
+      logits, labels, F::CrossEntropyFuncOptions().reduction(torch::kNone).ignore_index(kIgnoredCell));
+  const torch::Tensor counted = (labels != kIgnoredCell).sum({1, 2}).clamp_min(1).to(per_cell.dtype());
+  return (per_cell.sum({1, 2}) / counted).sum() / 2;
 }
 
 torch::Tensor ProjectedInside(const torch::Tensor& keypoints, const Homography& h, int64_t width, int64_t height,

@@ -46,8 +46,8 @@ torch::Tensor TeacherDescriptorLoss(const torch::Tensor& student0, const torch::
                                     double temperature);
 
 // Detector distillation: cross-entropy of the cell logits ([B, 65, h, w]) against the teacher's
-// labels ([B, h, w] int64), the mean over the cells of each view, summed over the views, halved
-// (so it sums over pairs the mean of a pair's two views).
+// labels ([B, h, w] int64), the mean over the cells of each view that are not kIgnoredCell, summed
+// over the views, halved (so it sums over pairs the mean of a pair's two views).
 torch::Tensor TeacherDetectorLoss(const torch::Tensor& logits, const torch::Tensor& labels);
 
 // The keypoints `keypoints` ([N, 2] float pixels, any device) projected by h, rounded; those that land

@@ -50,6 +50,8 @@ void TeacherOptions::Check() const {
   Require(threshold >= 0 && threshold < 1, "train: teacher_threshold must be in [0, 1)");
   Require(nms_radius >= 0, "train: teacher_nms_radius must be >= 0");
   Require(max_cells >= 2, "train: teacher_max_cells must be >= 2");
+  Require(cross_view_px >= 0 && cross_view_px <= 8, "train: teacher_cross_view_px must be in [0, 8], got ",
+          cross_view_px);
 }
 
 void ValidationOptions::Check() const {

@@ -87,6 +87,9 @@ struct InitOptions {
 // features/superpoint.h, the positions of the dense loss too); at most `max_cells` cells per pair,
 // evenly spaced. Detector: cross-entropy of SuperPoint's 65-way cell softmax against CellLabels of
 // the teacher's score map (its NMS radius, threshold, the model's remove_borders), the mean over cells.
+// With `cross_view`, the labels are those of CrossViewScores (train/loss.h): only keypoints the
+// teacher finds in both views of the pair, within `cross_view_px`, and cells outside the other
+// view are left out; without, each view's own keypoints (which across modalities need not repeat).
 struct TeacherOptions {
   std::string weights;           // alike-{t,s,n,l}.pth (or .safetensors with its tensor names)
   std::string kind;              // alike-t/s/n/l; "": from the checkpoint's tensor shapes
@@ -96,6 +99,8 @@ struct TeacherOptions {
   double threshold = 0.2;        // teacher score for a keypoint label (ALIKE's demo: 0.2)
   int nms_radius = 2;            // ALIKE's
   int max_cells = 2048;          // per pair
+  bool cross_view = false;       // detector labels from keypoints that repeat across the pair
+  int cross_view_px = 2;         // how far the other view's keypoint may be
   bool enabled() const { return !weights.empty(); }
   // Whether a distillation loss is on (a teacher with a weight > 0).
   bool distils() const { return enabled() && (descriptor_weight > 0 || detector_weight > 0); }
@@ -177,6 +182,8 @@ struct TrainConfig {
     visit("teacher_threshold", self.teacher.threshold);
     visit("teacher_nms_radius", self.teacher.nms_radius);
     visit("teacher_max_cells", self.teacher.max_cells);
+    visit("teacher_cross_view", self.teacher.cross_view);
+    visit("teacher_cross_view_px", self.teacher.cross_view_px);
     visit("seed", self.seed);
     visit("checkpoint_every", self.checkpoint_every);
     visit("val_every", self.validation.every);

@@ -302,6 +302,12 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const torch::Tensor det_loss = detector.Loss(image.options());
   acc->detector += det_loss.item<double>() * static_cast<double>(b);
   if (teacher && c.teacher.detector_weight > 0) {
+    if (c.teacher.cross_view) {
+      std::vector<Homography> h;
+      for (size_t i = begin; i < end; ++i) h.push_back(batch[i].H_1_from_0);
+      taught.labels = CrossViewCellLabels(taught.scores, h, c.teacher.nms_radius, c.teacher.threshold,
+                                          c.model.keypoints.remove_borders, c.teacher.cross_view_px);
+    }
     const torch::Tensor kd = TeacherDetectorLoss(dense.logits, taught.labels);
     match_loss = match_loss + c.teacher.detector_weight * kd;
     acc->teacher_detector += kd.item<double>();
