@@ -163,6 +163,32 @@ TEST(CrossViewScores, HighOnlyWhereBothViewsFireAtTheSameGroundPoint) {
   EXPECT_EQ(CrossViewScores(own, other, shift, 0)[10][10].item<double>(), 0);
 }
 
+TEST(RepeatabilityLoss, ZeroDisagreementForHeatmapsThatMoveWithTheGround) {
+  // Three peaks on a faint background, at least 17 px inside a 64 x 64 view; view 1 is view 0
+  // moved by (5, 3).
+  const cv::Matx33d shift(1, 0, 5, 0, 1, 3, 0, 0, 1), identity = cv::Matx33d::eye();
+  torch::Tensor heat0 = torch::full({64, 64}, 0.01), heat1 = heat0.clone(), off = heat0.clone();
+  for (const auto& [x, y] : {std::pair<int, int>{20, 20}, {40, 30}, {30, 44}}) {
+    heat0[y][x] = 0.9;
+    heat1[y + 3][x + 5] = 0.9;
+    off[y][x + 3] = 0.9;  // the same peaks 3 px off
+  }
+  const double same = RepeatabilityLoss(heat0, heat0, identity, 16).item<double>();
+  // Moved with the ground: the cosine term is 0 as for identical views, and the peakiness is equal.
+  EXPECT_NEAR(RepeatabilityLoss(heat0, heat1, shift, 16).item<double>(), same, 1e-5);
+  // Peaks that do not follow the ground cost more; a flat pair agrees but is not peaky: exactly 1.
+  EXPECT_GT(RepeatabilityLoss(heat0, off, identity, 16).item<double>(), same + 0.1);
+  const torch::Tensor flat = torch::full({64, 64}, 0.01);
+  EXPECT_NEAR(RepeatabilityLoss(flat, flat, identity, 16).item<double>(), 1.0, 1e-5);
+  EXPECT_LT(same, 1.0);
+  // The gradient reaches both heatmaps.
+  const torch::Tensor a = off.clone().requires_grad_(true), b = heat0.clone().requires_grad_(true);
+  RepeatabilityLoss(a, b, identity, 16).backward();
+  EXPECT_GT(a.grad().abs().sum().item<double>(), 0);
+  EXPECT_GT(b.grad().abs().sum().item<double>(), 0);
+  EXPECT_THROW(RepeatabilityLoss(heat0, heat1, shift, 15), Error);
+}
+
 TEST(CrossViewCellLabels, LabelsTheRepeatedKeypointInBothViewsAndIgnoresCellsOutsideTheOther) {
   const cv::Matx33d shift(1, 0, 5, 0, 1, 3, 0, 0, 1);
   torch::Tensor scores = torch::zeros({2, 24, 32});  // view 0, view 1 of one pair: 3 x 4 cells

@@ -423,6 +423,30 @@ TEST(Trainer, CrossViewDetectorDistillationLearnsAndChecksItsKeys) {
                Error);
 }
 
+TEST(Trainer, RepeatabilityLossTrainsTheDetectorAndIsLogged) {
+  // A detector-only stage on the repeatability loss alone: it lowers that loss on a fixed batch and
+  // has its column in log.csv.
+  TrainConfig c = TinyConfig();
+  c.loss.matcher = c.loss.descriptor = c.loss.detector = 0;
+  c.loss.repeatability = 1;
+  c.loss.repeatability_patch = 8;
+  c.init.trainable = {"superpoint.convPa", "superpoint.convPb"};
+  const std::string dir = test::TempDir("train_repeatability");
+  fs::remove_all(dir);
+  Trainer trainer(c, dir, false);
+  const double before = trainer.LossOn(0);
+  StepStats s;
+  for (int i = 0; i < 8; ++i) s = trainer.Step();
+  EXPECT_LT(trainer.LossOn(0), before);
+  EXPECT_GT(s.repeatability, 0);
+  std::ifstream log(fs::path(dir) / "log.csv");
+  std::string header;
+  std::getline(log, header);
+  EXPECT_NE(header.find(",repeatability"), std::string::npos) << header;
+  EXPECT_EQ(TrainConfig::FromJson(c.ToJson()).loss.repeatability_patch, 8);
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"repeatability_patch", 7}}), Error);
+}
+
 TEST(TrainData, ViewScaleOneCropsAtTheNativeResolution) {
   // view_scale 1: view 1 is a window of the source image at its own scale (the 160 x 128 synthetic
   // images are cropped to 96 x 96, not resized), so it is found in the source with correlation ~1.

@@ -142,31 +142,82 @@ torch::Tensor CellLabels(const torch::Tensor& scores, int nms_radius, double thr
   return torch::where(std::get<0>(best) > 0, std::get<1>(best), torch::full_like(std::get<1>(best), 64));
 }
 
+ViewWarp WarpGrid(const cv::Matx33d& h_other_from_own, int64_t own_h, int64_t own_w, int64_t other_h, int64_t other_w,
+                  const torch::TensorOptions& options) {
+  const torch::Tensor ys = torch::arange(own_h, torch::kFloat64), xs = torch::arange(own_w, torch::kFloat64);
+  const std::vector<torch::Tensor> yx = torch::meshgrid({ys, xs}, "ij");
+  const torch::Tensor px = torch::stack({yx[1].reshape(-1), yx[0].reshape(-1)}, 1);  // [H W, 2] as (x, y)
+  const torch::Tensor q = ProjectPoints(px, h_other_from_own);
+  const torch::Tensor qx = q.select(1, 0), qy = q.select(1, 1);
+  ViewWarp w;
+  w.inside = ((qx >= 0) & (qx <= other_w - 1) & (qy >= 0) & (qy <= other_h - 1))
+                 .view({own_h, own_w})
+                 .to(options.device());
+  w.grid = torch::stack({qx * (2.0 / (other_w - 1)) - 1, qy * (2.0 / (other_h - 1)) - 1}, 1)
+               .clamp(-2, 2)
+               .to(options.device(), options.dtype().toScalarType())
+               .view({1, own_h, own_w, 2});
+  return w;
+}
+
+namespace {
+// `map` [H', W'] sampled at the warp's grid: [H, W], 0 outside.
+torch::Tensor Warped(const torch::Tensor& map, const ViewWarp& warp) {
+  return F::grid_sample(map.view({1, 1, map.size(0), map.size(1)}), warp.grid,
+                        F::GridSampleFuncOptions().mode(torch::kBilinear).align_corners(true).padding_mode(torch::kZeros))
+      .view({warp.grid.size(1), warp.grid.size(2)});
+}
+
+// 1 - the mean windowed cosine similarity of `own` and `other_here` (both [H, W]) over the windows
+// wholly inside (`inside`); 0 with no such window.
+torch::Tensor PatchCosineLoss(const torch::Tensor& own, const torch::Tensor& other_here, const torch::Tensor& inside,
+                              int patch) {
+  const auto pool = [&](const torch::Tensor& x) {
+    return F::avg_pool2d(x.unsqueeze(0).unsqueeze(0), F::AvgPool2dFuncOptions(patch).stride(patch / 2)).view(-1);
+  };
+  const torch::Tensor m = inside.to(own.dtype()), a = own * m, b = other_here * m;
+  const torch::Tensor keep = pool(m) > 0.999;
+  if (!keep.any().item<bool>()) return own.sum() * 0;
+  const torch::Tensor cosine = pool(a * b) / (pool(a * a) * pool(b * b) + 1e-20).sqrt();
+  return 1 - cosine.index({keep}).mean();
+}
+
+// 1 - the mean over (patch + 1)^2 windows of (max - mean) of `heat` [H, W].
+torch::Tensor PeakinessLoss(const torch::Tensor& heat, int patch) {
+  const torch::Tensor x = heat.unsqueeze(0).unsqueeze(0);
+  const int k = patch + 1, pad = patch / 2;
+  const torch::Tensor peak = F::max_pool2d(x, F::MaxPool2dFuncOptions(k).stride(1).padding(pad));
+  const torch::Tensor mean = F::avg_pool2d(x, F::AvgPool2dFuncOptions(k).stride(1).padding(pad).count_include_pad(false));
+  return 1 - (peak - mean).mean();
+}
+}  // namespace
+
+torch::Tensor RepeatabilityLoss(const torch::Tensor& heat0, const torch::Tensor& heat1, const cv::Matx33d& h_1_from_0,
+                                int patch) {
+  Require(heat0.dim() == 2 && heat1.dim() == 2, "RepeatabilityLoss: expected [H, W] heatmaps");
+  Require(patch >= 2 && patch % 2 == 0, "RepeatabilityLoss: patch must be even and >= 2, got ", patch);
+  const int64_t h0 = heat0.size(0), w0 = heat0.size(1), h1 = heat1.size(0), w1 = heat1.size(1);
+  const ViewWarp to1 = WarpGrid(h_1_from_0, h0, w0, h1, w1, heat1.options());
+  const ViewWarp to0 = WarpGrid(h_1_from_0.inv(), h1, w1, h0, w0, heat0.options());
+  const torch::Tensor cosine = (PatchCosineLoss(heat0, Warped(heat1, to1), to1.inside, patch) +
+                                PatchCosineLoss(heat1, Warped(heat0, to0), to0.inside, patch)) /
+                               2;
+  return cosine + (PeakinessLoss(heat0, patch) + PeakinessLoss(heat1, patch)) / 2;
+}
+
 torch::Tensor CrossViewScores(const torch::Tensor& own, const torch::Tensor& other, const cv::Matx33d& h_other_from_own,
                               int tolerance) {
   Require(own.dim() == 2 && other.dim() == 2, "CrossViewScores: expected [H, W] score maps");
   Require(tolerance >= 0, "CrossViewScores: tolerance must be >= 0, got ", tolerance);
   torch::NoGradGuard no_grad;
-  const int64_t h = own.size(0), w = own.size(1), h1 = other.size(0), w1 = other.size(1);
-  const torch::Tensor ys = torch::arange(h, torch::kFloat64), xs = torch::arange(w, torch::kFloat64);
-  const std::vector<torch::Tensor> yx = torch::meshgrid({ys, xs}, "ij");
-  const torch::Tensor px = torch::stack({yx[1].reshape(-1), yx[0].reshape(-1)}, 1);  // [H W, 2] as (x, y)
-  const torch::Tensor q = ProjectPoints(px, h_other_from_own);
-  const torch::Tensor qx = q.select(1, 0), qy = q.select(1, 1);
-  const torch::Tensor inside = ((qx >= 0) & (qx <= w1 - 1) & (qy >= 0) & (qy <= h1 - 1)).view({h, w}).to(own.device());
-  // align_corners: -1 and 1 are the centres of the first and last pixel; a point at infinity
-  // (behind the homography's horizon) is outside and is clamped so grid_sample stays finite.
-  const torch::Tensor grid = torch::stack({qx * (2.0 / (w1 - 1)) - 1, qy * (2.0 / (h1 - 1)) - 1}, 1)
-                                 .clamp(-2, 2)
-                                 .to(other.device(), other.scalar_type())
-                                 .view({1, h, w, 2});
-  torch::Tensor other_here =
-      F::grid_sample(other.view({1, 1, h1, w1}), grid,
-                     F::GridSampleFuncOptions().mode(torch::kBilinear).align_corners(true).padding_mode(torch::kZeros));
+  const ViewWarp warp = WarpGrid(h_other_from_own, own.size(0), own.size(1), other.size(0), other.size(1), other.options());
+  torch::Tensor other_here = Warped(other, warp);
   if (tolerance > 0)
-    other_here = F::max_pool2d(other_here, F::MaxPool2dFuncOptions(2 * tolerance + 1).stride(1).padding(tolerance));
-  const torch::Tensor both = (own.clamp_min(0) * other_here.view({h, w}).clamp_min(0)).sqrt();
-  return torch::where(inside, both, torch::full_like(both, -1));
+    other_here = F::max_pool2d(other_here.unsqueeze(0).unsqueeze(0),
+                               F::MaxPool2dFuncOptions(2 * tolerance + 1).stride(1).padding(tolerance))
+                     .view_as(own);
+  const torch::Tensor both = (own.clamp_min(0) * other_here.clamp_min(0)).sqrt();
+  return torch::where(warp.inside, both, torch::full_like(both, -1));
 }
 
 torch::Tensor CrossViewCellLabels(const torch::Tensor& scores, const std::vector<cv::Matx33d>& h_1_from_0,

@@ -64,6 +64,26 @@ torch::Tensor SimilarityDistillationLoss(const torch::Tensor& student, const tor
 // columns beyond a multiple of 8 are ignored).
 torch::Tensor CellLabels(const torch::Tensor& scores, int nms_radius, double threshold, int border);
 
+// Where each pixel of a view `own` ([own_h, own_w]) lies in the view `other` ([other_h, other_w])
+// by h_other_from_own: grid [1, own_h, own_w, 2] for grid_sample (align_corners: -1 and 1 are the
+// centres of the first and last pixel; points at infinity are clamped to stay finite) and inside
+// [own_h, own_w] bool, whether the point falls in the other view.
+struct ViewWarp {
+  torch::Tensor grid, inside;
+};
+ViewWarp WarpGrid(const cv::Matx33d& h_other_from_own, int64_t own_h, int64_t own_w, int64_t other_h, int64_t other_w,
+                  const torch::TensorOptions& options);
+
+// R2D2's repeatability loss (Revaud et al. 2019; not in the paper, issue 13), for a detector that
+// fires at the same ground in both views whatever the modality: per direction, 1 - the mean over
+// `patch` x `patch` windows (stride patch / 2) wholly inside the other view of the cosine
+// similarity between one view's heatmap and the other's warped into it by the ground truth; plus
+// its peakiness term, 1 - the mean of (max - mean) of each heatmap over (patch + 1)^2 windows, so
+// that agreeing is not won by flat maps. heat0 [H0, W0], heat1 [H1, W1]: the detector's full-
+// resolution probabilities (with gradient); the mean of both directions plus the mean peakiness.
+torch::Tensor RepeatabilityLoss(const torch::Tensor& heat0, const torch::Tensor& heat1, const cv::Matx33d& h_1_from_0,
+                                int patch);
+
 // Teacher scores that repeat across a pair (issue 13: per view, ALIKE's keypoints on a map and on
 // a photo of the same ground need not be the same places): the geometric mean of the teacher's
 // map of one view, `own` [H, W], and the other view's map `other` [H', W'] warped into it by

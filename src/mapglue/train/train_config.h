@@ -55,6 +55,11 @@ struct LossWeights {
   // Auxiliary: DenseDescriptorLoss (train/loss.h) on the whole descriptor maps, every covisible cell
   // a query (several times the positives of the keypoint loss; same temperature). 0: off.
   double dense_descriptor = 0;
+  // Auxiliary: RepeatabilityLoss (train/loss.h) on the detector's heatmaps of the two views, over
+  // windows of `repeatability_patch` px: a detector target that needs no teacher and is the same
+  // across modalities. 0: off.
+  double repeatability = 0;
+  int repeatability_patch = 16;
   void Check() const;
 };
 
@@ -167,6 +172,8 @@ struct TrainConfig {
     visit("detector_weight", self.loss.detector);
     visit("descriptor_weight", self.loss.descriptor);
     visit("dense_descriptor_weight", self.loss.dense_descriptor);
+    visit("repeatability_weight", self.loss.repeatability);
+    visit("repeatability_patch", self.loss.repeatability_patch);
     visit("descriptor_temperature", self.loss.descriptor_temperature);
     visit("matcher_init", self.init.matcher_init);
     visit("init_weights", self.init.weights);

@@ -256,6 +256,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   torch::Tensor match_loss = torch::zeros({}, image.options());
   DetectorLoss detector;
   const cv::Size size(static_cast<int>(W), static_cast<int>(S));
+  const torch::Tensor heat = w.repeatability > 0 ? CellScores(dense.logits) : torch::Tensor();
   for (int64_t i = 0; i < b; ++i) {
     const int64_t m = kps[i].size(0), n = kps[b + i].size(0);
     StopPoint();
@@ -293,6 +294,11 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
                                                      taught.cells[b + i], c.teacher.max_cells, c.teacher.temperature);
       match_loss = match_loss + c.teacher.descriptor_weight * kd;
       acc->teacher_descriptor += kd.item<double>();
+    }
+    if (w.repeatability > 0) {
+      const torch::Tensor rl = RepeatabilityLoss(heat[i], heat[b + i], h, w.repeatability_patch);
+      match_loss = match_loss + w.repeatability * rl;
+      acc->repeatability += rl.item<double>();
     }
     detector.Add(dense.logits[i], ProjectedInside(kps[b + i], Invert(h), W, S, device), kps[i],
                  (gt.unmatched0 & gt.covisible0).to(device));
@@ -467,7 +473,9 @@ StepStats Trainer::Step() {
   const double n = static_cast<double>(batch.size());
   // Every term of the objective (the matcher's may be off): one that is not finite is divergence.
   const double loss =
-      (s.loss + s.detector + s.descriptor + s.dense + s.teacher_descriptor + s.teacher_detector + s.confidence) / n;
+      (s.loss + s.detector + s.descriptor + s.dense + s.teacher_descriptor + s.teacher_detector + s.confidence +
+       s.repeatability) /
+      n;
   Require(std::isfinite(loss), "train: training diverged at step ", t.step + 1, " (loss ", loss,
           "); the checkpoint of step ", t.saved_step, " is kept: lower lr, or raise warmup_steps or grad_clip");
   if (std::isfinite(norm)) {
@@ -481,7 +489,7 @@ StepStats Trainer::Step() {
   ++t.step;
   s.step = t.step;
   s.loss /= n, s.pos /= n, s.neg /= n, s.fp /= n, s.fn /= n, s.detector /= n, s.descriptor /= n, s.dense /= n,
-      s.positives /= n, s.teacher_descriptor /= n, s.teacher_detector /= n, s.confidence /= n;
+      s.positives /= n, s.teacher_descriptor /= n, s.teacher_detector /= n, s.confidence /= n, s.repeatability /= n;
   s.seconds = watch.seconds();
   // One row of log.csv; the columns of a run are fixed by its configuration.
   std::string header = "step", row = std::to_string(s.step);
@@ -509,6 +517,7 @@ StepStats Trainer::Step() {
     column("teacher_detector", "%.6f", s.teacher_detector);
   }
   if (t.config.loss.confidence > 0) column("confidence", "%.6f", s.confidence);
+  if (t.config.loss.repeatability > 0) column("repeatability", "%.6f", s.repeatability);
   AppendLine(t.Path("log.csv"), header, row);
   return s;
 }
@@ -610,6 +619,10 @@ void Trainer::Run() {
     if (c.loss.confidence > 0) {
       const size_t used = std::strlen(status);
       std::snprintf(status + used, sizeof status - used, " conf %.3f", s.confidence);
+    }
+    if (c.loss.repeatability > 0) {
+      const size_t used = std::strlen(status);
+      std::snprintf(status + used, sizeof status - used, " rep %.3f", s.repeatability);
     }
     progress.Advance(1, status);
     if (t.step % c.checkpoint_every == 0) SaveCheckpoint();

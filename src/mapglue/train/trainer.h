@@ -25,6 +25,7 @@ struct StepStats {
   double detector = 0, descriptor = 0, dense = 0;       // the auxiliary losses
   double teacher_descriptor = 0, teacher_detector = 0;  // the distillation losses (0 without a teacher)
   double confidence = 0;                                // ConfidenceLoss (0 when off)
+  double repeatability = 0;                             // RepeatabilityLoss (0 when off)
   double positives = 0;                                 // GT positives per pair
   double grad_norm = 0, seconds = 0, lr = 0;
 };
