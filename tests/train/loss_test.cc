@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "mapglue/core/error.h"
+#include "mapglue/train/backbone.h"
 #include "mapglue/train/losses.h"
 
 namespace mapglue {
@@ -187,6 +188,19 @@ TEST(RepeatabilityLoss, ZeroDisagreementForHeatmapsThatMoveWithTheGround) {
   EXPECT_GT(a.grad().abs().sum().item<double>(), 0);
   EXPECT_GT(b.grad().abs().sum().item<double>(), 0);
   EXPECT_THROW(RepeatabilityLoss(heat0, heat1, shift, 15), Error);
+}
+
+TEST(CellPositions, EachCellsPixelDistributionWhateverItsDustbin) {
+  torch::Tensor logits = torch::zeros({1, 65, 2, 3});
+  logits[0][64] = 20;                 // every cell all but sure it has no keypoint
+  logits[0][3 * 8 + 5][1][2] = 4;     // cell (1, 2) prefers pixel (dy 3, dx 5)
+  const torch::Tensor p = CellPositions(logits);
+  ASSERT_EQ(p.sizes(), (c10::IntArrayRef{1, 16, 24}));
+  const torch::Tensor per_cell = p.view({1, 2, 8, 3, 8}).sum({2, 4});
+  EXPECT_TRUE(torch::allclose(per_cell, torch::ones_like(per_cell), 1e-5, 1e-5)) << per_cell;
+  EXPECT_NEAR(p[0][0][0].item<double>(), 1.0 / 64, 1e-6);
+  const double e = std::exp(4.0);
+  EXPECT_NEAR(p[0][8 + 3][16 + 5].item<double>(), e / (e + 63), 1e-5);
 }
 
 TEST(CrossViewCellLabels, LabelsTheRepeatedKeypointInBothViewsAndIgnoresCellsOutsideTheOther) {

@@ -22,6 +22,11 @@ BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, b
   return d;
 }
 
+torch::Tensor CellPositions(const torch::Tensor& logits) {
+  // CellScores with the dustbin's logit at -1e9: its softmax weight is 0, the 64 pixels share 1.
+  return CellScores(torch::cat({logits.slice(1, 0, 64), torch::full_like(logits.slice(1, 64, 65), -1e9)}, 1));
+}
+
 ViewKeypoints TrainingKeypoints(const BackboneOutput& backbone, const torch::Tensor& image,
                                 const KeypointConfig& config, int max_keypoints) {
   const int64_t views = image.size(0);

@@ -21,6 +21,11 @@ struct BackboneOutput {
   torch::Tensor descriptors;  // [B, 256, H/8, W/8] float32, L2-normalised
 };
 
+// Each cell's distribution over its 64 pixels, whatever its dustbin ([B, 65, H/8, W/8] logits ->
+// [B, H, W]): where in the cell the detector would put a keypoint, in [0, 1] and summing to 1 per
+// cell, so a window's peakiness does not depend on how sure the detector is that the cell has one.
+torch::Tensor CellPositions(const torch::Tensor& logits);
+
 // image: [B, 1, H, W] gray in [0, 1]; bf16: the convolutions under CpuAutocast.
 BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16);
 

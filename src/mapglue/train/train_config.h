@@ -55,9 +55,11 @@ struct LossWeights {
   // Auxiliary: DenseDescriptorLoss (train/loss.h) on the whole descriptor maps, every covisible cell
   // a query (several times the positives of the keypoint loss; same temperature). 0: off.
   double dense_descriptor = 0;
-  // Auxiliary: RepeatabilityLoss (train/loss.h) on the detector's heatmaps of the two views, over
-  // windows of `repeatability_patch` px: a detector target that needs no teacher and is the same
-  // across modalities. 0: off.
+  // Auxiliary: RepeatabilityLoss (train/loss.h) on the detector's CellPositions (train/backbone.h)
+  // of the two views, over windows of `repeatability_patch` px: a detector target that needs no
+  // teacher and is the same across modalities. (On the 65-way probabilities themselves, about
+  // 1/65 a pixel, the peakiness term is near 1 whatever the detector does, and a flat map wins.)
+  // 0: off.
   double repeatability = 0;
   int repeatability_patch = 16;
   void Check() const;

@@ -256,7 +256,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   torch::Tensor match_loss = torch::zeros({}, image.options());
   DetectorLoss detector;
   const cv::Size size(static_cast<int>(W), static_cast<int>(S));
-  const torch::Tensor heat = w.repeatability > 0 ? CellScores(dense.logits) : torch::Tensor();
+  const torch::Tensor heat = w.repeatability > 0 ? CellPositions(dense.logits) : torch::Tensor();
   for (int64_t i = 0; i < b; ++i) {
     const int64_t m = kps[i].size(0), n = kps[b + i].size(0);
     StopPoint();
