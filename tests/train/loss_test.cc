@@ -203,6 +203,33 @@ TEST(CellPositions, EachCellsPixelDistributionWhateverItsDustbin) {
   EXPECT_NEAR(p[0][8 + 3][16 + 5].item<double>(), e / (e + 63), 1e-5);
 }
 
+TEST(ResetDetectorPositions, KeepsWhichCellsAndFlattensWhereInThem) {
+  // A detector collapsed onto pixel (5, 7) of every cell (channel 61 far ahead): after the reset,
+  // each cell's pixels are about equally likely, and the cells rank as before.
+  torch::manual_seed(5);
+  SuperPointNet net;
+  torch::NoGradGuard no_grad;
+  net->convPb->bias[61].add_(10);
+  const torch::Tensor image = torch::rand({1, 1, 64, 96});
+  const torch::Tensor before = net->DetectorLogits(net->Encode(image));
+  ResetDetectorPositions(*net);
+  const torch::Tensor after = net->DetectorLogits(net->Encode(image));
+  EXPECT_GT(CellPositions(before).max().item<double>(), 0.99);  // collapsed before
+  // The cells' scores (1 - the dustbin's probability, a monotone function of the pixels'
+  // logsumexp less the dustbin's logit, compared here so that saturated scores do not tie) keep
+  // their order: the same top quarter.
+  const auto top = [](const torch::Tensor& logits) {
+    const torch::Tensor score = (torch::logsumexp(logits[0].slice(0, 0, 64), 0) - logits[0][64]).flatten();
+    const torch::Tensor mask = torch::zeros_like(score, score.options().dtype(torch::kBool));
+    return mask.index_fill_(0, score.argsort(0, true).slice(0, 0, score.size(0) / 4), true);
+  };
+  const torch::Tensor a = top(before), b = top(after);
+  EXPECT_GE((a & b).sum().item<double>(), 0.9 * a.sum().item<double>());
+  const torch::Tensor within = CellPositions(after);
+  EXPECT_LT(within.max().item<double>(), 1.5 / 64);
+  EXPECT_GT(within.min().item<double>(), 0.5 / 64);
+}
+
 TEST(CrossViewCellLabels, LabelsTheRepeatedKeypointInBothViewsAndIgnoresCellsOutsideTheOther) {
   const cv::Matx33d shift(1, 0, 5, 0, 1, 3, 0, 0, 1);
   torch::Tensor scores = torch::zeros({2, 24, 32});  // view 0, view 1 of one pair: 3 x 4 cells

@@ -27,6 +27,16 @@ torch::Tensor CellPositions(const torch::Tensor& logits) {
   return CellScores(torch::cat({logits.slice(1, 0, 64), torch::full_like(logits.slice(1, 64, 65), -1e9)}, 1));
 }
 
+void ResetDetectorPositions(SuperPointNetImpl& net) {
+  torch::NoGradGuard no_grad;
+  torch::Tensor w = net.convPb->weight, b = net.convPb->bias;
+  const int64_t k = b.slice(0, 0, 64).argmax().item<int64_t>();
+  const torch::Tensor row = w[k].clone();
+  w.slice(0, 0, 64).copy_(row.unsqueeze(0).expand_as(w.slice(0, 0, 64)));
+  w.slice(0, 0, 64).add_(torch::randn_like(w.slice(0, 0, 64)) * (0.01 * row.std().item<double>()));
+  b.slice(0, 0, 64).fill_(b[k].item<double>());
+}
+
 ViewKeypoints TrainingKeypoints(const BackboneOutput& backbone, const torch::Tensor& image,
                                 const KeypointConfig& config, int max_keypoints) {
   const int64_t views = image.size(0);

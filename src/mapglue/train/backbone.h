@@ -26,6 +26,13 @@ struct BackboneOutput {
 // cell, so a window's peakiness does not depend on how sure the detector is that the cell has one.
 torch::Tensor CellPositions(const torch::Tensor& logits);
 
+// Every cell's 64 pixel logits made (nearly) equal without changing which cells the detector
+// prefers: the 64 pixel rows of convPb become copies of the one with the largest bias (for the
+// shipped detector the collapsed pixel (5, 7), channel 61) plus noise of 1 % of its spread. Each
+// cell's logsumexp then rises by log 64 everywhere, so the cells rank as before; within a cell the
+// distribution is about uniform, where the gradient of a position loss is largest.
+void ResetDetectorPositions(SuperPointNetImpl& net);
+
 // image: [B, 1, H, W] gray in [0, 1]; bf16: the convolutions under CpuAutocast.
 BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16);
 

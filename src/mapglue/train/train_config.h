@@ -78,6 +78,10 @@ struct InitOptions {
   std::string weights;
   bool matcher = true;
   bool freeze_conv1 = false;  // keep conv1a/conv1b at their initial weights (cheaper on a CPU)
+  // Start the detector's choice of pixel within each cell afresh (ResetDetectorPositions,
+  // train/backbone.h) while keeping which cells it picks: for a detector whose cells all peak at
+  // one pixel, which saturates the softmax so that no loss can move it.
+  bool reset_detector_positions = false;
   // When not empty, only the parameters whose model-file names start with one of these prefixes
   // learn (e.g. {"superpoint.convPa", "superpoint.convPb"}: the detector head alone); the rest
   // stay as initialised or loaded.
@@ -181,6 +185,7 @@ struct TrainConfig {
     visit("init_weights", self.init.weights);
     visit("init_matcher", self.init.matcher);
     visit("freeze_conv1", self.init.freeze_conv1);
+    visit("reset_detector_positions", self.init.reset_detector_positions);
     visit("trainable", self.init.trainable);
     visit("precision", self.precision);
     visit("teacher", self.teacher.weights);

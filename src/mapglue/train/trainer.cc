@@ -349,6 +349,7 @@ void Trainer::Impl::InitNetworks() {
       matcher_loaded = true;
     }
   }
+  if (config.init.reset_detector_positions) ResetDetectorPositions(*sp);
   if (!matcher_loaded && config.init.matcher_init == "identity")
     matcher->InitForTraining(config.loss.descriptor_temperature);
   sp->to(device);
