@@ -9,11 +9,16 @@
 #include "mapglue/core/error.h"
 #include "mapglue/geometry/transforms.h"
 #include "mapglue/io/image.h"
+#include "mapglue/train/modality.h"
 
 namespace mapglue {
 
 void DataOptions::Check() const {
-  for (const auto& s : sources) Require(s.weight >= 0, "train data: negative weight for ", s.spec);
+  for (const auto& s : sources) {
+    Require(s.weight >= 0, "train data: negative weight for ", s.spec);
+    Require(s.simulate >= 0 && s.simulate <= 1, "train data: data.sources[].simulate must be in [0, 1], got ",
+            s.simulate, " for ", s.spec);
+  }
   Require(size >= 32 && size % 8 == 0, "train data: size must be a multiple of 8 and >= 32, got ", size);
   Require(view_scale >= 0, "train data: view_scale must be >= 0 (0 = fit the shorter side), got ", view_scale);
   Require(max_rotation_deg >= 0 && max_rotation_deg <= 180, "train data: max_rotation_deg must be in [0, 180]");
@@ -43,6 +48,7 @@ TrainData::TrainData(const DataOptions& options, uint64_t seed) : options_(optio
     Require(!d.pairs.empty(), "train data: no pairs selected from ", s.spec);
     datasets_.push_back(std::move(d));
     weights_.push_back(s.weight);
+    simulate_.push_back(s.simulate);
   }
   double total = 0;
   for (double w : weights_) total += w;
@@ -88,10 +94,9 @@ void Photometric(cv::Mat& img, const DataOptions& o, std::mt19937_64& rng) {
   cv::min(cv::max(img, 0.0), 1.0, img);
 }
 
-cv::Mat LoadGray(const std::string& path) {
-  const Image image = LoadImage(path);
-  cv::Mat gray = image.Gray(), f;
-  gray.convertTo(f, CV_32F, 1.0 / 255);
+cv::Mat GrayUnit(const Image& image) {
+  cv::Mat f;
+  image.Gray().convertTo(f, CV_32F, 1.0 / 255);
   return f;
 }
 }  // namespace
@@ -100,10 +105,21 @@ TrainSample TrainData::MakeSample(int64_t step, int index) const {
   const DataOptions& o = options_;
   std::mt19937_64 rng(SplitMix(seed_ ^ SplitMix(static_cast<uint64_t>(step) * 1000003ull + index)));
   std::discrete_distribution<size_t> pick_source(weights_.begin(), weights_.end());
-  const Dataset& d = datasets_[pick_source(rng)];
+  const size_t source = pick_source(rng);
+  const Dataset& d = datasets_[source];
   const ImagePair& pair = d.pairs[std::uniform_int_distribution<size_t>(0, d.pairs.size() - 1)(rng)];
-  cv::Mat img0 = LoadGray(pair.path0), img1 = LoadGray(pair.path1);
+  // Drawn only for sources that simulate, so the samples of the others are those of earlier releases.
+  const bool simulated = simulate_[source] > 0 && Uniform(rng, 0, 1) < simulate_[source];
+  cv::Mat img0, img1;
   Homography h = pair.H_1_from_0;
+  if (simulated) {
+    const Image optical = LoadImage(pair.path0);
+    img0 = GrayUnit(optical);
+    img1 = SimulateModality(optical.rgb, rng);
+    h = Homography::eye();
+  } else {
+    img0 = GrayUnit(LoadImage(pair.path0)), img1 = GrayUnit(LoadImage(pair.path1));
+  }
   if (Uniform(rng, 0, 1) < o.swap_probability) std::swap(img0, img1), h = Invert(h);
 
   // Crop C of view 1: scaled by view_scale (0: shorter side to `size`), a random square window.
@@ -134,7 +150,7 @@ TrainSample TrainData::MakeSample(int64_t step, int index) const {
   }
 
   TrainSample out;
-  out.name = pair.name;
+  out.name = simulated ? pair.name + "+sim" : pair.name;
   const Homography w0 = Normalize(Compose(t, Compose(crop, h)));
   const Homography w1 = crop;
   cv::warpPerspective(img0, out.image0, cv::Mat(w0), view, cv::INTER_LINEAR, cv::BORDER_CONSTANT, 0);

@@ -24,12 +24,19 @@ struct DataSource {
   std::string spec;   // a dataset spec of OpenDataset (srif:DIR, nirvis:DIR, mapdata:DIR, aligned:, suffix:, csv:)
   double weight = 1;  // relative probability of drawing a pair from it
   std::string pairs;  // 1-based positions (SelectPairs); "" = the train split: the first 80 % of the pairs
+  // Probability, in [0, 1], that a sample of this source is a simulated cross-modal pair
+  // (train/modality.h): both views then come from the pair's image0, read in colour, so their ground
+  // truth is the identity (exact); one view, drawn as swap_probability decides, is image0's gray and
+  // the other a random SimulateModality rendering of it. The sample's name ends in "+sim". Meant for
+  // sources whose image0 is optical; image1 is not read for such a sample.
+  double simulate = 0;
   // The JSON key of every field (core/config_json.h).
   template <class Self, class Visit>
   static void Fields(Self& self, Visit&& visit) {
     visit("spec", self.spec);
     visit("weight", self.weight);
     visit("pairs", self.pairs);
+    visit("simulate", self.simulate);
   }
 };
 
@@ -93,7 +100,7 @@ struct DataOptions {
 struct TrainSample {
   cv::Mat image0, image1;
   Homography H_1_from_0 = Homography::eye();  // 0-based pixels of the views
-  std::string name;                           // source pair, e.g. "Optical-Map/pair5"
+  std::string name;                           // source pair, e.g. "Optical-Map/pair5" ("...+sim": simulated)
 };
 using TrainBatch = std::vector<TrainSample>;
 
@@ -104,7 +111,9 @@ class TrainData {
   const DataOptions& options() const { return options_; }
   size_t pairs() const;  // pairs over all sources
 
-  // Sample `index` of the batch of `step`: the source is drawn by weight, the pair uniformly.
+  // Sample `index` of the batch of `step`: the source is drawn by weight, the pair uniformly, and
+  // whether it is simulated by the source's `simulate` (then image0 and image1 below are image0's
+  // gray and its rendering, in either order, and H_1_from_0 of the pair is the identity).
   // view1 = image1 scaled (view_scale) and randomly cropped to size x size (crop C);
   // view0 = image0 warped by T * C * H_1_from_0, with T the random augmentation (so view0 is view1's
   // frame transformed by T); the ground truth of the views is therefore H_1_from_0 = T^-1.
@@ -116,6 +125,7 @@ class TrainData {
   uint64_t seed_;
   std::vector<Dataset> datasets_;
   std::vector<double> weights_;
+  std::vector<double> simulate_;  // DataSource::simulate of each source
 };
 
 // Batches of steps first_step, first_step + 1, ... prepared by options.workers threads, at most
