@@ -149,9 +149,22 @@ TEST(ConfigJson, TheProjectsConfigFilesLoadUnchanged) {
       };
       if (absent("teacher") || absent("init_weights")) continue;
       const nlohmann::json out = TrainConfig::FromJson(j).ToJson();
-      nlohmann::json merged = out;
-      merged.merge_patch(j);  // every key of the file has its value in `out`
-      EXPECT_EQ(merged, out) << file;
+      // Every key of the file has its value in `out`, inside arrays too (merge_patch would replace a
+      // whole array: a file's data.sources lacks the keys added to DataSource since it was written).
+      std::function<void(const nlohmann::json&, const nlohmann::json&, const std::string&)> contained =
+          [&](const nlohmann::json& f, const nlohmann::json& o, const std::string& path) {
+            if (f.is_object() && o.is_object()) {
+              for (auto it = f.begin(); it != f.end(); ++it) {
+                ASSERT_TRUE(o.contains(it.key())) << file << ": " << path << it.key();
+                contained(it.value(), o.at(it.key()), path + it.key() + ".");
+              }
+            } else if (f.is_array() && o.is_array() && f.size() == o.size()) {
+              for (size_t i = 0; i < f.size(); ++i) contained(f[i], o[i], path + std::to_string(i) + ".");
+            } else {
+              EXPECT_EQ(f, o) << file << ": " << path;
+            }
+          };
+      contained(j, out, "");
       EXPECT_EQ(TrainConfig::FromJson(out).ToJson(), out) << file;
     }
   });
