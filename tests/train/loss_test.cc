@@ -262,6 +262,18 @@ TEST(TeacherDetectorLoss, IgnoredCellsCountForNothing) {
   const double view0 = ce[0].slice(0, 1, 3).mean().item<double>(), view1 = ce[1].mean().item<double>();
   EXPECT_NEAR(TeacherDetectorLoss(logits, some).item<double>(), (view0 + view1) / 2, 1e-5);
   EXPECT_NEAR(all, (ce[0].mean().item<double>() + view1) / 2, 1e-5);
+  // The trainer's positions-only form: the 64 pixel logits, dustbin labels ignored, is the mean
+  // cross-entropy of each view's labelled cells over their pixels alone.
+  torch::Tensor positions = labels.clone();
+  positions[0][0][0] = 64, positions[1][2][3] = 64;
+  positions.masked_fill_(positions == 64, kIgnoredCell);
+  const torch::Tensor pixels = logits.slice(1, 0, 64);
+  const torch::Tensor ce64 = F::cross_entropy(
+      pixels, positions.clamp_min(0), F::CrossEntropyFuncOptions().reduction(torch::kNone));
+  const torch::Tensor kept = (positions != kIgnoredCell).to(torch::kFloat);
+  const double p0 = ((ce64[0] * kept[0]).sum() / kept[0].sum()).item<double>(),
+               p1 = ((ce64[1] * kept[1]).sum() / kept[1].sum()).item<double>();
+  EXPECT_NEAR(TeacherDetectorLoss(pixels, positions).item<double>(), (p0 + p1) / 2, 1e-5);
 }
 
 TEST(ConfidenceLoss, BinaryCrossEntropyAgainstWhetherTheLayerAlreadyHasTheLastMatches) {

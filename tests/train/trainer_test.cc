@@ -416,7 +416,17 @@ TEST(Trainer, CrossViewDetectorDistillationLearnsAndChecksItsKeys) {
   for (int i = 0; i < 8; ++i) s = trainer.Step();
   EXPECT_LT(trainer.LossOn(0), before) << (published ? "published" : "random") << " teacher";
   EXPECT_GT(s.teacher_detector, 0);
+  // Positions only (the loss over the labelled cells' 64 pixels; loss_test.cc has its known
+  // answer): the same network on the same batch has another loss, and the run steps.
+  c.teacher.positions_only = true;
+  const std::string dir2 = test::TempDir("train_cross_view_positions");
+  fs::remove_all(dir2);
+  Trainer positions(c, dir2, false);
+  EXPECT_GT(std::abs(positions.LossOn(0) - before), 1e-3);
+  s = positions.Step();
+  EXPECT_GT(s.teacher_detector, 0);
   const TrainConfig back = TrainConfig::FromJson(c.ToJson());
+  EXPECT_TRUE(back.teacher.positions_only);
   EXPECT_TRUE(back.teacher.cross_view);
   EXPECT_EQ(back.teacher.cross_view_px, c.teacher.cross_view_px);
   EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"teacher", c.teacher.weights}, {"teacher_cross_view_px", -1}}),

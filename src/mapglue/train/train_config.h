@@ -112,6 +112,10 @@ struct TeacherOptions {
   int max_cells = 2048;          // per pair
   bool cross_view = false;       // detector labels from keypoints that repeat across the pair
   int cross_view_px = 2;         // how far the other view's keypoint may be
+  // Learn only where in a cell the keypoint lies: the cross-entropy over the 64 pixel channels at
+  // the cells the teacher labels, the others (its dustbin cells) ignored, so which cells the
+  // detector prefers is left as it was (with cross_view: cells the teacher finds in both views).
+  bool positions_only = false;
   bool enabled() const { return !weights.empty(); }
   // Whether a distillation loss is on (a teacher with a weight > 0).
   bool distils() const { return enabled() && (descriptor_weight > 0 || detector_weight > 0); }
@@ -198,6 +202,7 @@ struct TrainConfig {
     visit("teacher_max_cells", self.teacher.max_cells);
     visit("teacher_cross_view", self.teacher.cross_view);
     visit("teacher_cross_view_px", self.teacher.cross_view_px);
+    visit("teacher_positions_only", self.teacher.positions_only);
     visit("seed", self.seed);
     visit("checkpoint_every", self.checkpoint_every);
     visit("val_every", self.validation.every);

@@ -314,7 +314,10 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
       taught.labels = CrossViewCellLabels(taught.scores, h, c.teacher.nms_radius, c.teacher.threshold,
                                           c.model.keypoints.remove_borders, c.teacher.cross_view_px);
     }
-    const torch::Tensor kd = TeacherDetectorLoss(dense.logits, taught.labels);
+    const torch::Tensor kd =
+        c.teacher.positions_only
+            ? TeacherDetectorLoss(dense.logits.slice(1, 0, 64), taught.labels.masked_fill(taught.labels == 64, kIgnoredCell))
+            : TeacherDetectorLoss(dense.logits, taught.labels);
     match_loss = match_loss + c.teacher.detector_weight * kd;
     acc->teacher_detector += kd.item<double>();
   }
