@@ -37,7 +37,7 @@
 namespace mapglue {
 namespace {
 
-int kKeypoints = 2048;  // per image (argument 5)
+int g_keypoints = 2048;  // per image (argument 5)
 constexpr double kTolerance = 3.0;
 
 using Points = std::vector<cv::Point2f>;
@@ -75,7 +75,7 @@ Points AlikePoints(ALNet& net, const Image& image) {
   const torch::Tensor rgb = RgbToTensor(image.rgb);
   const torch::Tensor scores = net->forward(rgb).first;
   const torch::Tensor kept = SimpleNms(scores, 2)[0];
-  const torch::Tensor kp = SelectKeypoints(kept, 0.0, 4, kKeypoints).first;
+  const torch::Tensor kp = SelectKeypoints(kept, 0.0, 4, g_keypoints).first;
   Points out;
   const auto a = kp.accessor<float, 2>();
   for (int64_t i = 0; i < kp.size(0); ++i) out.emplace_back(a[i][0], a[i][1]);
@@ -101,8 +101,8 @@ int Run(int argc, char** argv) {
     std::fprintf(stderr, "usage: %s MODEL.safetensors DATASET_SPEC PAIRS [ALIKE.pth|-] [KEYPOINTS]\n", argv[0]);
     return 1;
   }
-  if (argc > 5) kKeypoints = std::stoi(argv[5]);
-  Require(kKeypoints > 0, "bench_repeatability: KEYPOINTS must be > 0");
+  if (argc > 5) g_keypoints = std::stoi(argv[5]);
+  Require(g_keypoints > 0, "bench_repeatability: KEYPOINTS must be > 0");
   InitRuntime();
   const SafeTensors file = ReadSafetensors(argv[1]);
   auto extractor = [&](bool ses) {
@@ -110,13 +110,13 @@ int Run(int argc, char** argv) {
     o.keypoints = ReadModelConfig(file).keypoints;
     o.prefix = SuperPointPrefix(file);
     o.keypoints.ses = ses;
-    o.max_keypoints = kKeypoints;
+    o.max_keypoints = g_keypoints;
     return std::make_unique<SuperPointExtractor>(o, file);
   };
   auto ses = extractor(true), nms = extractor(false);
   ClassicalOptions so;
   so.kind = ClassicalKind::kSift;
-  so.max_keypoints = kKeypoints;
+  so.max_keypoints = g_keypoints;
   auto sift = MakeClassicalExtractor(so);
   ALNet alike{nullptr};
   if (argc > 4 && std::string(argv[4]) != "-") alike = LoadAlike(argv[4], "");
@@ -163,7 +163,7 @@ int Run(int argc, char** argv) {
     }
   }
   std::printf("%s, pairs %s, Easy warps, %d px tolerance, at most %d keypoints\n", argv[2], argv[3],
-              static_cast<int>(kTolerance), kKeypoints);
+              static_cast<int>(kTolerance), g_keypoints);
   std::printf("%-16s %14s %14s %18s %18s\n", "method", "repeatability", "kp/image", "lattice mean %", "lattice worst %");
   for (const auto& [name, t] : tally)
     std::printf("%-16s %13.1f%% %14.0f %18.1f %18.1f\n", name.c_str(), 100.0 * t.repeated / std::max<int64_t>(1, t.covisible),

@@ -359,14 +359,21 @@ std::string TeacherFile(const std::string& kind, bool* published) {
   return path;
 }
 
+// A backbone-only configuration whose only losses are the teacher's (the published ALIKE-t when
+// it is beside the checkout, else a random one at a threshold its scores reach).
+TrainConfig TeacherOnlyConfig(bool* published) {
+  TrainConfig c = TinyConfig();
+  c.teacher.weights = TeacherFile("alike-t", published);
+  c.loss.matcher = c.loss.descriptor = c.loss.detector = 0;
+  c.teacher.threshold = *published ? 0.2 : 0.45;  // a random teacher's scores sit near 0.5
+  return c;
+}
+
 TEST(Trainer, DistillationStepsLowerTheDistillationLoss) {
   // A backbone-only stage with nothing but the two distillation losses: their sum on a fixed batch
   // drops within a few steps.
   bool published = false;
-  TrainConfig c = TinyConfig();
-  c.teacher.weights = TeacherFile("alike-t", &published);
-  c.loss.matcher = c.loss.descriptor = c.loss.detector = 0;
-  c.teacher.threshold = published ? 0.2 : 0.45;  // a random teacher's scores sit near 0.5
+  const TrainConfig c = TeacherOnlyConfig(&published);
   const std::string dir = test::TempDir("train_distil");
   fs::remove_all(dir);
   Trainer trainer(c, dir, false);
@@ -402,12 +409,9 @@ TEST(Trainer, CrossViewDetectorDistillationLearnsAndChecksItsKeys) {
   // The detector distillation on keypoints that repeat across the pair: it lowers its own loss on a
   // fixed batch, and its keys round-trip and are checked.
   bool published = false;
-  TrainConfig c = TinyConfig();
-  c.teacher.weights = TeacherFile("alike-t", &published);
-  c.loss.matcher = c.loss.descriptor = c.loss.detector = 0;
+  TrainConfig c = TeacherOnlyConfig(&published);
   c.teacher.descriptor_weight = 0;
   c.teacher.cross_view = true;
-  c.teacher.threshold = published ? 0.2 : 0.45;
   const std::string dir = test::TempDir("train_cross_view");
   fs::remove_all(dir);
   Trainer trainer(c, dir, false);

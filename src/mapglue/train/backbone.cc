@@ -62,8 +62,7 @@ torch::Tensor AtCellPixels(const torch::Tensor& map) {
   return F::normalize(out, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
 }
 
-TeacherTargets RunTeacher(ALNetImpl& teacher, const torch::Tensor& image, bool bf16, int nms_radius, double threshold,
-                          int border) {
+TeacherTargets RunTeacher(ALNetImpl& teacher, const torch::Tensor& image, bool bf16) {
   torch::NoGradGuard no_grad;
   torch::Tensor scores, descriptors;
   {
@@ -73,7 +72,6 @@ TeacherTargets RunTeacher(ALNetImpl& teacher, const torch::Tensor& image, bool b
   TeacherTargets t;
   t.cells = AtCellPixels(descriptors.to(torch::kFloat32));
   t.scores = scores.to(torch::kFloat32);
-  t.labels = CellLabels(t.scores, nms_radius, threshold, border);
   return t;
 }
 

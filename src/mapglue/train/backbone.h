@@ -52,13 +52,12 @@ ViewKeypoints TrainingKeypoints(const BackboneOutput& backbone, const torch::Ten
 torch::Tensor AtCellPixels(const torch::Tensor& map);
 
 // The teacher's targets for the views `image` ([B, 1, H, W] gray; the teacher sees the gray value
-// in all three channels), without gradient.
+// in all three channels), without gradient. The detector's labels are made from `scores` by the
+// trainer (per view, CellLabels; across the pair, CrossViewCellLabels).
 struct TeacherTargets {
   torch::Tensor cells;   // [B, Dt, H/8, W/8] its descriptors at the cell pixels (AtCellPixels)
-  torch::Tensor labels;  // [B, H/8, W/8] int64 CellLabels of its score map
   torch::Tensor scores;  // [B, H, W] float its score map
 };
-TeacherTargets RunTeacher(ALNetImpl& teacher, const torch::Tensor& image, bool bf16, int nms_radius, double threshold,
-                          int border);
+TeacherTargets RunTeacher(ALNetImpl& teacher, const torch::Tensor& image, bool bf16);
 
 }  // namespace mapglue

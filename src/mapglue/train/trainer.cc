@@ -239,9 +239,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const BackboneOutput dense = RunBackbone(*sp, image, bf16);
   StopPoint();
   TeacherTargets taught;
-  if (teacher)
-    taught =
-        RunTeacher(*teacher, image, bf16, c.teacher.nms_radius, c.teacher.threshold, c.model.keypoints.remove_borders);
+  if (teacher) taught = RunTeacher(*teacher, image, bf16);
   const ViewKeypoints views = TrainingKeypoints(dense, image, c.model.keypoints, c.keypoints);
   const std::vector<torch::Tensor>& kps = views.keypoints;
   const bool run_matcher = w.matcher > 0 || w.confidence > 0;
@@ -308,16 +306,20 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   const torch::Tensor det_loss = detector.Loss(image.options());
   acc->detector += det_loss.item<double>() * static_cast<double>(b);
   if (teacher && c.teacher.detector_weight > 0) {
+    const int border = c.model.keypoints.remove_borders;
+    torch::Tensor labels;
     if (c.teacher.cross_view) {
       std::vector<Homography> h;
       for (size_t i = begin; i < end; ++i) h.push_back(batch[i].H_1_from_0);
-      taught.labels = CrossViewCellLabels(taught.scores, h, c.teacher.nms_radius, c.teacher.threshold,
-                                          c.model.keypoints.remove_borders, c.teacher.cross_view_px);
+      labels = CrossViewCellLabels(taught.scores, h, c.teacher.nms_radius, c.teacher.threshold, border,
+                                   c.teacher.cross_view_px);
+    } else {
+      labels = CellLabels(taught.scores, c.teacher.nms_radius, c.teacher.threshold, border);
     }
+    // Positions only: the 64 pixel channels, the teacher's empty cells (the dustbin label) ignored.
+    if (c.teacher.positions_only) labels.masked_fill_(labels == 64, kIgnoredCell);
     const torch::Tensor kd =
-        c.teacher.positions_only
-            ? TeacherDetectorLoss(dense.logits.slice(1, 0, 64), taught.labels.masked_fill(taught.labels == 64, kIgnoredCell))
-            : TeacherDetectorLoss(dense.logits, taught.labels);
+        TeacherDetectorLoss(c.teacher.positions_only ? dense.logits.slice(1, 0, 64) : dense.logits, labels);
     match_loss = match_loss + c.teacher.detector_weight * kd;
     acc->teacher_detector += kd.item<double>();
   }
@@ -612,22 +614,18 @@ void Trainer::Run() {
       if (!g_stop) throw;
       break;
     }
-    char status[320];
-    const int len = std::snprintf(
-        status, sizeof status,
-        "loss %.3f (pos %.3f neg %.4f fp %.3f fn %.3f) desc %.3f dense %.3f det %.3f %.0f pos/pair %.1f s/step", s.loss,
+    std::string status;
+    // Appends one printf-formatted part to the status line.
+    const auto add = [&status](const char* format, auto... values) {
+      char part[160];
+      std::snprintf(part, sizeof part, format, values...);
+      status += part;
+    };
+    add("loss %.3f (pos %.3f neg %.4f fp %.3f fn %.3f) desc %.3f dense %.3f det %.3f %.0f pos/pair %.1f s/step", s.loss,
         s.pos, s.neg, s.fp, s.fn, s.descriptor, s.dense, s.detector, s.positives, s.seconds);
-    if (t.teacher && len > 0 && len < static_cast<int>(sizeof status))
-      std::snprintf(status + len, sizeof status - len, " teacher desc %.3f det %.3f", s.teacher_descriptor,
-                    s.teacher_detector);
-    if (c.loss.confidence > 0) {
-      const size_t used = std::strlen(status);
-      std::snprintf(status + used, sizeof status - used, " conf %.3f", s.confidence);
-    }
-    if (c.loss.repeatability > 0) {
-      const size_t used = std::strlen(status);
-      std::snprintf(status + used, sizeof status - used, " rep %.3f", s.repeatability);
-    }
+    if (t.teacher) add(" teacher desc %.3f det %.3f", s.teacher_descriptor, s.teacher_detector);
+    if (c.loss.confidence > 0) add(" conf %.3f", s.confidence);
+    if (c.loss.repeatability > 0) add(" rep %.3f", s.repeatability);
     progress.Advance(1, status);
     if (t.step % c.checkpoint_every == 0) SaveCheckpoint();
     if (c.validation.enabled() && t.step % c.validation.every == 0) {
