@@ -346,6 +346,57 @@ TEST(AlignScore, PeaksAtTheAlignment) {
   EXPECT_THROW(StructureScore(cv::Mat(8, 8, CV_32F), f1, p.truth), Error);
 }
 
+// `image` moved by (dx, dy) px: image0's pixel p lies at p + (dx, dy) in the result.
+cv::Mat Shifted(const cv::Mat& image, double dx, double dy) {
+  cv::Mat out;
+  cv::warpAffine(image, out, cv::Matx23d(1, 0, dx, 0, 1, dy), image.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  return out;
+}
+
+TEST(AlignShift, FindsAKnownShiftWithinAModalityAndAcrossOne) {
+  SceneOptions o;
+  o.size = cv::Size(320, 256);
+  const SyntheticScene scene = GenerateScene(o);
+  // Same modality: the shift itself, to a fraction of a pixel, whatever H the shift composes with.
+  const cv::Point2d t = BestShift(scene.map, Shifted(scene.map, 2.5, -3.0), Homography::eye(), 6);
+  EXPECT_NEAR(t.x, 2.5, 0.25);
+  EXPECT_NEAR(t.y, -3.0, 0.25);
+  const Homography h = Translation(-1, 2);
+  const cv::Point2d u = BestShift(scene.map, Shifted(scene.map, 1, 0), h, 6);  // truth: Translation(1, 0)
+  EXPECT_NEAR(u.x, 2.0, 0.25);
+  EXPECT_NEAR(u.y, -2.0, 0.25);
+  // Aerial against map: the shift plus the structure optimum's own offset (kSyntheticOptimumPx).
+  const cv::Point2d v = BestShift(scene.aerial, Shifted(scene.map, 0, 3), Homography::eye(), 6);
+  EXPECT_LT(std::hypot(v.x, v.y - 3), kSyntheticOptimumPx);
+  // A shift beyond the radius ends on the search's edge; nothing to align gives (0, 0).
+  const cv::Point2d w = BestShift(scene.map, Shifted(scene.map, 0, 5), Homography::eye(), 2);
+  EXPECT_EQ(w.y, 2.0);
+  const cv::Mat flat(64, 64, CV_8U, cv::Scalar(90));
+  EXPECT_EQ(BestShift(flat, flat, Homography::eye(), 3), cv::Point2d(0, 0));
+  EXPECT_THROW(BestShift(scene.map, scene.map, Homography::eye(), 0), Error);
+  EXPECT_THROW(BestShift(cv::Mat(), scene.map, Homography::eye(), 3), Error);
+}
+
+// ../shared/data/README.md: SRIF Optical-Map's ground truth is about 2 px off vertically (dy +1 to
+// +6 px, mean 2.5, over pairs 1-150, by a whole-image search of the same features). The training
+// pairs 1-10 show it: the median shift is 1-5 px down and under 1 px sideways.
+TEST(AlignShift, SrifOpticalMapGroundTruthIsOffVertically) {
+  MAPGLUE_REQUIRE_SHARED(dir, "srif/Optical-Map");
+  const Dataset ds = SelectPairs(OpenDataset("srif:" + dir), "1-10");
+  ASSERT_EQ(ds.pairs.size(), 10u);
+  std::vector<double> xs, ys;
+  for (const auto& pair : ds.pairs) {
+    const cv::Point2d t = BestShift(LoadImage(pair.path0).Gray(), LoadImage(pair.path1).Gray(), pair.H_1_from_0, 8);
+    std::cout << "[srif] " << pair.name << ": shift (" << t.x << ", " << t.y << ")\n";
+    xs.push_back(std::abs(t.x)), ys.push_back(t.y);
+  }
+  std::nth_element(xs.begin(), xs.begin() + 5, xs.end());
+  std::nth_element(ys.begin(), ys.begin() + 5, ys.end());
+  EXPECT_LT(xs[5], 1.0);
+  EXPECT_GT(ys[5], 1.0);
+  EXPECT_LT(ys[5], 5.0);
+}
+
 // NIR-VIS-RS, validation positions 58-72 (Desert 2-8, Mountain 1-8 in the sorted scene folders).
 // Measured on all of 1-72 with this refinement and, independently, with annotate's patch matcher
 // (RefineTile): on Aerial (1-40) both stay within ~0.5 px of the ground truth, but on City, Coast,

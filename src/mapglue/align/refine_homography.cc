@@ -326,6 +326,29 @@ double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_
   return StructureScores(F0, F1, {H_1_from_0}, guard, count)[0];
 }
 
+cv::Point2d BestShift(const cv::Mat& image0, const cv::Mat& image1, const Homography& H_1_from_0, int radius) {
+  Require(!image0.empty() && !image1.empty(), "BestShift: empty image");
+  Require(radius >= 1, "BestShift: radius must be >= 1, got ", radius);
+  const cv::Mat f0 = StructureFeatures(image0, 0.7, 1.0), f1 = StructureFeatures(image1, 0.7, 1.0);
+  const int side = 2 * radius + 1;
+  std::vector<Homography> hs;
+  for (int dy = -radius; dy <= radius; ++dy)
+    for (int dx = -radius; dx <= radius; ++dx) hs.push_back(Translation(dx, dy) * H_1_from_0);
+  const std::vector<double> s = StructureScores(f0, f1, hs, StructureGuard(0.7, 1.0));
+  const int best = static_cast<int>(std::max_element(s.begin(), s.end()) - s.begin());
+  if (!(s[best] > 0)) return {0, 0};
+  const int bx = best % side, by = best / side;
+  // Vertex of the parabola through (-1, a), (0, b), (1, c); 0 at the edge or without a peak.
+  const auto vertex = [](double a, double b, double c) {
+    const double d = a - 2 * b + c;
+    return d < 0 ? std::clamp(0.5 * (a - c) / d, -0.5, 0.5) : 0.0;
+  };
+  const auto at = [&](int x, int y) { return s[y * side + x]; };
+  const double fx = bx > 0 && bx < side - 1 ? vertex(at(bx - 1, by), at(bx, by), at(bx + 1, by)) : 0.0;
+  const double fy = by > 0 && by < side - 1 ? vertex(at(bx, by - 1), at(bx, by), at(bx, by + 1)) : 0.0;
+  return {bx - radius + fx, by - radius + fy};
+}
+
 RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& image1, const Homography& H_1_from_0,
                                         const RefineHomographyOptions& options) {
   options.Check();

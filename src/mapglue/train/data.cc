@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "mapglue/align/refine_homography.h"
 #include "mapglue/core/error.h"
 #include "mapglue/geometry/transforms.h"
 #include "mapglue/io/image.h"
@@ -18,6 +19,8 @@ void DataOptions::Check() const {
     Require(s.weight >= 0, "train data: negative weight for ", s.spec);
     Require(s.simulate >= 0 && s.simulate <= 1, "train data: data.sources[].simulate must be in [0, 1], got ",
             s.simulate, " for ", s.spec);
+    Require(s.correct_shift >= 0 && s.correct_shift <= 32,
+            "train data: data.sources[].correct_shift must be in [0, 32] px, got ", s.correct_shift, " for ", s.spec);
   }
   Require(size >= 32 && size % 8 == 0, "train data: size must be a multiple of 8 and >= 32, got ", size);
   Require(view_scale >= 0, "train data: view_scale must be >= 0 (0 = fit the shorter side), got ", view_scale);
@@ -46,6 +49,19 @@ TrainData::TrainData(const DataOptions& options, uint64_t seed) : options_(optio
     }
     d = SelectPairs(d, ranges);
     Require(!d.pairs.empty(), "train data: no pairs selected from ", s.spec);
+    std::vector<cv::Point2d> shifts;
+    if (s.correct_shift > 0) {
+      for (ImagePair& pair : d.pairs) {
+        cv::Point2d t =
+            BestShift(LoadImage(pair.path0).Gray(), LoadImage(pair.path1).Gray(), pair.H_1_from_0, s.correct_shift);
+        // An optimum on the search's edge is no estimate (repeated structure, or more than the
+        // radius off): the pair keeps its ground truth.
+        if (std::max(std::abs(t.x), std::abs(t.y)) >= s.correct_shift) t = cv::Point2d(0, 0);
+        pair.H_1_from_0 = Normalize(Translation(t.x, t.y) * pair.H_1_from_0);
+        shifts.push_back(t);
+      }
+    }
+    shifts_.push_back(std::move(shifts));
     datasets_.push_back(std::move(d));
     weights_.push_back(s.weight);
     simulate_.push_back(s.simulate);

@@ -30,6 +30,12 @@ struct DataSource {
   // the other a random SimulateModality rendering of it. The sample's name ends in "+sim". Meant for
   // sources whose image0 is optical; image1 is not read for such a sample.
   double simulate = 0;
+  // When > 0, each pair's ground truth is moved, once as the data opens, by the translation of
+  // image1 within +-correct_shift px that aligns the two images' structure best (BestShift,
+  // align/refine_homography.h): for sources whose ground truth is off by a few pixels (SRIF
+  // Optical-Map, about 2 px vertically). A pair whose best shift lies on the search's edge keeps its
+  // ground truth (its shift counts as 0). For training only; the benchmark keeps the dataset's. 0: off.
+  int correct_shift = 0;
   // The JSON key of every field (core/config_json.h).
   template <class Self, class Visit>
   static void Fields(Self& self, Visit&& visit) {
@@ -37,6 +43,7 @@ struct DataSource {
     visit("weight", self.weight);
     visit("pairs", self.pairs);
     visit("simulate", self.simulate);
+    visit("correct_shift", self.correct_shift);
   }
 };
 
@@ -110,6 +117,8 @@ class TrainData {
   TrainData(const DataOptions& options, uint64_t seed);
   const DataOptions& options() const { return options_; }
   size_t pairs() const;  // pairs over all sources
+  // The shifts that correct_shift moved each pair of source `source` by (empty when it is off).
+  const std::vector<cv::Point2d>& shifts(size_t source) const { return shifts_.at(source); }
 
   // Sample `index` of the batch of `step`: the source is drawn by weight, the pair uniformly, and
   // whether it is simulated by the source's `simulate` (then image0 and image1 below are image0's
@@ -126,6 +135,7 @@ class TrainData {
   std::vector<Dataset> datasets_;
   std::vector<double> weights_;
   std::vector<double> simulate_;  // DataSource::simulate of each source
+  std::vector<std::vector<cv::Point2d>> shifts_;  // per source and pair, see shifts()
 };
 
 // Batches of steps first_step, first_step + 1, ... prepared by options.workers threads, at most

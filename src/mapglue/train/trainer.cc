@@ -414,6 +414,14 @@ Trainer::Trainer(const TrainConfig& config, const std::string& out_dir, bool res
   t.InitNetworks();
   t.InitOptimizer();
   t.data = std::make_unique<TrainData>(t.config.data, t.config.seed);
+  for (size_t k = 0; k < t.config.data.sources.size(); ++k) {
+    const std::vector<cv::Point2d>& shifts = t.data->shifts(k);
+    if (shifts.empty()) continue;
+    cv::Point2d mean(0, 0);
+    for (const auto& v : shifts) mean += v / static_cast<double>(shifts.size());
+    std::fprintf(stderr, "train: %s: ground truth of %zu pairs moved by a mean (%.2f, %.2f) px (correct_shift)\n",
+                 t.config.data.sources[k].spec.c_str(), shifts.size(), mean.x, mean.y);
+  }
   if (resume) {
     t.LoadCheckpoint(t.Path("checkpoint.pt"));
     TruncateCsv(t.Path("log.csv"), t.step);
