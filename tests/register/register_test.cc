@@ -371,14 +371,15 @@ TEST(Register, SourceGeoreferencingLimitsTheSearchWindow) {
 
 TEST(Register, FinerCoarseLevelsFindASourceTheFirstCoarseMatchMisses) {
   // REF 2048 px whose detail is 4 px (a 512 px scene upsampled); SRC a 512 px part of it turned by
-  // 10 degrees, with a world file 40 px off. With coarse_side 256 and a wide margin the first match
-  // sees SRC at 64 px (half its detail) and fails; the next level reads REF at 1/4 in windows.
+  // 10 degrees, with a world file 40 px off. With coarse_side 128 and a wide margin the first match
+  // sees SRC at about 30 px and fails (at 64 px, coarse_side 256, the shipped model of session 12
+  // matches it already); a finer level reads REF in windows.
   const std::string dir = test::TempDir("register-levels");
   const cv::Size src_size(512, 512);
   const GeoCase c = UpsampledCase(dir, 512, 4, src_size, SrcFromRefAt({1180, 860}, src_size, 10, 1.0), 41);
   WriteRoughWorldFile(c, dir + "/src.pgw", {40, -40});
   RegisterOptions o;
-  o.coarse_side = 256;
+  o.coarse_side = 128;
   o.search_margin = 1024;
   o.tile_size = 512;
   MatchOptions m = Quick();
