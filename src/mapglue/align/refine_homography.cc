@@ -329,12 +329,14 @@ double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_
 cv::Point2d BestShift(const cv::Mat& image0, const cv::Mat& image1, const Homography& H_1_from_0, int radius) {
   Require(!image0.empty() && !image1.empty(), "BestShift: empty image");
   Require(radius >= 1, "BestShift: radius must be >= 1, got ", radius);
-  const cv::Mat f0 = StructureFeatures(image0, 0.7, 1.0), f1 = StructureFeatures(image1, 0.7, 1.0);
+  const RefineHomographyOptions features;  // the refinement's feature parameters
+  const double sigma = features.feature_sigma, blur = features.feature_blur;
+  const cv::Mat f0 = StructureFeatures(image0, sigma, blur), f1 = StructureFeatures(image1, sigma, blur);
   const int side = 2 * radius + 1;
   std::vector<Homography> hs;
   for (int dy = -radius; dy <= radius; ++dy)
     for (int dx = -radius; dx <= radius; ++dx) hs.push_back(Translation(dx, dy) * H_1_from_0);
-  const std::vector<double> s = StructureScores(f0, f1, hs, StructureGuard(0.7, 1.0));
+  const std::vector<double> s = StructureScores(f0, f1, hs, StructureGuard(sigma, blur));
   const int best = static_cast<int>(std::max_element(s.begin(), s.end()) - s.begin());
   if (!(s[best] > 0)) return {0, 0};
   const int bx = best % side, by = best / side;

@@ -102,9 +102,9 @@ std::vector<double> StructureScores(const cv::Mat& F0, const cv::Mat& F1, const 
 
 // The translation t (image1 pixels, |t.x|, |t.y| <= radius) for which Translation(t) * H_1_from_0
 // aligns the two images' structure best: the integer shift of the highest StructureScores
-// (StructureFeatures with sigma 0.7, blur 1; every candidate scored over the same pixels), moved
-// to a fraction of a pixel by a parabola through its neighbours along x and along y (kept on the
-// grid at the search's edge). For ground truths that are off by a few pixels (SRIF Optical-Map is
+// (StructureFeatures at RefineHomographyOptions' default feature_sigma and feature_blur, 0.7 and
+// 1; every candidate scored over the same pixels), moved to a fraction of a pixel by a parabola
+// through its neighbours along x and along y (kept on the grid at the search's edge). For ground truths that are off by a few pixels (SRIF Optical-Map is
 // about 2 px off vertically, ../shared/data/README.md). (0, 0) when no shift scores above 0.
 // Images: gray or RGB (as StructureFeatures); throws Error for empty ones or radius < 1.
 cv::Point2d BestShift(const cv::Mat& image0, const cv::Mat& image1, const Homography& H_1_from_0, int radius);
