@@ -301,7 +301,8 @@ nlohmann::json MethodOptionsJson(const std::vector<std::unique_ptr<Method>>& mem
           {"threads", Threads()},
           {"semantic_weights", options.semantic_weights},
           {"device", options.device},
-          {"precision", options.precision}};
+          {"precision", options.precision},
+          {"keypoint_offsets", options.keypoint_offsets}};
 }
 
 nlohmann::json EvaluateMethod(const std::string& dataset, const std::string& pairs, const std::string& method,

@@ -247,6 +247,52 @@ TEST(SuperPointLoading, StrictAndNamesTheTensor) {
   EXPECT_THROW(SuperPointExtractor{o}, Error);
 }
 
+TEST(KeypointOffsets, EachKeypointMovesByItsCellsOffsetAndKeepsItsDescriptor) {
+  // A model-file layout (superpoint.*, offset.*) with a head that moves every keypoint by
+  // (2.5, -1.5) px: the same keypoints, moved (clamped to the image), with the same descriptors
+  // and scores; a head with a tensor missing is an error naming it.
+  REQUIRE_FIXTURE(f);
+  const std::string dir = test::TempDir("superpoint-offsets");
+  SafeTensors file;
+  for (const auto& [name, tensor] : ReadSafetensors(f->weights_path).tensors) file.tensors["superpoint." + name] = tensor;
+  torch::manual_seed(3);
+  KeypointOffsetNet head;
+  {
+    torch::NoGradGuard no_grad;
+    head->convOb->weight.zero_();
+    const double k = KeypointOffsetNetImpl::kMaxKeypointOffset;
+    head->convOb->bias.copy_(torch::tensor({std::atanh(2.5 / k), std::atanh(-1.5 / k)}));
+  }
+  SaveStateDict(*head, &file, "offset.");
+  const std::string path = dir + "/model.safetensors";
+  WriteSafetensors(path, file);
+  SuperPointOptions o;
+  o.weights = path;
+  o.prefix = "superpoint.";
+  o.max_keypoints = 300;
+  const Image image = ImageFromRgb(StoredRgb(f));
+  const Features plain = SuperPointExtractor(o).Extract(image);
+  o.offset_prefix = "offset.";
+  const Features moved = SuperPointExtractor(o).Extract(image);
+  ASSERT_EQ(plain.size(), moved.size());
+  ASSERT_GT(plain.size(), 100u);
+  const float right = static_cast<float>(image.width() / 8 * 8 - 1);
+  for (size_t i = 0; i < plain.size(); ++i) {
+    EXPECT_NEAR(moved.keypoints[i].x, std::min(plain.keypoints[i].x + 2.5f, right), 1e-4) << i;
+    EXPECT_NEAR(moved.keypoints[i].y, std::max(plain.keypoints[i].y - 1.5f, 0.f), 1e-4) << i;
+    EXPECT_EQ(moved.scores[i], plain.scores[i]);
+  }
+  EXPECT_EQ(cv::norm(moved.descriptors, plain.descriptors, cv::NORM_INF), 0);
+  file.tensors.erase("offset.convOa.bias");
+  WriteSafetensors(path, file);
+  try {
+    SuperPointExtractor broken(o);
+    ADD_FAILURE() << "no error for a head without offset.convOa.bias";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("offset.convOa.bias"), std::string::npos) << e.what();
+  }
+}
+
 // ---------------------------------------------------------------------------------------------
 // SES properties
 

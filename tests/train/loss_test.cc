@@ -190,6 +190,70 @@ TEST(RepeatabilityLoss, ZeroDisagreementForHeatmapsThatMoveWithTheGround) {
   EXPECT_THROW(RepeatabilityLoss(heat0, heat1, shift, 15), Error);
 }
 
+TEST(KeypointOffsetLoss, KnownMissesAndOffsetsThatMeetGiveZero) {
+  const torch::Tensor kp0 = torch::tensor({10.f, 10.f, 30.f, 20.f}).view({2, 2});
+  const torch::Tensor kp1 = torch::tensor({12.f, 10.f, 31.f, 21.f}).view({2, 2});
+  const torch::Tensor positives = torch::tensor({0, 0}, torch::kInt64).view({1, 2});
+  const cv::Matx33d shift(1, 0, 1.5, 0, 1, 0, 0, 0, 1);  // view 1 = view 0 moved 1.5 px right
+  double px = -1;
+  // Unmoved: H kp0 misses kp1 by 0.5 px, and H^-1 kp1 misses kp0 by as much.
+  const torch::Tensor zero = torch::zeros({2, 2});
+  const double loss = KeypointOffsetLoss(kp0, kp1, zero, zero, positives, shift, &px).item<double>();
+  EXPECT_NEAR(px, 0.5, 1e-6);
+  EXPECT_NEAR(loss, std::sqrt(0.5) - 0.5, 1e-6);
+  // Keypoint 0 of view 0 moved half a pixel right: both land on the same ground point.
+  const torch::Tensor meet = torch::tensor({0.5f, 0.f, 0.f, 0.f}).view({2, 2});
+  EXPECT_NEAR(KeypointOffsetLoss(kp0, kp1, meet, zero, positives, shift, &px).item<double>(), 0, 1e-6);
+  EXPECT_NEAR(px, 0, 1e-6);
+  // A scaling homography: the miss is measured in each image's own pixels.
+  const cv::Matx33d twice(2, 0, 0, 0, 2, 0, 0, 0, 1);
+  const torch::Tensor a = torch::tensor({5.f, 5.f}).view({1, 2}), b = torch::tensor({10.f, 11.f}).view({1, 2});
+  const torch::Tensor z1 = torch::zeros({1, 2});
+  KeypointOffsetLoss(a, b, z1, z1, positives.slice(0, 0, 1), twice, &px);
+  EXPECT_NEAR(px, (1.0 + 0.5) / 2, 1e-6);
+  // No positives: zero, still part of the graph.
+  const torch::Tensor off = torch::zeros({2, 2}, torch::requires_grad());
+  const torch::Tensor none = KeypointOffsetLoss(kp0, kp1, off, zero, torch::zeros({0, 2}, torch::kInt64), shift, &px);
+  EXPECT_EQ(none.item<double>(), 0);
+  EXPECT_TRUE(none.requires_grad());
+  EXPECT_THROW(KeypointOffsetLoss(kp0, kp1, torch::zeros({3, 2}), zero, positives, shift), Error);
+}
+
+TEST(KeypointOffsetLoss, GradientMovesBothViewsTowardsEachOther) {
+  const torch::Tensor kp0 = torch::tensor({10.f, 10.f}).view({1, 2}), kp1 = torch::tensor({12.f, 10.f}).view({1, 2});
+  const torch::Tensor positives = torch::tensor({0, 0}, torch::kInt64).view({1, 2});
+  const cv::Matx33d shift(1, 0, 1.5, 0, 1, 0, 0, 0, 1);
+  const torch::Tensor off0 = torch::zeros({1, 2}, torch::requires_grad());
+  const torch::Tensor off1 = torch::zeros({1, 2}, torch::requires_grad());
+  KeypointOffsetLoss(kp0, kp1, off0, off1, positives, shift).backward();
+  // Descent moves view 0's keypoint right (+x) and view 1's left; y is already right.
+  EXPECT_LT(off0.grad()[0][0].item<double>(), 0);
+  EXPECT_GT(off1.grad()[0][0].item<double>(), 0);
+  EXPECT_NEAR(off0.grad()[0][1].item<double>(), 0, 1e-9);
+}
+
+TEST(OffsetsAtKeypoints, EachKeypointReadsTheCellItLiesIn) {
+  // A 2 x 3 map whose cell (y, x) holds (10 y + x, -(10 y + x)).
+  const torch::Tensor v = torch::tensor({0.f, 1.f, 2.f, 10.f, 11.f, 12.f}).view({2, 3});
+  const torch::Tensor offsets = torch::stack({v, -v});
+  const torch::Tensor kp = torch::tensor({0.f, 0.f, 7.9f, 0.f, 8.f, 8.f, 23.f, 15.f, 40.f, -3.f}).view({5, 2});
+  const torch::Tensor at = OffsetsAtKeypoints(offsets, kp);
+  ASSERT_EQ(at.sizes(), (torch::IntArrayRef{5, 2}));
+  const std::vector<float> expected = {0, 0, 11, 12, 2};  // the last one outside, clamped to cell (0, 2)
+  for (int64_t i = 0; i < 5; ++i) {
+    EXPECT_EQ(at[i][0].item<float>(), expected[static_cast<size_t>(i)]) << i;
+    EXPECT_EQ(at[i][1].item<float>(), -expected[static_cast<size_t>(i)]) << i;
+  }
+  EXPECT_EQ(OffsetsAtKeypoints(offsets, torch::zeros({0, 2})).size(0), 0);
+  // A fresh head moves nothing, and its reach is bounded.
+  KeypointOffsetNet head;
+  head->InitForTraining();
+  EXPECT_EQ(head->forward(torch::randn({1, 128, 4, 5})).abs().max().item<float>(), 0.f);
+  torch::NoGradGuard no_grad;
+  head->convOb->bias.fill_(100);
+  EXPECT_LE(head->forward(torch::randn({1, 128, 4, 5})).max().item<float>(), KeypointOffsetNetImpl::kMaxKeypointOffset);
+}
+
 TEST(CellPositions, EachCellsPixelDistributionWhateverItsDustbin) {
   torch::Tensor logits = torch::zeros({1, 65, 2, 3});
   logits[0][64] = 20;                 // every cell all but sure it has no keypoint

@@ -461,6 +461,56 @@ TEST(Trainer, RepeatabilityLossTrainsTheDetectorAndIsLogged) {
   EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"repeatability_patch", 7}}), Error);
 }
 
+TEST(Trainer, OffsetLossTrainsTheOffsetHeadAloneAndItsModelMovesKeypoints) {
+  // The offset head alone on its loss: it lowers the loss on a fixed batch, nothing else moves, the
+  // log has its columns, and the exported model moves its keypoints off the detector's pixels
+  // (all integers) unless told not to.
+  TrainConfig c = TinyConfig();
+  c.loss.matcher = c.loss.descriptor = c.loss.detector = 0;
+  c.loss.offset = 1;
+  c.init.trainable = {"offset."};
+  const std::string dir = test::TempDir("train_offset");
+  fs::remove_all(dir);
+  Trainer trainer(c, dir, false);
+  const auto before = RunWeights(trainer, dir);
+  const double loss_before = trainer.LossOn(0);
+  StepStats s;
+  for (int i = 0; i < 10; ++i) s = trainer.Step();
+  EXPECT_LT(trainer.LossOn(0), loss_before);
+  EXPECT_GT(s.offset_px, 0);
+  const auto after = RunWeights(trainer, dir);
+  EXPECT_TRUE(Changed(before, after, "offset."));
+  EXPECT_FALSE(Changed(before, after, "superpoint."));
+  EXPECT_FALSE(Changed(before, after, "matcher."));
+  std::ifstream log(fs::path(dir) / "log.csv");
+  std::string header;
+  std::getline(log, header);
+  EXPECT_NE(header.find(",offset,offset_px"), std::string::npos) << header;
+
+  const cv::Mat aerial = LoadImage(SyntheticSet() + "/aerial/s0.png").rgb;
+  auto fractional = [&](bool offsets) {
+    MethodOptions mo;
+    mo.weights = dir + "/weights.safetensors";
+    mo.keypoint_offsets = offsets;
+    mo.max_keypoints = 64;
+    const Features f = MakeLearnedMethod(c.model.name, mo)->extractor().Extract(ImageFromRgb(aerial));
+    EXPECT_GT(f.size(), 10u);
+    int moved = 0;
+    for (const auto& p : f.keypoints) moved += (p.x != std::round(p.x) || p.y != std::round(p.y)) ? 1 : 0;
+    return static_cast<double>(moved) / static_cast<double>(std::max<size_t>(f.size(), 1));
+  };
+  EXPECT_GT(fractional(true), 0.5);
+  EXPECT_EQ(fractional(false), 0.0);
+
+  // Without the offset loss (and no head in init_weights) a run neither trains nor exports one.
+  TrainConfig plain = TinyConfig();
+  const std::string plain_dir = test::TempDir("train_offset_plain");
+  fs::remove_all(plain_dir);
+  Trainer without(plain, plain_dir, false);
+  for (const auto& [name, t] : RunWeights(without, plain_dir)) EXPECT_NE(name.rfind("offset.", 0), 0u) << name;
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"offset_weight", -1}}), Error);
+}
+
 TEST(TrainData, ViewScaleOneCropsAtTheNativeResolution) {
   // view_scale 1: view 1 is a window of the source image at its own scale (the 160 x 128 synthetic
   // images are cropped to 96 x 96, not resized), so it is found in the source with correlation ~1.

@@ -37,6 +37,11 @@ struct SafeTensors {
   // Throws Error naming `name` and the file when the tensor is absent.
   const TensorData& at(const std::string& name) const;
   bool contains(const std::string& name) const { return tensors.count(name) > 0; }
+  // Whether any tensor's name starts with `prefix` (e.g. "matcher.").
+  bool contains_prefix(const std::string& prefix) const {
+    const auto it = tensors.lower_bound(prefix);
+    return it != tensors.end() && it->first.compare(0, prefix.size(), prefix) == 0;
+  }
   std::string source;  // file it was read from, for messages
 };
 

@@ -65,6 +65,33 @@ std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::
   return {CellScores(DetectorLogits(x)), NormalizeDescriptors(RawDescriptors(x))};
 }
 
+KeypointOffsetNetImpl::KeypointOffsetNetImpl() {
+  convOa = register_module("convOa", torch::nn::Conv2d(torch::nn::Conv2dOptions(128, 128, 3).padding(1)));
+  convOb = register_module("convOb", torch::nn::Conv2d(torch::nn::Conv2dOptions(128, 2, 1)));
+}
+
+torch::Tensor KeypointOffsetNetImpl::forward(const torch::Tensor& features) {
+  return kMaxKeypointOffset * torch::tanh(convOb(torch::relu(convOa(features))));
+}
+
+void KeypointOffsetNetImpl::InitForTraining() {
+  torch::NoGradGuard no_grad;
+  const torch::Tensor& w = convOa->weight;
+  w.normal_(0, std::sqrt(2.0 / static_cast<double>(w.size(1) * w.size(2) * w.size(3))));
+  convOa->bias.zero_();
+  convOb->weight.zero_();
+  convOb->bias.zero_();
+}
+
+torch::Tensor OffsetsAtKeypoints(const torch::Tensor& offsets, const torch::Tensor& keypoints) {
+  Require(offsets.dim() == 3 && offsets.size(0) == 2, "OffsetsAtKeypoints: expected [2, h, w] offsets");
+  const int64_t h = offsets.size(1), w = offsets.size(2);
+  if (keypoints.size(0) == 0) return torch::zeros({0, 2}, offsets.options());
+  const torch::Tensor cell = torch::floor(keypoints.to(torch::kFloat32) / 8).to(torch::kInt64);
+  const torch::Tensor cx = cell.select(1, 0).clamp(0, w - 1), cy = cell.select(1, 1).clamp(0, h - 1);
+  return offsets.flatten(1).index_select(1, (cy * w + cx).to(offsets.device())).t();
+}
+
 torch::Tensor CellScores(const torch::Tensor& logits) {
   const torch::Tensor cells = torch::softmax(logits, 1);
   const int64_t b = cells.size(0), h = cells.size(2), w = cells.size(3);

@@ -38,6 +38,30 @@ class SuperPointNetImpl : public torch::nn::Module {
 };
 TORCH_MODULE(SuperPointNet);
 
+// The keypoint offset head: where within reach of its lattice position each cell's keypoint lies.
+// The shipped detector puts every keypoint at one pixel of its 8 x 8 cell; this head moves it by
+// up to kMaxKeypointOffset px in x and y, learnt so that the moved keypoints of the two views of a
+// pair land on the same ground point (KeypointOffsetLoss, train/loss.h). It reads the encoder's
+// features (SuperPointNetImpl::Encode); the descriptors stay sampled at the lattice position, so
+// the head changes where matches are, not which. Model files keep it under `offset.`.
+class KeypointOffsetNetImpl : public torch::nn::Module {
+ public:
+  static constexpr double kMaxKeypointOffset = 8;  // px of the network's input, each axis
+
+  KeypointOffsetNetImpl();
+  // features: [B, 128, h, w]; returns [B, 2, h, w] (dx, dy) px in (-8, 8).
+  torch::Tensor forward(const torch::Tensor& features);
+  // He-normal hidden layer, zero output layer: a fresh head moves nothing.
+  void InitForTraining();
+
+  torch::nn::Conv2d convOa{nullptr}, convOb{nullptr};
+};
+TORCH_MODULE(KeypointOffsetNet);
+
+// The offsets of the cells that hold `keypoints` ([N, 2] float px, cell floor(x / 8), floor(y / 8),
+// clamped to the map). offsets: [2, h, w]; returns [N, 2] (differentiable in offsets).
+torch::Tensor OffsetsAtKeypoints(const torch::Tensor& offsets, const torch::Tensor& keypoints);
+
 // forward's scores from the detector logits: softmax over the 65 channels, dustbin dropped, cells
 // unfolded to pixels. logits: [B, 65, h, w]; returns [B, 8 h, 8 w].
 torch::Tensor CellScores(const torch::Tensor& logits);

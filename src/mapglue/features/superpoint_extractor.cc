@@ -23,6 +23,7 @@ void SuperPointOptions::Check() const {
 struct SuperPointExtractor::Impl {
   SuperPointOptions options;
   SuperPointNet net;
+  KeypointOffsetNet offset{nullptr};  // null without options.offset_prefix
   torch::Device device{torch::kCPU};
   bool bf16 = false;  // the CNN under CPU autocast, its weights channels-last
 };
@@ -45,8 +46,15 @@ SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options, const
   LoadStateDict(*impl_->net, file, options.prefix);
   impl_->net->eval();
   impl_->net->to(impl_->device);
+  if (!options.offset_prefix.empty()) {
+    impl_->offset = KeypointOffsetNet();
+    LoadStateDict(*impl_->offset, file, options.offset_prefix);
+    impl_->offset->eval();
+    impl_->offset->to(impl_->device);
+  }
   impl_->bf16 = impl_->device.is_cpu() && UsesBFloat16(options.precision, true);
   if (impl_->bf16) ToChannelsLast(*impl_->net);
+  if (impl_->bf16 && impl_->offset) ToChannelsLast(*impl_->offset);
 }
 
 SuperPointExtractor::~SuperPointExtractor() = default;
@@ -74,13 +82,14 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   }
   Require(rgb.cols >= 8 && rgb.rows >= 8, Name(), ": image ", image.source, " is smaller than 8x8 px");
   const torch::Tensor gray = RgbToGray(RgbToTensor(rgb)).to(impl_->device);
-  torch::Tensor logits, raw;
+  torch::Tensor logits, raw, offsets;
   {
     // Only the convolutions in bf16; the softmax and the normalisation run in fp32 below.
     CpuAutocast autocast(impl_->bf16);
     const torch::Tensor x = impl_->net->Encode(impl_->bf16 ? gray.contiguous(torch::MemoryFormat::ChannelsLast) : gray);
     logits = impl_->net->DetectorLogits(x).to(torch::kFloat32).contiguous();
     raw = impl_->net->RawDescriptors(x).to(torch::kFloat32).contiguous();
+    if (impl_->offset) offsets = impl_->offset->forward(x).to(torch::kFloat32).contiguous()[0].to(torch::kCPU);
   }
   const torch::Tensor scores = CellScores(logits)[0].to(torch::kCPU);
   const torch::Tensor descriptors = NormalizeDescriptors(raw).to(torch::kCPU);
@@ -93,13 +102,21 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   const torch::Tensor& values = selected.scores;
   const torch::Tensor& saliency = selected.saliency;
   const torch::Tensor sampled = SampleDescriptors(keypoints, descriptors);
+  torch::Tensor placed = keypoints;
+  if (offsets.defined()) {
+    // Moved keypoints stay on the network's input.
+    const torch::Tensor moved = keypoints + OffsetsAtKeypoints(offsets, keypoints);
+    placed = torch::stack({moved.select(1, 0).clamp(0, static_cast<double>(scores.size(1) - 1)),
+                           moved.select(1, 1).clamp(0, static_cast<double>(scores.size(0) - 1))},
+                          1);
+  }
   times_.saliency = selected.saliency_seconds;
   times_.select = watch.seconds() - selected.saliency_seconds;
 
   Features f;
   f.image_size = image.size();
   f.descriptors = TensorToMat(sampled);
-  const auto kp = keypoints.accessor<float, 2>();
+  const auto kp = placed.accessor<float, 2>();
   const auto sc = values.accessor<float, 1>();
   for (int64_t i = 0; i < keypoints.size(0); ++i) {
     // Network pixels back to image pixels (pixel-centre convention of the resize).

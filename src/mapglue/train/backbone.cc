@@ -9,7 +9,8 @@ namespace F = torch::nn::functional;
 
 namespace mapglue {
 
-BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16) {
+BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16,
+                           KeypointOffsetNetImpl* offset) {
   CpuAutocast autocast(bf16);
   const torch::Tensor x = net.Encode(image);
   BackboneOutput d;
@@ -19,6 +20,7 @@ BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, b
     d.scores = CellScores(d.logits);
   }
   d.descriptors = NormalizeDescriptors(net.RawDescriptors(x).to(torch::kFloat32));
+  if (offset) d.offsets = offset->forward(x).to(torch::kFloat32);
   return d;
 }
 

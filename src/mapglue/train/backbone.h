@@ -19,6 +19,7 @@ struct BackboneOutput {
   torch::Tensor logits;       // [B, 65, H/8, W/8] float32
   torch::Tensor scores;       // [B, H, W] detached probabilities
   torch::Tensor descriptors;  // [B, 256, H/8, W/8] float32, L2-normalised
+  torch::Tensor offsets;      // [B, 2, H/8, W/8] float32 keypoint offsets (px), with an offset head
 };
 
 // Each cell's distribution over its 64 pixels, whatever its dustbin ([B, 65, H/8, W/8] logits ->
@@ -33,8 +34,10 @@ torch::Tensor CellPositions(const torch::Tensor& logits);
 // distribution is about uniform, where the gradient of a position loss is largest.
 void ResetDetectorPositions(SuperPointNetImpl& net);
 
-// image: [B, 1, H, W] gray in [0, 1]; bf16: the convolutions under CpuAutocast.
-BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16);
+// image: [B, 1, H, W] gray in [0, 1]; bf16: the convolutions under CpuAutocast; `offset` (may be
+// null) the keypoint offset head, run on the same encoder features.
+BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16,
+                           KeypointOffsetNetImpl* offset = nullptr);
 
 // Keypoints of every view on the current detector (no gradient) with their descriptors (with
 // gradient). image: [B, 1, H, W] the views; DetectKeypoints at threshold 0: always the top

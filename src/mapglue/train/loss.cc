@@ -239,4 +239,36 @@ torch::Tensor CrossViewCellLabels(const torch::Tensor& scores, const std::vector
   return labels.masked_fill(centre, kIgnoredCell);
 }
 
+namespace {
+// Points [N, 2] mapped by h, differentiably (no point behind the camera is expected: the views'
+// homographies keep both images in front).
+torch::Tensor MapPoints(const torch::Tensor& points, const cv::Matx33d& h) {
+  const torch::Tensor m = torch::tensor({h(0, 0), h(0, 1), h(0, 2), h(1, 0), h(1, 1), h(1, 2), h(2, 0), h(2, 1), h(2, 2)},
+                                        points.options().dtype(torch::kFloat64))
+                              .view({3, 3});
+  const torch::Tensor p = points.to(torch::kFloat64);
+  const torch::Tensor q = torch::matmul(torch::cat({p, torch::ones({p.size(0), 1}, p.options())}, 1), m.t());
+  return (q.slice(1, 0, 2) / q.slice(1, 2, 3)).to(points.scalar_type());
+}
+}  // namespace
+
+torch::Tensor KeypointOffsetLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& off0,
+                                 const torch::Tensor& off1, const torch::Tensor& positives,
+                                 const cv::Matx33d& h_1_from_0, double* distance) {
+  Require(kp0.dim() == 2 && kp0.sizes() == off0.sizes() && kp1.dim() == 2 && kp1.sizes() == off1.sizes(),
+          "KeypointOffsetLoss: keypoints and offsets must be [N, 2] alike");
+  if (positives.size(0) == 0) {
+    if (distance) *distance = 0;
+    return (off0.sum() + off1.sum()) * 0;
+  }
+  constexpr double eps = 0.5;
+  const torch::Tensor i = positives.select(1, 0).to(kp0.device()), j = positives.select(1, 1).to(kp0.device());
+  const torch::Tensor p0 = kp0.index_select(0, i) + off0.index_select(0, i);
+  const torch::Tensor p1 = kp1.index_select(0, j) + off1.index_select(0, j);
+  const torch::Tensor r1 = MapPoints(p0, h_1_from_0) - p1, r0 = MapPoints(p1, h_1_from_0.inv()) - p0;
+  const torch::Tensor d = torch::cat({r1, r0}, 0).pow(2).sum(1);
+  if (distance) *distance = torch::sqrt(d.detach()).mean().item<double>();
+  return (torch::sqrt(d + eps * eps) - eps).mean();
+}
+
 }  // namespace mapglue
