@@ -247,21 +247,22 @@ TEST(SuperPointLoading, StrictAndNamesTheTensor) {
   EXPECT_THROW(SuperPointExtractor{o}, Error);
 }
 
-TEST(KeypointOffsets, EachKeypointMovesByItsCellsOffsetAndKeepsItsDescriptor) {
-  // A model-file layout (superpoint.*, offset.*) with a head that moves every keypoint by
-  // (2.5, -1.5) px: the same keypoints, moved (clamped to the image), with the same descriptors
-  // and scores; a head with a tensor missing is an error naming it.
+TEST(KeypointOffsets, EachKeypointMovesToItsWindowsPeakAndKeepsItsDescriptor) {
+  // A model-file layout (superpoint.*, offset.*) with a head that scores each pixel by 40 x its gray
+  // value: every keypoint moves to the soft-argmax of that over its 15 x 15 window, computed here
+  // on its own, with the same descriptors and scores; a head with a tensor missing is an error
+  // naming it.
   REQUIRE_FIXTURE(f);
   const std::string dir = test::TempDir("superpoint-offsets");
   SafeTensors file;
   for (const auto& [name, tensor] : ReadSafetensors(f->weights_path).tensors) file.tensors["superpoint." + name] = tensor;
-  torch::manual_seed(3);
   KeypointOffsetNet head;
   {
     torch::NoGradGuard no_grad;
-    head->convOb->weight.zero_();
-    const double k = KeypointOffsetNetImpl::kMaxKeypointOffset;
-    head->convOb->bias.copy_(torch::tensor({std::atanh(2.5 / k), std::atanh(-1.5 / k)}));
+    for (auto& p : head->parameters()) p.zero_();
+    head->convOa->weight[0][0][1][1] = 1;  // channel 0: the gray value (>= 0, so the ReLU keeps it)
+    head->convOb->weight[0][0][1][1] = 1;
+    head->convOc->weight[0][0][1][1] = 40;
   }
   SaveStateDict(*head, &file, "offset.");
   const std::string path = dir + "/model.safetensors";
@@ -276,12 +277,19 @@ TEST(KeypointOffsets, EachKeypointMovesByItsCellsOffsetAndKeepsItsDescriptor) {
   const Features moved = SuperPointExtractor(o).Extract(image);
   ASSERT_EQ(plain.size(), moved.size());
   ASSERT_GT(plain.size(), 100u);
-  const float right = static_cast<float>(image.width() / 8 * 8 - 1);
+  const torch::Tensor gray = RgbToGray(RgbToTensor(image.rgb))[0][0];
+  const int64_t h8 = gray.size(0) / 8 * 8, w8 = gray.size(1) / 8 * 8;
+  torch::Tensor kp = torch::zeros({static_cast<int64_t>(plain.size()), 2});
+  for (size_t i = 0; i < plain.size(); ++i) kp[i][0] = plain.keypoints[i].x, kp[i][1] = plain.keypoints[i].y;
+  const torch::Tensor expected = kp + WindowOffsets(40 * gray.slice(0, 0, h8).slice(1, 0, w8), kp);
+  double moved_px = 0;
   for (size_t i = 0; i < plain.size(); ++i) {
-    EXPECT_NEAR(moved.keypoints[i].x, std::min(plain.keypoints[i].x + 2.5f, right), 1e-4) << i;
-    EXPECT_NEAR(moved.keypoints[i].y, std::max(plain.keypoints[i].y - 1.5f, 0.f), 1e-4) << i;
+    EXPECT_NEAR(moved.keypoints[i].x, expected[i][0].item<float>(), 1e-3) << i;
+    EXPECT_NEAR(moved.keypoints[i].y, expected[i][1].item<float>(), 1e-3) << i;
     EXPECT_EQ(moved.scores[i], plain.scores[i]);
+    moved_px += std::hypot(moved.keypoints[i].x - plain.keypoints[i].x, moved.keypoints[i].y - plain.keypoints[i].y);
   }
+  EXPECT_GT(moved_px / static_cast<double>(plain.size()), 0.5);  // the head does move them
   EXPECT_EQ(cv::norm(moved.descriptors, plain.descriptors, cv::NORM_INF), 0);
   file.tensors.erase("offset.convOa.bias");
   WriteSafetensors(path, file);

@@ -232,26 +232,34 @@ TEST(KeypointOffsetLoss, GradientMovesBothViewsTowardsEachOther) {
   EXPECT_NEAR(off0.grad()[0][1].item<double>(), 0, 1e-9);
 }
 
-TEST(OffsetsAtKeypoints, EachKeypointReadsTheCellItLiesIn) {
-  // A 2 x 3 map whose cell (y, x) holds (10 y + x, -(10 y + x)).
-  const torch::Tensor v = torch::tensor({0.f, 1.f, 2.f, 10.f, 11.f, 12.f}).view({2, 3});
-  const torch::Tensor offsets = torch::stack({v, -v});
-  const torch::Tensor kp = torch::tensor({0.f, 0.f, 7.9f, 0.f, 8.f, 8.f, 23.f, 15.f, 40.f, -3.f}).view({5, 2});
-  const torch::Tensor at = OffsetsAtKeypoints(offsets, kp);
-  ASSERT_EQ(at.sizes(), (torch::IntArrayRef{5, 2}));
-  const std::vector<float> expected = {0, 0, 11, 12, 2};  // the last one outside, clamped to cell (0, 2)
-  for (int64_t i = 0; i < 5; ++i) {
-    EXPECT_EQ(at[i][0].item<float>(), expected[static_cast<size_t>(i)]) << i;
-    EXPECT_EQ(at[i][1].item<float>(), -expected[static_cast<size_t>(i)]) << i;
-  }
-  EXPECT_EQ(OffsetsAtKeypoints(offsets, torch::zeros({0, 2})).size(0), 0);
-  // A fresh head moves nothing, and its reach is bounded.
+TEST(WindowOffsets, SoftArgmaxOfTheScoresAroundEachKeypoint) {
+  const int64_t h = 40, w = 50;
+  torch::Tensor scores = torch::zeros({h, w});
+  scores[20 - 2][25 + 3] = 60;  // a sharp peak 3 px right of and 2 px above keypoint 0
+  const torch::Tensor kp = torch::tensor({25.f, 20.f, 10.f, 30.f, 0.f, 0.f}).view({3, 2});
+  const torch::Tensor at = WindowOffsets(scores, kp, 7);
+  ASSERT_EQ(at.sizes(), (torch::IntArrayRef{3, 2}));
+  EXPECT_NEAR(at[0][0].item<double>(), 3, 1e-4);
+  EXPECT_NEAR(at[0][1].item<double>(), -2, 1e-4);
+  // Flat scores: the window's centre, no move; at the corner the window is cut to the map, so
+  // the mean of what is left, (3.5, 3.5) from the keypoint.
+  EXPECT_NEAR(at[1].abs().max().item<double>(), 0, 1e-6);
+  EXPECT_NEAR(at[2][0].item<double>(), 3.5, 1e-5);
+  EXPECT_NEAR(at[2][1].item<double>(), 3.5, 1e-5);
+  // The peak moves with the image: shifted by (-4, 5), keypoint 0 shifted alike meets it again.
+  const torch::Tensor moved = torch::roll(scores, {5, -4}, {0, 1});
+  const torch::Tensor again = WindowOffsets(moved, torch::tensor({21.f, 25.f}).view({1, 2}), 7);
+  EXPECT_NEAR(again[0][0].item<double>(), 3, 1e-4);
+  EXPECT_NEAR(again[0][1].item<double>(), -2, 1e-4);
+  EXPECT_EQ(WindowOffsets(scores, torch::zeros({0, 2})).size(0), 0);
+  // A fresh head scores every pixel alike.
   KeypointOffsetNet head;
   head->InitForTraining();
-  EXPECT_EQ(head->forward(torch::randn({1, 128, 4, 5})).abs().max().item<float>(), 0.f);
-  torch::NoGradGuard no_grad;
-  head->convOb->bias.fill_(100);
-  EXPECT_LE(head->forward(torch::randn({1, 128, 4, 5})).max().item<float>(), KeypointOffsetNetImpl::kMaxKeypointOffset);
+  const torch::Tensor features = torch::randn({1, 128, 4, 5}), gray = torch::rand({1, 1, 35, 44});
+  const torch::Tensor fresh = head->forward(features, gray);
+  EXPECT_EQ(fresh.sizes(), (torch::IntArrayRef{1, 32, 40}));
+  EXPECT_EQ(fresh.abs().max().item<float>(), 0.f);
+  EXPECT_THROW(head->forward(features, torch::rand({1, 1, 31, 44})), Error);
 }
 
 TEST(CellPositions, EachCellsPixelDistributionWhateverItsDustbin) {

@@ -66,30 +66,54 @@ std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::
 }
 
 KeypointOffsetNetImpl::KeypointOffsetNetImpl() {
-  convOa = register_module("convOa", torch::nn::Conv2d(torch::nn::Conv2dOptions(128, 128, 3).padding(1)));
-  convOb = register_module("convOb", torch::nn::Conv2d(torch::nn::Conv2dOptions(128, 2, 1)));
+  auto conv = [this](const char* name, int in, int out, int k) {
+    return register_module(name, torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).padding(k / 2)));
+  };
+  convOf = conv("convOf", 128, 16, 1);
+  convOa = conv("convOa", 1 + 16, 16, 3);
+  convOb = conv("convOb", 16, 16, 3);
+  convOc = conv("convOc", 16, 1, 3);
 }
 
-torch::Tensor KeypointOffsetNetImpl::forward(const torch::Tensor& features) {
-  return kMaxKeypointOffset * torch::tanh(convOb(torch::relu(convOa(features))));
+torch::Tensor KeypointOffsetNetImpl::forward(const torch::Tensor& features, const torch::Tensor& gray) {
+  const int64_t h = features.size(2), w = features.size(3);
+  Require(gray.dim() == 4 && gray.size(1) == 1 && gray.size(2) >= 8 * h && gray.size(3) >= 8 * w,
+          "KeypointOffsetNet: the gray input must be [B, 1, >= 8h, >= 8w] for [B, C, h, w] features");
+  const torch::Tensor context = F::interpolate(
+      convOf(features), F::InterpolateFuncOptions().size(std::vector<int64_t>{8 * h, 8 * w}).mode(torch::kBilinear).align_corners(false));
+  const torch::Tensor image = gray.slice(2, 0, 8 * h).slice(3, 0, 8 * w).to(context.scalar_type());
+  const torch::Tensor x = torch::relu(convOb(torch::relu(convOa(torch::cat({image, context}, 1)))));
+  return convOc(x).squeeze(1);
 }
 
 void KeypointOffsetNetImpl::InitForTraining() {
   torch::NoGradGuard no_grad;
-  const torch::Tensor& w = convOa->weight;
-  w.normal_(0, std::sqrt(2.0 / static_cast<double>(w.size(1) * w.size(2) * w.size(3))));
-  convOa->bias.zero_();
-  convOb->weight.zero_();
-  convOb->bias.zero_();
+  for (torch::nn::Conv2d* c : {&convOf, &convOa, &convOb}) {
+    const torch::Tensor& wt = (*c)->weight;
+    wt.normal_(0, std::sqrt(2.0 / static_cast<double>(wt.size(1) * wt.size(2) * wt.size(3))));
+    (*c)->bias.zero_();
+  }
+  convOc->weight.zero_();
+  convOc->bias.zero_();
 }
 
-torch::Tensor OffsetsAtKeypoints(const torch::Tensor& offsets, const torch::Tensor& keypoints) {
-  Require(offsets.dim() == 3 && offsets.size(0) == 2, "OffsetsAtKeypoints: expected [2, h, w] offsets");
-  const int64_t h = offsets.size(1), w = offsets.size(2);
-  if (keypoints.size(0) == 0) return torch::zeros({0, 2}, offsets.options());
-  const torch::Tensor cell = torch::floor(keypoints.to(torch::kFloat32) / 8).to(torch::kInt64);
-  const torch::Tensor cx = cell.select(1, 0).clamp(0, w - 1), cy = cell.select(1, 1).clamp(0, h - 1);
-  return offsets.flatten(1).index_select(1, (cy * w + cx).to(offsets.device())).t();
+torch::Tensor WindowOffsets(const torch::Tensor& scores, const torch::Tensor& keypoints, int radius) {
+  Require(scores.dim() == 2, "WindowOffsets: expected [H, W] scores");
+  Require(radius >= 0, "WindowOffsets: radius must be >= 0, got ", radius);
+  const int64_t h = scores.size(0), w = scores.size(1), n = keypoints.size(0);
+  if (n == 0) return torch::zeros({0, 2}, scores.options());
+  const auto long_opts = torch::TensorOptions().dtype(torch::kInt64).device(scores.device());
+  const torch::Tensor d = torch::arange(-radius, radius + 1, long_opts);
+  const std::vector<torch::Tensor> grid = torch::meshgrid({d, d}, "ij");
+  const torch::Tensor dy = grid[0].flatten(), dx = grid[1].flatten();  // [K]
+  const torch::Tensor kp = torch::round(keypoints.to(scores.device())).to(torch::kInt64);
+  const torch::Tensor x = kp.select(1, 0).unsqueeze(1) + dx, y = kp.select(1, 1).unsqueeze(1) + dy;  // [N, K]
+  const torch::Tensor inside = (x >= 0) & (x < w) & (y >= 0) & (y < h);
+  const torch::Tensor index = (y.clamp(0, h - 1) * w + x.clamp(0, w - 1)).flatten();
+  const torch::Tensor logits = scores.flatten().index_select(0, index).view({n, -1}).to(torch::kFloat32);
+  const torch::Tensor p = torch::softmax(logits.masked_fill(~inside, -1e9), 1);
+  const torch::Tensor step = torch::stack({dx, dy}, 1).to(torch::kFloat32);  // [K, 2]
+  return torch::matmul(p, step).to(scores.scalar_type());
 }
 
 torch::Tensor CellScores(const torch::Tensor& logits) {

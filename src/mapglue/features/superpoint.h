@@ -38,29 +38,38 @@ class SuperPointNetImpl : public torch::nn::Module {
 };
 TORCH_MODULE(SuperPointNet);
 
-// The keypoint offset head: where within reach of its lattice position each cell's keypoint lies.
-// The shipped detector puts every keypoint at one pixel of its 8 x 8 cell; this head moves it by
-// up to kMaxKeypointOffset px in x and y, learnt so that the moved keypoints of the two views of a
-// pair land on the same ground point (KeypointOffsetLoss, train/loss.h). It reads the encoder's
-// features (SuperPointNetImpl::Encode); the descriptors stay sampled at the lattice position, so
-// the head changes where matches are, not which. Model files keep it under `offset.`.
+// The keypoint offset head: where near its lattice position each keypoint lies. The shipped
+// detector puts every keypoint at one pixel of its 8 x 8 cell; this head scores every pixel of the
+// network's input (a small full-resolution CNN on the gray image beside the encoder's features,
+// projected to 16 channels and upsampled, which say what structure is there across modalities),
+// and each keypoint moves to the soft-argmax of those scores over the (2 r + 1)^2 window around
+// it (WindowOffsets). A score map computed by convolutions moves with the image, so the moved
+// keypoints move with the ground: the head is learnt so that the two views' keypoints of a
+// ground-truth positive meet (KeypointOffsetLoss, train/loss.h). The descriptors stay sampled at
+// the lattice position, so the head changes where matches are, not which. Model files keep it
+// under `offset.`.
 class KeypointOffsetNetImpl : public torch::nn::Module {
  public:
-  static constexpr double kMaxKeypointOffset = 8;  // px of the network's input, each axis
+  static constexpr int kRadius = 7;  // px of the network's input: the window is 15 x 15
 
   KeypointOffsetNetImpl();
-  // features: [B, 128, h, w]; returns [B, 2, h, w] (dx, dy) px in (-8, 8).
-  torch::Tensor forward(const torch::Tensor& features);
-  // He-normal hidden layer, zero output layer: a fresh head moves nothing.
+  // features: [B, 128, h, w] of `gray` [B, 1, H, W] (H >= 8 h, W >= 8 w; its top-left 8h x 8w is
+  // read); returns [B, 8 h, 8 w] score logits.
+  torch::Tensor forward(const torch::Tensor& features, const torch::Tensor& gray);
+  // He-normal hidden layers, zero output layer: a fresh head scores every pixel alike, so it moves
+  // no keypoint (but those within kRadius of the border, whose windows are cut).
   void InitForTraining();
 
-  torch::nn::Conv2d convOa{nullptr}, convOb{nullptr};
+  torch::nn::Conv2d convOf{nullptr}, convOa{nullptr}, convOb{nullptr}, convOc{nullptr};
 };
 TORCH_MODULE(KeypointOffsetNet);
 
-// The offsets of the cells that hold `keypoints` ([N, 2] float px, cell floor(x / 8), floor(y / 8),
-// clamped to the map). offsets: [2, h, w]; returns [N, 2] (differentiable in offsets).
-torch::Tensor OffsetsAtKeypoints(const torch::Tensor& offsets, const torch::Tensor& keypoints);
+// Each keypoint's move: the soft-argmax of `scores` ([H, W] logits) over the window of radius
+// `radius` around it (pixels outside the map left out), as (dx, dy) from the keypoint.
+// keypoints: [N, 2] float px at integer positions (as SelectKeypoints gives them); returns
+// [N, 2] (differentiable in scores).
+torch::Tensor WindowOffsets(const torch::Tensor& scores, const torch::Tensor& keypoints,
+                            int radius = KeypointOffsetNetImpl::kRadius);
 
 // forward's scores from the detector logits: softmax over the 65 channels, dustbin dropped, cells
 // unfolded to pixels. logits: [B, 65, h, w]; returns [B, 8 h, 8 w].

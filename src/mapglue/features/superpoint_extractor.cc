@@ -86,10 +86,11 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   {
     // Only the convolutions in bf16; the softmax and the normalisation run in fp32 below.
     CpuAutocast autocast(impl_->bf16);
-    const torch::Tensor x = impl_->net->Encode(impl_->bf16 ? gray.contiguous(torch::MemoryFormat::ChannelsLast) : gray);
+    const torch::Tensor input = impl_->bf16 ? gray.contiguous(torch::MemoryFormat::ChannelsLast) : gray;
+    const torch::Tensor x = impl_->net->Encode(input);
     logits = impl_->net->DetectorLogits(x).to(torch::kFloat32).contiguous();
     raw = impl_->net->RawDescriptors(x).to(torch::kFloat32).contiguous();
-    if (impl_->offset) offsets = impl_->offset->forward(x).to(torch::kFloat32).contiguous()[0].to(torch::kCPU);
+    if (impl_->offset) offsets = impl_->offset->forward(x, input).to(torch::kFloat32)[0].contiguous().to(torch::kCPU);
   }
   const torch::Tensor scores = CellScores(logits)[0].to(torch::kCPU);
   const torch::Tensor descriptors = NormalizeDescriptors(raw).to(torch::kCPU);
@@ -105,7 +106,7 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   torch::Tensor placed = keypoints;
   if (offsets.defined()) {
     // Moved keypoints stay on the network's input.
-    const torch::Tensor moved = keypoints + OffsetsAtKeypoints(offsets, keypoints);
+    const torch::Tensor moved = keypoints + WindowOffsets(offsets, keypoints);
     placed = torch::stack({moved.select(1, 0).clamp(0, static_cast<double>(scores.size(1) - 1)),
                            moved.select(1, 1).clamp(0, static_cast<double>(scores.size(0) - 1))},
                           1);

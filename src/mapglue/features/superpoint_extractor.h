@@ -17,8 +17,8 @@ struct SuperPointOptions {
   std::string prefix;             // prefix of the tensor names in that file ("" for a converted checkpoint)
   // Prefix of the keypoint offset head's tensors in that file (KeypointOffsetNet,
   // features/superpoint.h; "offset." in a model file), "" for none: keypoints stay at the
-  // detector's pixels. With it, each keypoint moves by its cell's offset after selection; the
-  // descriptors are sampled where the detector put it.
+  // detector's pixels. With it, each keypoint moves to its window's soft-argmax (WindowOffsets)
+  // after selection; the descriptors are sampled where the detector put it.
   std::string offset_prefix;
   int max_keypoints = 2048;       // top K by score (fewer when there are fewer candidates)
   int max_side = 0;               // network input longer side (0 = the image as given)

@@ -20,7 +20,7 @@ BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, b
     d.scores = CellScores(d.logits);
   }
   d.descriptors = NormalizeDescriptors(net.RawDescriptors(x).to(torch::kFloat32));
-  if (offset) d.offsets = offset->forward(x).to(torch::kFloat32);
+  if (offset) d.offsets = offset->forward(x, image).to(torch::kFloat32);
   return d;
 }
 

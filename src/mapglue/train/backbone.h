@@ -19,7 +19,7 @@ struct BackboneOutput {
   torch::Tensor logits;       // [B, 65, H/8, W/8] float32
   torch::Tensor scores;       // [B, H, W] detached probabilities
   torch::Tensor descriptors;  // [B, 256, H/8, W/8] float32, L2-normalised
-  torch::Tensor offsets;      // [B, 2, H/8, W/8] float32 keypoint offsets (px), with an offset head
+  torch::Tensor offsets;      // [B, H, W] float32 score logits of the keypoint offset head, with one
 };
 
 // Each cell's distribution over its 64 pixels, whatever its dustbin ([B, 65, H/8, W/8] logits ->

@@ -303,8 +303,8 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
     if (w.offset > 0) {
       double px = 0;
       const torch::Tensor ol =
-          KeypointOffsetLoss(kps[i], kps[b + i], OffsetsAtKeypoints(dense.offsets[i], kps[i]),
-                             OffsetsAtKeypoints(dense.offsets[b + i], kps[b + i]), positives, h, &px);
+          KeypointOffsetLoss(kps[i], kps[b + i], WindowOffsets(dense.offsets[i], kps[i]),
+                             WindowOffsets(dense.offsets[b + i], kps[b + i]), positives, h, &px);
       match_loss = match_loss + w.offset * ol;
       acc->offset += ol.item<double>(), acc->offset_px += px;
     }
