@@ -60,9 +60,9 @@ class EvalCommand : public Command {
                     "protocol)")
         ->check(CLI::IsMember({"on", "off"}))
         ->capture_default_str();
-    sub->add_option("--keypoint-offsets", keypoint_offsets_,
-                    "A model's keypoint offset head (when its file has one): on, or off for the detector's "
-                    "pixels")
+    sub->add_option("--fine-matching", fine_matching_,
+                    "A model's fine matching head (when its file has one): on, or off for matches at the "
+                    "detector's pixels")
         ->check(CLI::IsMember({"on", "off"}))
         ->capture_default_str();
     sub->add_option("--rematch", options_.rematch,
@@ -94,7 +94,7 @@ class EvalCommand : public Command {
     options_.progress = !quiet_;
     options_.refine = refine_ == "on";
     options_.refine_points = refine_points_ == "on";
-    method_options_.keypoint_offsets = keypoint_offsets_ == "on";
+    method_options_.fine_matching = fine_matching_ == "on";
     options_.Check();
     Dataset dataset = OpenDataset(dataset_);
     if (!pairs_.empty()) dataset = SelectPairs(dataset, pairs_);
@@ -137,7 +137,7 @@ class EvalCommand : public Command {
  private:
   std::string dataset_, methods_ = "sift", difficulties_ = "easy,normal,hard", pairs_, out_;
   bool quiet_ = false;
-  std::string refine_ = "off", refine_points_ = "off", keypoint_offsets_ = "on";
+  std::string refine_ = "off", refine_points_ = "off", fine_matching_ = "on";
   EvalOptions options_;
   MethodOptions method_options_;
 };

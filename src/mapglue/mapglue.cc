@@ -302,7 +302,7 @@ nlohmann::json MethodOptionsJson(const std::vector<std::unique_ptr<Method>>& mem
           {"semantic_weights", options.semantic_weights},
           {"device", options.device},
           {"precision", options.precision},
-          {"keypoint_offsets", options.keypoint_offsets}};
+          {"fine_matching", options.fine_matching}};
 }
 
 nlohmann::json EvaluateMethod(const std::string& dataset, const std::string& pairs, const std::string& method,

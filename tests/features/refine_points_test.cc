@@ -1,5 +1,7 @@
 #include "mapglue/features/refine_points.h"
 
+#include "mapglue/features/fine_refine.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -75,6 +77,42 @@ TEST(RefineMatchPoints, MovesAtMostTheAllowedCellsAndKeepsPointsWithoutAPeak) {
   points1 = none.f1.keypoints;
   EXPECT_EQ(RefineMatchPoints(none.f0, none.f1, none.m, &points1).refined, 0);
   EXPECT_EQ(points1[0], none.f1.keypoints[0]);
+}
+
+}  // namespace
+}  // namespace mapglue
+
+namespace mapglue {
+namespace {
+
+// A fine map of 2 channels over a 30 x 20 network input that is 0 but for 30 in channel 0 at
+// network pixel (x, y).
+cv::Mat FineWithPeak(int x, int y) {
+  cv::Mat m = cv::Mat::zeros(2, 30 * 20, CV_32F);
+  m.at<float>(0, y * 30 + x) = 30;
+  return m;
+}
+
+TEST(RefineMatchesFine, MovesEachPointToWhereImage0sFeatureIsInItsWindow) {
+  // Both images were halved before extraction (network pixel n is image pixel 2 n + 0.5).
+  Features f0, f1;
+  for (Features* f : {&f0, &f1}) f->dense_scale = cv::Point2d(0.5, 0.5), f->fine_size = cv::Size(30, 20);
+  f0.keypoints = {{20.5f, 16.5f}};  // network (10, 8), where image0's feature is
+  f0.fine = FineWithPeak(10, 8);
+  f1.keypoints = {{24.5f, 14.5f}};  // network (12, 7); the feature is at (14, 5)
+  f1.fine = FineWithPeak(14, 5);
+  Matches m;
+  m.indices0 = {0}, m.indices1 = {0}, m.scores = {1};
+  std::vector<cv::Point2f> points1 = f1.keypoints;
+  ASSERT_TRUE(RefineMatchesFine(f0, f1, m, &points1));
+  EXPECT_NEAR(points1[0].x, 28.5, 1e-3);
+  EXPECT_NEAR(points1[0].y, 10.5, 1e-3);
+  // Without fine maps (a model without the head) nothing moves.
+  Features plain1 = f1;
+  plain1.fine.release();
+  points1 = f1.keypoints;
+  EXPECT_FALSE(RefineMatchesFine(f0, plain1, m, &points1));
+  EXPECT_EQ(points1[0], f1.keypoints[0]);
 }
 
 }  // namespace

@@ -247,24 +247,18 @@ TEST(SuperPointLoading, StrictAndNamesTheTensor) {
   EXPECT_THROW(SuperPointExtractor{o}, Error);
 }
 
-TEST(KeypointOffsets, EachKeypointMovesToItsWindowsPeakAndKeepsItsDescriptor) {
-  // A model-file layout (superpoint.*, offset.*) with a head that scores each pixel by 40 x its gray
-  // value: every keypoint moves to the soft-argmax of that over its 15 x 15 window, computed here
-  // on its own, with the same descriptors and scores; a head with a tensor missing is an error
-  // naming it.
+TEST(FineHead, ExtractGivesTheHeadsMapAndLeavesTheKeypointsAlone) {
+  // A model-file layout (superpoint.*, fine.*): with the head the features carry its full-resolution
+  // map (the head's own output on the network's input), and the keypoints, scores and descriptors
+  // are those without it; a head with a tensor missing is an error naming it.
   REQUIRE_FIXTURE(f);
-  const std::string dir = test::TempDir("superpoint-offsets");
+  const std::string dir = test::TempDir("superpoint-fine");
   SafeTensors file;
   for (const auto& [name, tensor] : ReadSafetensors(f->weights_path).tensors) file.tensors["superpoint." + name] = tensor;
-  KeypointOffsetNet head;
-  {
-    torch::NoGradGuard no_grad;
-    for (auto& p : head->parameters()) p.zero_();
-    head->convOa->weight[0][0][1][1] = 1;  // channel 0: the gray value (>= 0, so the ReLU keeps it)
-    head->convOb->weight[0][0][1][1] = 1;
-    head->convOc->weight[0][0][1][1] = 40;
-  }
-  SaveStateDict(*head, &file, "offset.");
+  torch::manual_seed(3);
+  FineNet head;
+  head->InitForTraining();
+  SaveStateDict(*head, &file, "fine.");
   const std::string path = dir + "/model.safetensors";
   WriteSafetensors(path, file);
   SuperPointOptions o;
@@ -273,31 +267,32 @@ TEST(KeypointOffsets, EachKeypointMovesToItsWindowsPeakAndKeepsItsDescriptor) {
   o.max_keypoints = 300;
   const Image image = ImageFromRgb(StoredRgb(f));
   const Features plain = SuperPointExtractor(o).Extract(image);
-  o.offset_prefix = "offset.";
-  const Features moved = SuperPointExtractor(o).Extract(image);
-  ASSERT_EQ(plain.size(), moved.size());
-  ASSERT_GT(plain.size(), 100u);
-  const torch::Tensor gray = RgbToGray(RgbToTensor(image.rgb))[0][0];
-  const int64_t h8 = gray.size(0) / 8 * 8, w8 = gray.size(1) / 8 * 8;
-  torch::Tensor kp = torch::zeros({static_cast<int64_t>(plain.size()), 2});
-  for (size_t i = 0; i < plain.size(); ++i) kp[i][0] = plain.keypoints[i].x, kp[i][1] = plain.keypoints[i].y;
-  const torch::Tensor expected = kp + WindowOffsets(40 * gray.slice(0, 0, h8).slice(1, 0, w8), kp);
-  double moved_px = 0;
+  EXPECT_TRUE(plain.fine.empty());
+  o.fine_prefix = "fine.";
+  const Features fine = SuperPointExtractor(o).Extract(image);
+  ASSERT_EQ(plain.size(), fine.size());
   for (size_t i = 0; i < plain.size(); ++i) {
-    EXPECT_NEAR(moved.keypoints[i].x, expected[i][0].item<float>(), 1e-3) << i;
-    EXPECT_NEAR(moved.keypoints[i].y, expected[i][1].item<float>(), 1e-3) << i;
-    EXPECT_EQ(moved.scores[i], plain.scores[i]);
-    moved_px += std::hypot(moved.keypoints[i].x - plain.keypoints[i].x, moved.keypoints[i].y - plain.keypoints[i].y);
+    EXPECT_EQ(fine.keypoints[i], plain.keypoints[i]) << i;
+    EXPECT_EQ(fine.scores[i], plain.scores[i]);
   }
-  EXPECT_GT(moved_px / static_cast<double>(plain.size()), 0.5);  // the head does move them
-  EXPECT_EQ(cv::norm(moved.descriptors, plain.descriptors, cv::NORM_INF), 0);
-  file.tensors.erase("offset.convOa.bias");
+  EXPECT_EQ(cv::norm(fine.descriptors, plain.descriptors, cv::NORM_INF), 0);
+  const int64_t h8 = image.height() / 8 * 8, w8 = image.width() / 8 * 8;
+  ASSERT_EQ(fine.fine_size, cv::Size(static_cast<int>(w8), static_cast<int>(h8)));
+  ASSERT_EQ(fine.fine.rows, FineNetImpl::kChannels);
+  // The same map from the networks run here.
+  SuperPointNet net;
+  LoadStateDict(*net, file, "superpoint.");
+  torch::NoGradGuard no_grad;
+  const torch::Tensor gray = RgbToGray(RgbToTensor(image.rgb));
+  const torch::Tensor expected = head->forward(net->Encode(gray), gray)[0].reshape({FineNetImpl::kChannels, -1});
+  EXPECT_LT((MatToTensor(fine.fine) - expected).abs().max().item<float>(), 1e-4);
+  file.tensors.erase("fine.convFa.bias");
   WriteSafetensors(path, file);
   try {
     SuperPointExtractor broken(o);
-    ADD_FAILURE() << "no error for a head without offset.convOa.bias";
+    ADD_FAILURE() << "no error for a head without fine.convFa.bias";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("offset.convOa.bias"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("fine.convFa.bias"), std::string::npos) << e.what();
   }
 }
 

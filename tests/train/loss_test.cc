@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <array>
 #include <cmath>
 
 #include "mapglue/core/error.h"
@@ -190,76 +191,68 @@ TEST(RepeatabilityLoss, ZeroDisagreementForHeatmapsThatMoveWithTheGround) {
   EXPECT_THROW(RepeatabilityLoss(heat0, heat1, shift, 15), Error);
 }
 
-TEST(KeypointOffsetLoss, KnownMissesAndOffsetsThatMeetGiveZero) {
-  const torch::Tensor kp0 = torch::tensor({10.f, 10.f, 30.f, 20.f}).view({2, 2});
-  const torch::Tensor kp1 = torch::tensor({12.f, 10.f, 31.f, 21.f}).view({2, 2});
-  const torch::Tensor positives = torch::tensor({0, 0}, torch::kInt64).view({1, 2});
-  const cv::Matx33d shift(1, 0, 1.5, 0, 1, 0, 0, 0, 1);  // view 1 = view 0 moved 1.5 px right
-  double px = -1;
-  // Unmoved: H kp0 misses kp1 by 0.5 px, and H^-1 kp1 misses kp0 by as much.
-  const torch::Tensor zero = torch::zeros({2, 2});
-  const double loss = KeypointOffsetLoss(kp0, kp1, zero, zero, positives, shift, &px).item<double>();
-  EXPECT_NEAR(px, 0.5, 1e-6);
-  EXPECT_NEAR(loss, std::sqrt(0.5) - 0.5, 1e-6);
-  // Keypoint 0 of view 0 moved half a pixel right: both land on the same ground point.
-  const torch::Tensor meet = torch::tensor({0.5f, 0.f, 0.f, 0.f}).view({2, 2});
-  EXPECT_NEAR(KeypointOffsetLoss(kp0, kp1, meet, zero, positives, shift, &px).item<double>(), 0, 1e-6);
-  EXPECT_NEAR(px, 0, 1e-6);
-  // A scaling homography: the miss is measured in each image's own pixels.
-  const cv::Matx33d twice(2, 0, 0, 0, 2, 0, 0, 0, 1);
-  const torch::Tensor a = torch::tensor({5.f, 5.f}).view({1, 2}), b = torch::tensor({10.f, 11.f}).view({1, 2});
-  const torch::Tensor z1 = torch::zeros({1, 2});
-  KeypointOffsetLoss(a, b, z1, z1, positives.slice(0, 0, 1), twice, &px);
-  EXPECT_NEAR(px, (1.0 + 0.5) / 2, 1e-6);
-  // No positives: zero, still part of the graph.
-  const torch::Tensor off = torch::zeros({2, 2}, torch::requires_grad());
-  const torch::Tensor none = KeypointOffsetLoss(kp0, kp1, off, zero, torch::zeros({0, 2}, torch::kInt64), shift, &px);
-  EXPECT_EQ(none.item<double>(), 0);
-  EXPECT_TRUE(none.requires_grad());
-  EXPECT_THROW(KeypointOffsetLoss(kp0, kp1, torch::zeros({3, 2}), zero, positives, shift), Error);
+// Fine maps of C = 2 channels over 40 x 50 px that are 0 but for a value of 30 at each
+// (channel, x, y) of `peaks`.
+torch::Tensor PeakMap(const std::vector<std::array<int, 3>>& peaks) {
+  torch::Tensor m = torch::zeros({2, 40, 50});
+  for (const auto& [c, x, y] : peaks) m[c][y][x] = 30;
+  return m;
 }
 
-TEST(KeypointOffsetLoss, GradientMovesBothViewsTowardsEachOther) {
-  const torch::Tensor kp0 = torch::tensor({10.f, 10.f}).view({1, 2}), kp1 = torch::tensor({12.f, 10.f}).view({1, 2});
-  const torch::Tensor positives = torch::tensor({0, 0}, torch::kInt64).view({1, 2});
-  const cv::Matx33d shift(1, 0, 1.5, 0, 1, 0, 0, 0, 1);
-  const torch::Tensor off0 = torch::zeros({1, 2}, torch::requires_grad());
-  const torch::Tensor off1 = torch::zeros({1, 2}, torch::requires_grad());
-  KeypointOffsetLoss(kp0, kp1, off0, off1, positives, shift).backward();
-  // Descent moves view 0's keypoint right (+x) and view 1's left; y is already right.
-  EXPECT_LT(off0.grad()[0][0].item<double>(), 0);
-  EXPECT_GT(off1.grad()[0][0].item<double>(), 0);
-  EXPECT_NEAR(off0.grad()[0][1].item<double>(), 0, 1e-9);
-}
-
-TEST(WindowOffsets, SoftArgmaxOfTheScoresAroundEachKeypoint) {
-  const int64_t h = 40, w = 50;
-  torch::Tensor scores = torch::zeros({h, w});
-  scores[20 - 2][25 + 3] = 60;  // a sharp peak 3 px right of and 2 px above keypoint 0
-  const torch::Tensor kp = torch::tensor({25.f, 20.f, 10.f, 30.f, 0.f, 0.f}).view({3, 2});
-  const torch::Tensor at = WindowOffsets(scores, kp, 7);
+TEST(WindowCorrelation, SoftArgmaxOfTheSimilarityAroundEachKeypoint) {
+  const torch::Tensor fine1 = PeakMap({{0, 28, 18}});  // 3 px right of and 2 px above (25, 20)
+  const torch::Tensor query = torch::tensor({1.f, 0.f, 1.f, 0.f, 0.f, 1.f}).view({3, 2});
+  const torch::Tensor kp1 = torch::tensor({25.f, 20.f, 10.f, 30.f, 25.f, 20.f}).view({3, 2});
+  const torch::Tensor at = WindowCorrelation(query, fine1, kp1, 7);
   ASSERT_EQ(at.sizes(), (torch::IntArrayRef{3, 2}));
   EXPECT_NEAR(at[0][0].item<double>(), 3, 1e-4);
   EXPECT_NEAR(at[0][1].item<double>(), -2, 1e-4);
-  // Flat scores: the window's centre, no move; at the corner the window is cut to the map, so
-  // the mean of what is left, (3.5, 3.5) from the keypoint.
-  EXPECT_NEAR(at[1].abs().max().item<double>(), 0, 1e-6);
-  EXPECT_NEAR(at[2][0].item<double>(), 3.5, 1e-5);
-  EXPECT_NEAR(at[2][1].item<double>(), 3.5, 1e-5);
-  // The peak moves with the image: shifted by (-4, 5), keypoint 0 shifted alike meets it again.
-  const torch::Tensor moved = torch::roll(scores, {5, -4}, {0, 1});
-  const torch::Tensor again = WindowOffsets(moved, torch::tensor({21.f, 25.f}).view({1, 2}), 7);
-  EXPECT_NEAR(again[0][0].item<double>(), 3, 1e-4);
-  EXPECT_NEAR(again[0][1].item<double>(), -2, 1e-4);
-  EXPECT_EQ(WindowOffsets(scores, torch::zeros({0, 2})).size(0), 0);
-  // A fresh head scores every pixel alike.
-  KeypointOffsetNet head;
+  // No peak in its window, or a query that ignores the channel: flat, the window's centre.
+  EXPECT_NEAR(at[1].abs().max().item<double>(), 0, 1e-5);
+  EXPECT_NEAR(at[2].abs().max().item<double>(), 0, 1e-5);
+  // At the corner the window is cut to the map: the mean of what is left, (3.5, 3.5).
+  const torch::Tensor corner = WindowCorrelation(query.slice(0, 0, 1), fine1, torch::zeros({1, 2}), 7);
+  EXPECT_NEAR(corner[0][0].item<double>(), 3.5, 1e-5);
+  EXPECT_NEAR(corner[0][1].item<double>(), 3.5, 1e-5);
+  // FineAt reads integer pixels (rounded, clamped).
+  const torch::Tensor read = FineAt(fine1, torch::tensor({28.2f, 17.8f, 99.f, -5.f}).view({2, 2}));
+  EXPECT_EQ(read[0][0].item<float>(), 30.f);
+  EXPECT_EQ(read[1][0].item<float>(), 0.f);
+  EXPECT_EQ(WindowCorrelation(torch::zeros({0, 2}), fine1, torch::zeros({0, 2})).size(0), 0);
+  EXPECT_THROW(WindowCorrelation(torch::zeros({1, 3}), fine1, torch::zeros({1, 2})), Error);
+  // A fresh head gives C channels at full resolution, and checks its input.
+  FineNet head;
   head->InitForTraining();
-  const torch::Tensor features = torch::randn({1, 128, 4, 5}), gray = torch::rand({1, 1, 35, 44});
-  const torch::Tensor fresh = head->forward(features, gray);
-  EXPECT_EQ(fresh.sizes(), (torch::IntArrayRef{1, 32, 40}));
-  EXPECT_EQ(fresh.abs().max().item<float>(), 0.f);
+  const torch::Tensor features = torch::randn({1, 128, 4, 5});
+  EXPECT_EQ(head->forward(features, torch::rand({1, 1, 35, 44})).sizes(),
+            (torch::IntArrayRef{1, FineNetImpl::kChannels, 32, 40}));
   EXPECT_THROW(head->forward(features, torch::rand({1, 1, 31, 44})), Error);
+}
+
+TEST(FineMatchLoss, KnownMissesAndFeaturesThatFindTheTruthGiveZero) {
+  // View 1 is view 0 moved 2 px right: positive (0, 0) joins kp0 (10, 10) and kp1 (13, 10).
+  const cv::Matx33d shift(1, 0, 2, 0, 1, 0, 0, 0, 1);
+  const torch::Tensor kp0 = torch::tensor({10.f, 10.f}).view({1, 2}), kp1 = torch::tensor({13.f, 10.f}).view({1, 2});
+  const torch::Tensor positives = torch::tensor({0, 0}, torch::kInt64).view({1, 2});
+  double px = -1;
+  // Flat features: no move, misses of 1 px each way.
+  const double flat = FineMatchLoss(kp0, kp1, torch::zeros({2, 40, 50}), torch::zeros({2, 40, 50}), positives, shift, &px)
+                          .item<double>();
+  EXPECT_NEAR(px, 1, 1e-5);
+  EXPECT_NEAR(flat, std::sqrt(1.25) - 0.5, 1e-5);
+  // Features that mark the same ground points in both views: channel 0 at kp0 and its image
+  // (12, 10), channel 1 at kp1 and its preimage (11, 10); each direction finds its truth.
+  const double found = FineMatchLoss(kp0, kp1, PeakMap({{0, 10, 10}, {1, 11, 10}}), PeakMap({{0, 12, 10}, {1, 13, 10}}),
+                                     positives, shift, &px)
+                           .item<double>();
+  EXPECT_NEAR(px, 0, 1e-3);
+  EXPECT_LT(found, 1e-3);
+  // The gradient reaches both maps; no positives gives zero.
+  const torch::Tensor f0 = torch::randn({2, 40, 50}, torch::requires_grad()), f1 = torch::randn({2, 40, 50}, torch::requires_grad());
+  FineMatchLoss(kp0, kp1, f0, f1, positives, shift).backward();
+  EXPECT_GT(f0.grad().abs().sum().item<double>(), 0);
+  EXPECT_GT(f1.grad().abs().sum().item<double>(), 0);
+  EXPECT_EQ(FineMatchLoss(kp0, kp1, f0, f1, torch::zeros({0, 2}, torch::kInt64), shift, &px).item<double>(), 0);
 }
 
 TEST(CellPositions, EachCellsPixelDistributionWhateverItsDustbin) {

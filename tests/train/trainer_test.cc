@@ -461,15 +461,14 @@ TEST(Trainer, RepeatabilityLossTrainsTheDetectorAndIsLogged) {
   EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"repeatability_patch", 7}}), Error);
 }
 
-TEST(Trainer, OffsetLossTrainsTheOffsetHeadAloneAndItsModelMovesKeypoints) {
-  // The offset head alone on its loss: it lowers the loss on a fixed batch, nothing else moves, the
-  // log has its columns, and the exported model moves its keypoints off the detector's pixels
-  // (all integers) unless told not to.
+TEST(Trainer, FineLossTrainsTheFineHeadAloneAndItsModelCarriesIt) {
+  // The fine head alone on its loss: it lowers the loss on a fixed batch, nothing else moves, the
+  // log has its columns, and the exported model gives fine maps unless told not to.
   TrainConfig c = TinyConfig();
   c.loss.matcher = c.loss.descriptor = c.loss.detector = 0;
-  c.loss.offset = 1;
-  c.init.trainable = {"offset."};
-  const std::string dir = test::TempDir("train_offset");
+  c.loss.fine = 1;
+  c.init.trainable = {"fine."};
+  const std::string dir = test::TempDir("train_fine");
   fs::remove_all(dir);
   Trainer trainer(c, dir, false);
   const auto before = RunWeights(trainer, dir);
@@ -477,38 +476,32 @@ TEST(Trainer, OffsetLossTrainsTheOffsetHeadAloneAndItsModelMovesKeypoints) {
   StepStats s;
   for (int i = 0; i < 10; ++i) s = trainer.Step();
   EXPECT_LT(trainer.LossOn(0), loss_before);
-  EXPECT_GT(s.offset_px, 0);
+  EXPECT_GT(s.fine_px, 0);
   const auto after = RunWeights(trainer, dir);
-  EXPECT_TRUE(Changed(before, after, "offset."));
+  EXPECT_TRUE(Changed(before, after, "fine."));
   EXPECT_FALSE(Changed(before, after, "superpoint."));
   EXPECT_FALSE(Changed(before, after, "matcher."));
   std::ifstream log(fs::path(dir) / "log.csv");
   std::string header;
   std::getline(log, header);
-  EXPECT_NE(header.find(",offset,offset_px"), std::string::npos) << header;
+  EXPECT_NE(header.find(",fine,fine_px"), std::string::npos) << header;
 
   const cv::Mat aerial = LoadImage(SyntheticSet() + "/aerial/s0.png").rgb;
-  auto fractional = [&](bool offsets) {
+  for (const bool on : {true, false}) {
     MethodOptions mo;
     mo.weights = dir + "/weights.safetensors";
-    mo.keypoint_offsets = offsets;
-    mo.max_keypoints = 64;
+    mo.fine_matching = on;
     const Features f = MakeLearnedMethod(c.model.name, mo)->extractor().Extract(ImageFromRgb(aerial));
-    EXPECT_GT(f.size(), 10u);
-    int moved = 0;
-    for (const auto& p : f.keypoints) moved += (p.x != std::round(p.x) || p.y != std::round(p.y)) ? 1 : 0;
-    return static_cast<double>(moved) / static_cast<double>(std::max<size_t>(f.size(), 1));
-  };
-  EXPECT_GT(fractional(true), 0.5);
-  EXPECT_EQ(fractional(false), 0.0);
+    EXPECT_EQ(f.fine.empty(), !on);
+  }
 
-  // Without the offset loss (and no head in init_weights) a run neither trains nor exports one.
+  // Without the fine loss (and no head in init_weights) a run neither trains nor exports one.
   TrainConfig plain = TinyConfig();
-  const std::string plain_dir = test::TempDir("train_offset_plain");
+  const std::string plain_dir = test::TempDir("train_fine_plain");
   fs::remove_all(plain_dir);
   Trainer without(plain, plain_dir, false);
-  for (const auto& [name, t] : RunWeights(without, plain_dir)) EXPECT_NE(name.rfind("offset.", 0), 0u) << name;
-  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"offset_weight", -1}}), Error);
+  for (const auto& [name, t] : RunWeights(without, plain_dir)) EXPECT_NE(name.rfind("fine.", 0), 0u) << name;
+  EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"fine_weight", -1}}), Error);
 }
 
 TEST(TrainData, ViewScaleOneCropsAtTheNativeResolution) {

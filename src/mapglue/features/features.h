@@ -21,6 +21,11 @@ struct Features {
   cv::Mat dense;
   cv::Size cells;
   cv::Point2d dense_scale{1, 1};
+  // The fine feature map of a model with a fine matching head (FineNet, features/superpoint.h;
+  // else empty): [C, fine_size.height * fine_size.width] CV_32F, channel-major, over the network's
+  // input (scaled by dense_scale). Read by RefineMatchesFine (features/fine_refine.h).
+  cv::Mat fine;
+  cv::Size fine_size;
 
   size_t size() const { return keypoints.size(); }
   bool binary() const { return descriptors.type() == CV_8U; }

@@ -65,55 +65,83 @@ std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::
   return {CellScores(DetectorLogits(x)), NormalizeDescriptors(RawDescriptors(x))};
 }
 
-KeypointOffsetNetImpl::KeypointOffsetNetImpl() {
+FineNetImpl::FineNetImpl() {
   auto conv = [this](const char* name, int in, int out, int k) {
     return register_module(name, torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).padding(k / 2)));
   };
-  convOf = conv("convOf", 128, 16, 1);
-  convOa = conv("convOa", 1 + 16, 16, 3);
-  convOb = conv("convOb", 16, 16, 3);
-  convOc = conv("convOc", 16, 1, 3);
+  convFf = conv("convFf", 128, 16, 1);
+  convFa = conv("convFa", 1 + 16, 32, 3);
+  convFb = conv("convFb", 32, 32, 3);
+  convFc = conv("convFc", 32, kChannels, 3);
 }
 
-torch::Tensor KeypointOffsetNetImpl::forward(const torch::Tensor& features, const torch::Tensor& gray) {
+torch::Tensor FineNetImpl::forward(const torch::Tensor& features, const torch::Tensor& gray) {
   const int64_t h = features.size(2), w = features.size(3);
   Require(gray.dim() == 4 && gray.size(1) == 1 && gray.size(2) >= 8 * h && gray.size(3) >= 8 * w,
-          "KeypointOffsetNet: the gray input must be [B, 1, >= 8h, >= 8w] for [B, C, h, w] features");
-  const torch::Tensor context = F::interpolate(
-      convOf(features), F::InterpolateFuncOptions().size(std::vector<int64_t>{8 * h, 8 * w}).mode(torch::kBilinear).align_corners(false));
+          "FineNet: the gray input must be [B, 1, >= 8h, >= 8w] for [B, C, h, w] features");
+  const torch::Tensor context =
+      F::interpolate(convFf(features), F::InterpolateFuncOptions()
+                                           .size(std::vector<int64_t>{8 * h, 8 * w})
+                                           .mode(torch::kBilinear)
+                                           .align_corners(false));
   const torch::Tensor image = gray.slice(2, 0, 8 * h).slice(3, 0, 8 * w).to(context.scalar_type());
-  const torch::Tensor x = torch::relu(convOb(torch::relu(convOa(torch::cat({image, context}, 1)))));
-  return convOc(x).squeeze(1);
+  const torch::Tensor x = torch::relu(convFb(torch::relu(convFa(torch::cat({image, context}, 1)))));
+  return convFc(x);
 }
 
-void KeypointOffsetNetImpl::InitForTraining() {
+void FineNetImpl::InitForTraining() {
   torch::NoGradGuard no_grad;
-  for (torch::nn::Conv2d* c : {&convOf, &convOa, &convOb}) {
+  for (torch::nn::Conv2d* c : {&convFf, &convFa, &convFb, &convFc}) {
     const torch::Tensor& wt = (*c)->weight;
-    wt.normal_(0, std::sqrt(2.0 / static_cast<double>(wt.size(1) * wt.size(2) * wt.size(3))));
+    const double gain = c == &convFc || c == &convFf ? 1.0 : 2.0;  // no ReLU after these
+    wt.normal_(0, std::sqrt(gain / static_cast<double>(wt.size(1) * wt.size(2) * wt.size(3))));
     (*c)->bias.zero_();
   }
-  convOc->weight.zero_();
-  convOc->bias.zero_();
 }
 
-torch::Tensor WindowOffsets(const torch::Tensor& scores, const torch::Tensor& keypoints, int radius) {
-  Require(scores.dim() == 2, "WindowOffsets: expected [H, W] scores");
-  Require(radius >= 0, "WindowOffsets: radius must be >= 0, got ", radius);
-  const int64_t h = scores.size(0), w = scores.size(1), n = keypoints.size(0);
-  if (n == 0) return torch::zeros({0, 2}, scores.options());
-  const auto long_opts = torch::TensorOptions().dtype(torch::kInt64).device(scores.device());
+namespace {
+// Flat indices into an h x w map of the (2r+1)^2 window around each point ([N, 2] px, rounded),
+// clamped to the map, and whether each is inside it: both [N, K]; and the window's steps [K, 2].
+struct Windows {
+  torch::Tensor index, inside, steps;
+};
+Windows WindowPixels(const torch::Tensor& points, int64_t h, int64_t w, int radius, const torch::Device& device) {
+  const auto long_opts = torch::TensorOptions().dtype(torch::kInt64).device(device);
   const torch::Tensor d = torch::arange(-radius, radius + 1, long_opts);
   const std::vector<torch::Tensor> grid = torch::meshgrid({d, d}, "ij");
-  const torch::Tensor dy = grid[0].flatten(), dx = grid[1].flatten();  // [K]
-  const torch::Tensor kp = torch::round(keypoints.to(scores.device())).to(torch::kInt64);
-  const torch::Tensor x = kp.select(1, 0).unsqueeze(1) + dx, y = kp.select(1, 1).unsqueeze(1) + dy;  // [N, K]
-  const torch::Tensor inside = (x >= 0) & (x < w) & (y >= 0) & (y < h);
-  const torch::Tensor index = (y.clamp(0, h - 1) * w + x.clamp(0, w - 1)).flatten();
-  const torch::Tensor logits = scores.flatten().index_select(0, index).view({n, -1}).to(torch::kFloat32);
-  const torch::Tensor p = torch::softmax(logits.masked_fill(~inside, -1e9), 1);
-  const torch::Tensor step = torch::stack({dx, dy}, 1).to(torch::kFloat32);  // [K, 2]
-  return torch::matmul(p, step).to(scores.scalar_type());
+  const torch::Tensor dy = grid[0].flatten(), dx = grid[1].flatten();
+  const torch::Tensor p = torch::round(points.to(device)).to(torch::kInt64);
+  const torch::Tensor x = p.select(1, 0).unsqueeze(1) + dx, y = p.select(1, 1).unsqueeze(1) + dy;
+  Windows out;
+  out.inside = (x >= 0) & (x < w) & (y >= 0) & (y < h);
+  out.index = y.clamp(0, h - 1) * w + x.clamp(0, w - 1);
+  out.steps = torch::stack({dx, dy}, 1).to(torch::kFloat32);
+  return out;
+}
+}  // namespace
+
+torch::Tensor WindowCorrelation(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
+                                int radius) {
+  Require(fine1.dim() == 3 && query.dim() == 2 && query.size(1) == fine1.size(0) && keypoints1.dim() == 2 &&
+              keypoints1.size(0) == query.size(0),
+          "WindowCorrelation: expected query [N, C], fine1 [C, H, W] and keypoints1 [N, 2]");
+  Require(radius >= 0, "WindowCorrelation: radius must be >= 0, got ", radius);
+  const int64_t c = fine1.size(0), h = fine1.size(1), w = fine1.size(2), n = query.size(0);
+  if (n == 0) return torch::zeros({0, 2}, fine1.options().dtype(torch::kFloat32));
+  const Windows win = WindowPixels(keypoints1, h, w, radius, fine1.device());
+  const torch::Tensor around = fine1.reshape({c, h * w}).index_select(1, win.index.flatten()).view({c, n, -1});
+  const torch::Tensor logits = torch::einsum("nc,cnk->nk", {query.to(torch::kFloat32), around.to(torch::kFloat32)});
+  const torch::Tensor p = torch::softmax(logits.masked_fill(~win.inside, -1e9), 1);
+  return torch::matmul(p, win.steps);
+}
+
+torch::Tensor FineAt(const torch::Tensor& fine, const torch::Tensor& keypoints) {
+  Require(fine.dim() == 3 && keypoints.dim() == 2, "FineAt: expected fine [C, H, W] and keypoints [N, 2]");
+  const int64_t c = fine.size(0), h = fine.size(1), w = fine.size(2);
+  if (keypoints.size(0) == 0) return torch::zeros({0, c}, fine.options());
+  const torch::Tensor p = torch::round(keypoints.to(fine.device())).to(torch::kInt64);
+  const torch::Tensor index = p.select(1, 1).clamp(0, h - 1) * w + p.select(1, 0).clamp(0, w - 1);
+  return fine.reshape({c, h * w}).index_select(1, index).t();
 }
 
 torch::Tensor CellScores(const torch::Tensor& logits) {

@@ -38,38 +38,42 @@ class SuperPointNetImpl : public torch::nn::Module {
 };
 TORCH_MODULE(SuperPointNet);
 
-// The keypoint offset head: where near its lattice position each keypoint lies. The shipped
-// detector puts every keypoint at one pixel of its 8 x 8 cell; this head scores every pixel of the
-// network's input (a small full-resolution CNN on the gray image beside the encoder's features,
-// projected to 16 channels and upsampled, which say what structure is there across modalities),
-// and each keypoint moves to the soft-argmax of those scores over the (2 r + 1)^2 window around
-// it (WindowOffsets). A score map computed by convolutions moves with the image, so the moved
-// keypoints move with the ground: the head is learnt so that the two views' keypoints of a
-// ground-truth positive meet (KeypointOffsetLoss, train/loss.h). The descriptors stay sampled at
-// the lattice position, so the head changes where matches are, not which. Model files keep it
-// under `offset.`.
-class KeypointOffsetNetImpl : public torch::nn::Module {
+// The fine matching head: sub-pixel positions for matches between keypoints on the 8 px lattice.
+// The shipped detector puts every keypoint at one pixel of its 8 x 8 cell, so a match's two
+// keypoints are up to about 4 px from corresponding exactly. This head computes a full-resolution
+// feature map of each image (a small CNN on the gray image beside the encoder's features,
+// projected and upsampled, which say what structure is there across modalities); a match
+// (kp0, kp1) then moves kp1 to the soft-argmax, over the (2 r + 1)^2 window around kp1, of the
+// similarity between image0's fine feature at kp0 and image1's around kp1 (WindowCorrelation),
+// as the fine stage of LoFTR-type matchers does. Trained on FineMatchLoss (train/loss.h): the
+// moved kp1 should be H kp0. Model files keep it under `fine.`.
+class FineNetImpl : public torch::nn::Module {
  public:
+  static constexpr int kChannels = 16;
   static constexpr int kRadius = 7;  // px of the network's input: the window is 15 x 15
 
-  KeypointOffsetNetImpl();
+  FineNetImpl();
   // features: [B, 128, h, w] of `gray` [B, 1, H, W] (H >= 8 h, W >= 8 w; its top-left 8h x 8w is
-  // read); returns [B, 8 h, 8 w] score logits.
+  // read); returns [B, kChannels, 8 h, 8 w].
   torch::Tensor forward(const torch::Tensor& features, const torch::Tensor& gray);
-  // He-normal hidden layers, zero output layer: a fresh head scores every pixel alike, so it moves
-  // no keypoint (but those within kRadius of the border, whose windows are cut).
+  // He-normal convolutions (the output layer with gain 1), zero biases.
   void InitForTraining();
 
-  torch::nn::Conv2d convOf{nullptr}, convOa{nullptr}, convOb{nullptr}, convOc{nullptr};
+  torch::nn::Conv2d convFf{nullptr}, convFa{nullptr}, convFb{nullptr}, convFc{nullptr};
 };
-TORCH_MODULE(KeypointOffsetNet);
+TORCH_MODULE(FineNet);
 
-// Each keypoint's move: the soft-argmax of `scores` ([H, W] logits) over the window of radius
-// `radius` around it (pixels outside the map left out), as (dx, dy) from the keypoint.
-// keypoints: [N, 2] float px at integer positions (as SelectKeypoints gives them); returns
-// [N, 2] (differentiable in scores).
-torch::Tensor WindowOffsets(const torch::Tensor& scores, const torch::Tensor& keypoints,
-                            int radius = KeypointOffsetNetImpl::kRadius);
+// Each query's move: the soft-argmax of <query_n, fine1 at p> over the pixels p of the window of
+// radius `radius` around keypoints1_n (pixels outside the map left out), as (dx, dy).
+// query: [N, C] (image0's fine features at the matches' keypoints0); fine1: [C, H, W];
+// keypoints1: [N, 2] float px, rounded to the window's centre pixel. Returns [N, 2]
+// (differentiable in query and fine1).
+torch::Tensor WindowCorrelation(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
+                                int radius = FineNetImpl::kRadius);
+
+// The fine features at integer pixels: fine [C, H, W], keypoints [N, 2] float px (rounded,
+// clamped to the map); returns [N, C].
+torch::Tensor FineAt(const torch::Tensor& fine, const torch::Tensor& keypoints);
 
 // forward's scores from the detector logits: softmax over the 65 channels, dustbin dropped, cells
 // unfolded to pixels. logits: [B, 65, h, w]; returns [B, 8 h, 8 w].

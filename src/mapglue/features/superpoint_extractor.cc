@@ -23,7 +23,7 @@ void SuperPointOptions::Check() const {
 struct SuperPointExtractor::Impl {
   SuperPointOptions options;
   SuperPointNet net;
-  KeypointOffsetNet offset{nullptr};  // null without options.offset_prefix
+  FineNet fine{nullptr};  // null without options.fine_prefix
   torch::Device device{torch::kCPU};
   bool bf16 = false;  // the CNN under CPU autocast, its weights channels-last
 };
@@ -46,15 +46,15 @@ SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options, const
   LoadStateDict(*impl_->net, file, options.prefix);
   impl_->net->eval();
   impl_->net->to(impl_->device);
-  if (!options.offset_prefix.empty()) {
-    impl_->offset = KeypointOffsetNet();
-    LoadStateDict(*impl_->offset, file, options.offset_prefix);
-    impl_->offset->eval();
-    impl_->offset->to(impl_->device);
+  if (!options.fine_prefix.empty()) {
+    impl_->fine = FineNet();
+    LoadStateDict(*impl_->fine, file, options.fine_prefix);
+    impl_->fine->eval();
+    impl_->fine->to(impl_->device);
   }
   impl_->bf16 = impl_->device.is_cpu() && UsesBFloat16(options.precision, true);
   if (impl_->bf16) ToChannelsLast(*impl_->net);
-  if (impl_->bf16 && impl_->offset) ToChannelsLast(*impl_->offset);
+  if (impl_->bf16 && impl_->fine) ToChannelsLast(*impl_->fine);
 }
 
 SuperPointExtractor::~SuperPointExtractor() = default;
@@ -82,7 +82,7 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   }
   Require(rgb.cols >= 8 && rgb.rows >= 8, Name(), ": image ", image.source, " is smaller than 8x8 px");
   const torch::Tensor gray = RgbToGray(RgbToTensor(rgb)).to(impl_->device);
-  torch::Tensor logits, raw, offsets;
+  torch::Tensor logits, raw, fine;
   {
     // Only the convolutions in bf16; the softmax and the normalisation run in fp32 below.
     CpuAutocast autocast(impl_->bf16);
@@ -90,7 +90,7 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
     const torch::Tensor x = impl_->net->Encode(input);
     logits = impl_->net->DetectorLogits(x).to(torch::kFloat32).contiguous();
     raw = impl_->net->RawDescriptors(x).to(torch::kFloat32).contiguous();
-    if (impl_->offset) offsets = impl_->offset->forward(x, input).to(torch::kFloat32)[0].contiguous().to(torch::kCPU);
+    if (impl_->fine) fine = impl_->fine->forward(x, input).to(torch::kFloat32)[0].to(torch::kCPU);
   }
   const torch::Tensor scores = CellScores(logits)[0].to(torch::kCPU);
   const torch::Tensor descriptors = NormalizeDescriptors(raw).to(torch::kCPU);
@@ -103,21 +103,13 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   const torch::Tensor& values = selected.scores;
   const torch::Tensor& saliency = selected.saliency;
   const torch::Tensor sampled = SampleDescriptors(keypoints, descriptors);
-  torch::Tensor placed = keypoints;
-  if (offsets.defined()) {
-    // Moved keypoints stay on the network's input.
-    const torch::Tensor moved = keypoints + WindowOffsets(offsets, keypoints);
-    placed = torch::stack({moved.select(1, 0).clamp(0, static_cast<double>(scores.size(1) - 1)),
-                           moved.select(1, 1).clamp(0, static_cast<double>(scores.size(0) - 1))},
-                          1);
-  }
   times_.saliency = selected.saliency_seconds;
   times_.select = watch.seconds() - selected.saliency_seconds;
 
   Features f;
   f.image_size = image.size();
   f.descriptors = TensorToMat(sampled);
-  const auto kp = placed.accessor<float, 2>();
+  const auto kp = keypoints.accessor<float, 2>();
   const auto sc = values.accessor<float, 1>();
   for (int64_t i = 0; i < keypoints.size(0); ++i) {
     // Network pixels back to image pixels (pixel-centre convention of the resize).
@@ -129,6 +121,10 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   f.cells = cv::Size(static_cast<int>(descriptors.size(3)), static_cast<int>(descriptors.size(2)));
   f.dense = TensorToMat(descriptors[0].flatten(1).t().contiguous());
   f.dense_scale = cv::Point2d(sx, sy);
+  if (fine.defined()) {
+    f.fine_size = cv::Size(static_cast<int>(fine.size(2)), static_cast<int>(fine.size(1)));
+    f.fine = TensorToMat(fine.reshape({fine.size(0), -1}).contiguous());
+  }
   if (dense) {
     dense->scores = FromTorch(scores);
     dense->descriptors = FromTorch(descriptors[0]);

@@ -15,11 +15,9 @@ struct SuperPointOptions {
   KeypointConfig keypoints;       // the model's selection parameters (SES or NMS, thresholds)
   std::string weights;            // safetensors with conv1a.weight ... convDb.bias
   std::string prefix;             // prefix of the tensor names in that file ("" for a converted checkpoint)
-  // Prefix of the keypoint offset head's tensors in that file (KeypointOffsetNet,
-  // features/superpoint.h; "offset." in a model file), "" for none: keypoints stay at the
-  // detector's pixels. With it, each keypoint moves to its window's soft-argmax (WindowOffsets)
-  // after selection; the descriptors are sampled where the detector put it.
-  std::string offset_prefix;
+  // Prefix of the fine matching head's tensors in that file (FineNet, features/superpoint.h;
+  // "fine." in a model file), "" for none. With it, Extract also gives Features::fine.
+  std::string fine_prefix;
   int max_keypoints = 2048;       // top K by score (fewer when there are fewer candidates)
   int max_side = 0;               // network input longer side (0 = the image as given)
   std::string device = "cpu";

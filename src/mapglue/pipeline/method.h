@@ -19,9 +19,9 @@ struct MethodOptions {
   // Matcher arithmetic: fp32, bf16 (transformer layers in bfloat16), or auto (bf16 on CPUs with
   // AMX or AVX512-BF16, else fp32).
   std::string precision = "auto";
-  // Learned models with a keypoint offset head (`offset.*` in the model file): move each keypoint
-  // by it (false: keypoints at the detector's pixels, as a model without the head).
-  bool keypoint_offsets = true;
+  // Learned models with a fine matching head (`fine.*` in the model file): refine every match's
+  // image1 point with it (false: matches at the detector's pixels, as a model without the head).
+  bool fine_matching = true;
   void Check() const;
 };
 

@@ -66,7 +66,7 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
   SuperPointOptions superpoint;
   superpoint.keypoints = config.keypoints;
   superpoint.prefix = "superpoint.";
-  if (options.keypoint_offsets && file.contains_prefix("offset.")) superpoint.offset_prefix = "offset.";
+  if (options.fine_matching && file.contains_prefix("fine.")) superpoint.fine_prefix = "fine.";
   superpoint.max_keypoints = options.max_keypoints;
   superpoint.device = options.device;
   superpoint.precision = options.precision;

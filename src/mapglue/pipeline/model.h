@@ -2,8 +2,8 @@
 // configuration, the model file, and the methods built from it.
 //
 // A model file is one safetensors file: SuperPoint weights under `superpoint.`, the matcher under
-// `matcher.`, optionally a keypoint offset head (KeypointOffsetNet, features/superpoint.h) under
-// `offset.`, and the metadata key `mapglue_config` holding ModelConfig as JSON. MobileSAM's image
+// `matcher.`, optionally a fine matching head (FineNet, features/superpoint.h) under
+// `fine.`, and the metadata key `mapglue_config` holding ModelConfig as JSON. MobileSAM's image
 // encoder is not in it (it is the user's download): semantic models take it from
 // MethodOptions::semantic_weights.
 #pragma once

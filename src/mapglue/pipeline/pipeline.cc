@@ -12,6 +12,7 @@
 #include "mapglue/core/error.h"
 #include "mapglue/core/json_util.h"
 #include "mapglue/core/timer.h"
+#include "mapglue/features/fine_refine.h"
 #include "mapglue/features/refine_points.h"
 #include "mapglue/geometry/metrics.h"
 
@@ -129,6 +130,8 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
     r.points0.push_back(r.features0.keypoints[a]);
     r.points1.push_back(r.features1.keypoints[b]);
   }
+  // A model's fine matching head (when it has one) moves the points onto each other first.
+  RefineMatchesFine(r.features0, r.features1, r.matches, &r.points1);
   if (refine_points) {
     r.points_refined = true;
     r.point_refinement = RefineMatchPoints(r.features0, r.features1, r.matches, &r.points1);

@@ -9,8 +9,7 @@ namespace F = torch::nn::functional;
 
 namespace mapglue {
 
-BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16,
-                           KeypointOffsetNetImpl* offset) {
+BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16, FineNetImpl* fine) {
   CpuAutocast autocast(bf16);
   const torch::Tensor x = net.Encode(image);
   BackboneOutput d;
@@ -20,7 +19,7 @@ BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, b
     d.scores = CellScores(d.logits);
   }
   d.descriptors = NormalizeDescriptors(net.RawDescriptors(x).to(torch::kFloat32));
-  if (offset) d.offsets = offset->forward(x, image).to(torch::kFloat32);
+  if (fine) d.fine = fine->forward(x, image).to(torch::kFloat32);
   return d;
 }
 

@@ -19,7 +19,7 @@ struct BackboneOutput {
   torch::Tensor logits;       // [B, 65, H/8, W/8] float32
   torch::Tensor scores;       // [B, H, W] detached probabilities
   torch::Tensor descriptors;  // [B, 256, H/8, W/8] float32, L2-normalised
-  torch::Tensor offsets;      // [B, H, W] float32 score logits of the keypoint offset head, with one
+  torch::Tensor fine;         // [B, C, H, W] float32 fine features, with a fine matching head
 };
 
 // Each cell's distribution over its 64 pixels, whatever its dustbin ([B, 65, H/8, W/8] logits ->
@@ -34,10 +34,9 @@ torch::Tensor CellPositions(const torch::Tensor& logits);
 // distribution is about uniform, where the gradient of a position loss is largest.
 void ResetDetectorPositions(SuperPointNetImpl& net);
 
-// image: [B, 1, H, W] gray in [0, 1]; bf16: the convolutions under CpuAutocast; `offset` (may be
-// null) the keypoint offset head, run on the same encoder features.
-BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16,
-                           KeypointOffsetNetImpl* offset = nullptr);
+// image: [B, 1, H, W] gray in [0, 1]; bf16: the convolutions under CpuAutocast; `fine` (may be
+// null) the fine matching head, run on the same encoder features.
+BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16, FineNetImpl* fine = nullptr);
 
 // Keypoints of every view on the current detector (no gradient) with their descriptors (with
 // gradient). image: [B, 1, H, W] the views; DetectKeypoints at threshold 0: always the top

@@ -252,20 +252,21 @@ torch::Tensor MapPoints(const torch::Tensor& points, const cv::Matx33d& h) {
 }
 }  // namespace
 
-torch::Tensor KeypointOffsetLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& off0,
-                                 const torch::Tensor& off1, const torch::Tensor& positives,
-                                 const cv::Matx33d& h_1_from_0, double* distance) {
-  Require(kp0.dim() == 2 && kp0.sizes() == off0.sizes() && kp1.dim() == 2 && kp1.sizes() == off1.sizes(),
-          "KeypointOffsetLoss: keypoints and offsets must be [N, 2] alike");
+torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& fine0,
+                            const torch::Tensor& fine1, const torch::Tensor& positives, const cv::Matx33d& h_1_from_0,
+                            double* distance) {
+  Require(kp0.dim() == 2 && kp1.dim() == 2 && fine0.dim() == 3 && fine1.dim() == 3,
+          "FineMatchLoss: expected keypoints [N, 2] and fine maps [C, H, W]");
   if (positives.size(0) == 0) {
     if (distance) *distance = 0;
-    return (off0.sum() + off1.sum()) * 0;
+    return (fine0.sum() + fine1.sum()) * 0;
   }
   constexpr double eps = 0.5;
   const torch::Tensor i = positives.select(1, 0).to(kp0.device()), j = positives.select(1, 1).to(kp0.device());
-  const torch::Tensor p0 = kp0.index_select(0, i) + off0.index_select(0, i);
-  const torch::Tensor p1 = kp1.index_select(0, j) + off1.index_select(0, j);
-  const torch::Tensor r1 = MapPoints(p0, h_1_from_0) - p1, r0 = MapPoints(p1, h_1_from_0.inv()) - p0;
+  const torch::Tensor p0 = torch::round(kp0.index_select(0, i)), p1 = torch::round(kp1.index_select(0, j));
+  const torch::Tensor moved1 = p1 + WindowCorrelation(FineAt(fine0, p0), fine1, p1);
+  const torch::Tensor moved0 = p0 + WindowCorrelation(FineAt(fine1, p1), fine0, p0);
+  const torch::Tensor r1 = MapPoints(p0, h_1_from_0) - moved1, r0 = MapPoints(p1, h_1_from_0.inv()) - moved0;
   const torch::Tensor d = torch::cat({r1, r0}, 0).pow(2).sum(1);
   if (distance) *distance = torch::sqrt(d.detach()).mean().item<double>();
   return (torch::sqrt(d + eps * eps) - eps).mean();

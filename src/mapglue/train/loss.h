@@ -102,17 +102,17 @@ constexpr int64_t kIgnoredCell = -100;
 torch::Tensor CrossViewCellLabels(const torch::Tensor& scores, const std::vector<cv::Matx33d>& h_1_from_0,
                                   int nms_radius, double threshold, int border, int tolerance);
 
-// KeypointOffsetLoss: the ground-truth positives' keypoints, each moved by its offset, should be
-// one ground point. For positive (i, j), r1 = H (kp0_i + off0_i) - (kp1_j + off1_j) in image1 and
-// r0 = H^-1 (kp1_j + off1_j) - (kp0_i + off0_i) in image0; the loss is the mean over positives
+// FineMatchLoss: the fine matching head's moves at the ground-truth positives. For positive
+// (i, j), image0's fine feature at kp0_i against image1's window around kp1_j moves kp1_j by
+// WindowCorrelation (features/superpoint.h), which should land on H kp0_i; and the other way,
+// image1's feature at kp1_j moves kp0_i towards H^-1 kp1_j. The loss is the mean over positives
 // and both directions of the Charbonnier distance sqrt(|r|^2 + eps^2) - eps (eps 0.5 px: about
-// |r| for misses of a pixel or more, quadratic below). A constant offset cannot lower it (the
-// lattice residuals are random under random homographies); offsets that follow the image content
-// to the same place in both views can. kp0 [M, 2], kp1 [N, 2] float px; off0 [M, 2], off1 [N, 2]
-// (with gradient); positives [P, 2] int64 (i, j). `distance`, when given, gets the mean |r| (px).
-torch::Tensor KeypointOffsetLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& off0,
-                                 const torch::Tensor& off1, const torch::Tensor& positives,
-                                 const cv::Matx33d& h_1_from_0, double* distance = nullptr);
+// |r| for misses of a pixel or more, quadratic below). kp0 [M, 2], kp1 [N, 2] float px at integer
+// positions; fine0, fine1: [C, H, W] (with gradient); positives [P, 2] int64 (i, j).
+// `distance`, when given, gets the mean |r| (px).
+torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& fine0,
+                            const torch::Tensor& fine1, const torch::Tensor& positives, const cv::Matx33d& h_1_from_0,
+                            double* distance = nullptr);
 
 // The predicted-match mask Pr above: [M, N] bool.
 torch::Tensor PredictedMatches(const torch::Tensor& log_p, double threshold);

@@ -30,7 +30,7 @@ void LossWeights::Check() const {
           "train: confidence_weight needs deep_supervision (every layer's matches are its targets)");
   Require(dense_descriptor >= 0, "train: dense_descriptor_weight must be >= 0");
   Require(repeatability >= 0, "train: repeatability_weight must be >= 0");
-  Require(offset >= 0, "train: offset_weight must be >= 0");
+  Require(fine >= 0, "train: fine_weight must be >= 0");
   Require(repeatability_patch >= 2 && repeatability_patch % 2 == 0 && repeatability_patch <= 64,
           "train: repeatability_patch must be even and in [2, 64], got ", repeatability_patch);
   Require(detector >= 0, "train: detector_weight must be >= 0");
@@ -77,7 +77,7 @@ void TrainConfig::Check() const {
   teacher.Check();
   Require(
       loss.matcher > 0 || loss.confidence > 0 || loss.descriptor > 0 || loss.detector > 0 || loss.dense_descriptor > 0 ||
-          loss.repeatability > 0 || loss.offset > 0 || teacher.distils(),
+          loss.repeatability > 0 || loss.fine > 0 || teacher.distils(),
       "train: every loss weight is 0");
   validation.Check();
   Require(checkpoint_every >= 1, "train: checkpoint_every must be >= 1");

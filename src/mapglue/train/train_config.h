@@ -62,11 +62,11 @@ struct LossWeights {
   // 0: off.
   double repeatability = 0;
   int repeatability_patch = 16;
-  // KeypointOffsetLoss (train/loss.h) on the keypoint offset head (KeypointOffsetNet,
-  // features/superpoint.h) at the ground-truth positives; > 0 also makes the head learn (within
-  // `trainable`, as offset.*) and puts it in the run's checkpoints and model files. 0: off (a head
-  // loaded with init_weights is kept, frozen, and exported).
-  double offset = 0;
+  // FineMatchLoss (train/loss.h) on the fine matching head (FineNet, features/superpoint.h) at
+  // the ground-truth positives; > 0 also makes the head learn (within `trainable`, as fine.*) and
+  // puts it in the run's checkpoints and model files. 0: off (a head loaded with init_weights is
+  // kept, frozen, and exported).
+  double fine = 0;
   void Check() const;
 };
 
@@ -189,7 +189,7 @@ struct TrainConfig {
     visit("dense_descriptor_weight", self.loss.dense_descriptor);
     visit("repeatability_weight", self.loss.repeatability);
     visit("repeatability_patch", self.loss.repeatability_patch);
-    visit("offset_weight", self.loss.offset);
+    visit("fine_weight", self.loss.fine);
     visit("descriptor_temperature", self.loss.descriptor_temperature);
     visit("matcher_init", self.init.matcher_init);
     visit("init_weights", self.init.weights);

@@ -125,13 +125,13 @@ void AppendLine(const std::string& path, const std::string& header, const std::s
   out << line << "\n";
 }
 
-// `offset` (may be null): the keypoint offset head, exported under offset.
-void ExportNets(const SuperPointNetImpl& sp, const MapGlueNetImpl& matcher, const KeypointOffsetNetImpl* offset,
+// `fine` (may be null): the fine matching head, exported under fine.
+void ExportNets(const SuperPointNetImpl& sp, const MapGlueNetImpl& matcher, const FineNetImpl* fine,
                 const ModelConfig& model, const std::string& path, bool half, const std::string& note) {
   SafeTensors file;
   SaveStateDict(sp, &file, "superpoint.", half);
   SaveStateDict(matcher, &file, "matcher.", half);
-  if (offset) SaveStateDict(*offset, &file, "offset.", half);
+  if (fine) SaveStateDict(*fine, &file, "fine.", half);
   file.metadata["mapglue_config"] = model.ToJson().dump();
   file.metadata["note"] = note;
   WriteSafetensors(path, file);
@@ -172,10 +172,10 @@ struct Trainer::Impl {
   torch::Device device{torch::kCPU};
   SuperPointNet sp;
   MapGlueNet matcher{nullptr};
-  // The keypoint offset head; part of the run (checkpoints, exports) when `with_offset`: the
-  // offset loss is on, or init_weights had one.
-  KeypointOffsetNet offset{nullptr};
-  bool with_offset = false;
+  // The fine matching head; part of the run (checkpoints, exports) when `with_fine`: the fine
+  // loss is on, or init_weights had one.
+  FineNet fine{nullptr};
+  bool with_fine = false;
   ALNet teacher{nullptr};                                // frozen, eval mode; null without config.teacher
   std::vector<torch::Tensor> sp_params, matcher_params;  // Adam's param groups 0 and 1
   std::unique_ptr<torch::optim::Adam> adam;
@@ -185,7 +185,7 @@ struct Trainer::Impl {
   bool bf16 = false;  // SuperPoint's convolutions under CPU autocast (config.precision)
 
   std::string Path(const char* name) const { return (fs::path(dir) / name).string(); }
-  const KeypointOffsetNetImpl* ExportedOffset() const { return with_offset ? offset.get() : nullptr; }
+  const FineNetImpl* ExportedFine() const { return with_fine ? fine.get() : nullptr; }
 
   // Loss of pairs [begin, end) of `batch`, scaled by (end - begin) / batch_size; stats accumulate
   // sums over pairs.
@@ -243,7 +243,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
   for (size_t i = begin; i < end; ++i) images.push_back(ToImageTensor(batch[i].image1));
   const torch::Tensor image = torch::cat(images, 0).to(device);  // [2b, 1, S, S]: views 0 then views 1
   const int64_t S = image.size(2), W = image.size(3);
-  const BackboneOutput dense = RunBackbone(*sp, image, bf16, w.offset > 0 ? offset.get() : nullptr);
+  const BackboneOutput dense = RunBackbone(*sp, image, bf16, w.fine > 0 ? fine.get() : nullptr);
   StopPoint();
   TeacherTargets taught;
   if (teacher) taught = RunTeacher(*teacher, image, bf16);
@@ -300,13 +300,11 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
       match_loss = match_loss + c.teacher.descriptor_weight * kd;
       acc->teacher_descriptor += kd.item<double>();
     }
-    if (w.offset > 0) {
+    if (w.fine > 0) {
       double px = 0;
-      const torch::Tensor ol =
-          KeypointOffsetLoss(kps[i], kps[b + i], WindowOffsets(dense.offsets[i], kps[i]),
-                             WindowOffsets(dense.offsets[b + i], kps[b + i]), positives, h, &px);
-      match_loss = match_loss + w.offset * ol;
-      acc->offset += ol.item<double>(), acc->offset_px += px;
+      const torch::Tensor fl = FineMatchLoss(kps[i], kps[b + i], dense.fine[i], dense.fine[b + i], positives, h, &px);
+      match_loss = match_loss + w.fine * fl;
+      acc->fine += fl.item<double>(), acc->fine_px += px;
     }
     if (w.repeatability > 0) {
       const torch::Tensor rl = RepeatabilityLoss(heat[i], heat[b + i], h, w.repeatability_patch);
@@ -351,7 +349,7 @@ void Trainer::Impl::LoadCheckpoint(const std::string& path) {
   // A run that gained the head after its checkpoint (init_weights replaced by a model with one)
   // keeps the loaded head.
   torch::serialize::InputArchive part;
-  if (with_offset && ar.try_read("offset", part)) offset->load(part);
+  if (with_fine && ar.try_read("fine", part)) fine->load(part);
   step = LoadStep(ar, path);
   saved_step = step;
 }
@@ -361,9 +359,9 @@ void Trainer::Impl::InitNetworks() {
   sp = SuperPointNet();
   // A resumed run overwrites these from its checkpoint.
   sp->InitForTraining();
-  offset = KeypointOffsetNet();
-  offset->InitForTraining();
-  with_offset = config.loss.offset > 0;
+  fine = FineNet();
+  fine->InitForTraining();
+  with_fine = config.loss.fine > 0;
   matcher = MapGlueNet(config.model.matcher);
   bool matcher_loaded = false;
   if (!config.init.weights.empty()) {
@@ -373,9 +371,9 @@ void Trainer::Impl::InitNetworks() {
       LoadStateDict(*matcher, file, "matcher.");
       matcher_loaded = true;
     }
-    if (file.contains_prefix("offset.")) {
-      LoadStateDict(*offset, file, "offset.");
-      with_offset = true;
+    if (file.contains_prefix("fine.")) {
+      LoadStateDict(*fine, file, "fine.");
+      with_fine = true;
     }
   }
   if (config.init.reset_detector_positions) ResetDetectorPositions(*sp);
@@ -383,7 +381,7 @@ void Trainer::Impl::InitNetworks() {
     matcher->InitForTraining(config.loss.descriptor_temperature);
   sp->to(device);
   matcher->to(device);
-  offset->to(device);
+  fine->to(device);
   bf16 = device.is_cpu() && UsesBFloat16(config.precision, true);
   if (config.teacher.enabled()) {
     teacher = LoadAlike(config.teacher.weights, config.teacher.kind);
@@ -408,9 +406,9 @@ void Trainer::Impl::InitOptimizer() {
     p.value().set_requires_grad(!frozen);
     if (!frozen) sp_params.push_back(p.value());
   }
-  // The offset head learns only under its loss (so runs without it keep their optimiser state).
-  for (auto& p : offset->named_parameters()) {
-    const bool frozen = config.loss.offset <= 0 || !learns("offset." + p.key());
+  // The fine head learns only under its loss (so runs without it keep their optimiser state).
+  for (auto& p : fine->named_parameters()) {
+    const bool frozen = config.loss.fine <= 0 || !learns("fine." + p.key());
     p.value().set_requires_grad(!frozen);
     if (!frozen) sp_params.push_back(p.value());
   }
@@ -421,8 +419,8 @@ void Trainer::Impl::InitOptimizer() {
   }
   for (size_t i = 0; i < prefix_used.size(); ++i)
     Require(prefix_used[i] > 0, "train: trainable prefix '", config.init.trainable[i],
-            "' names no parameter (names look like superpoint.convPa, matcher.transformers.0 or offset.convOa; "
-            "offset.* learns only with offset_weight > 0)");
+            "' names no parameter (names look like superpoint.convPa, matcher.transformers.0 or fine.convFa; "
+            "fine.* learns only with fine_weight > 0)");
   // Backward checks for a stop signal as each parameter's gradient arrives, so that SIGTERM ends
   // even a long step within a layer's time.
   for (auto* params : {&sp_params, &matcher_params})
@@ -520,7 +518,7 @@ StepStats Trainer::Step() {
   // Every term of the objective (the matcher's may be off): one that is not finite is divergence.
   const double loss =
       (s.loss + s.detector + s.descriptor + s.dense + s.teacher_descriptor + s.teacher_detector + s.confidence +
-       s.repeatability + s.offset) /
+       s.repeatability + s.fine) /
       n;
   Require(std::isfinite(loss), "train: training diverged at step ", t.step + 1, " (loss ", loss,
           "); the checkpoint of step ", t.saved_step, " is kept: lower lr, or raise warmup_steps or grad_clip");
@@ -536,7 +534,7 @@ StepStats Trainer::Step() {
   s.step = t.step;
   s.loss /= n, s.pos /= n, s.neg /= n, s.fp /= n, s.fn /= n, s.detector /= n, s.descriptor /= n, s.dense /= n,
       s.positives /= n, s.teacher_descriptor /= n, s.teacher_detector /= n, s.confidence /= n, s.repeatability /= n;
-  s.offset /= n, s.offset_px /= n;
+  s.fine /= n, s.fine_px /= n;
   s.seconds = watch.seconds();
   // One row of log.csv; the columns of a run are fixed by its configuration.
   std::string header = "step", row = std::to_string(s.step);
@@ -565,7 +563,7 @@ StepStats Trainer::Step() {
   }
   if (t.config.loss.confidence > 0) column("confidence", "%.6f", s.confidence);
   if (t.config.loss.repeatability > 0) column("repeatability", "%.6f", s.repeatability);
-  if (t.config.loss.offset > 0) column("offset", "%.6f", s.offset), column("offset_px", "%.4f", s.offset_px);
+  if (t.config.loss.fine > 0) column("fine", "%.6f", s.fine), column("fine_px", "%.4f", s.fine_px);
   AppendLine(t.Path("log.csv"), header, row);
   return s;
 }
@@ -592,14 +590,14 @@ void Trainer::SaveCheckpoint() {
   ar.write("superpoint", a_sp);
   ar.write("matcher", a_m);
   ar.write("optimizer", a_opt);
-  if (t.with_offset) {
-    torch::serialize::OutputArchive a_off;
-    t.offset->save(a_off);
-    ar.write("offset", a_off);
+  if (t.with_fine) {
+    torch::serialize::OutputArchive a_fine;
+    t.fine->save(a_fine);
+    ar.write("fine", a_fine);
   }
   ar.write("step", torch::tensor(t.step, torch::kLong));
   WriteAtomically(t.Path("checkpoint.pt"), [&](const std::string& tmp) { ar.save_to(tmp); });
-  ExportNets(*t.sp, *t.matcher, t.ExportedOffset(), t.config.model, t.Path("model.safetensors"), t.config.export_half,
+  ExportNets(*t.sp, *t.matcher, t.ExportedFine(), t.config.model, t.Path("model.safetensors"), t.config.export_half,
              "trained by mapglue train, step " + std::to_string(t.step));
   t.saved_step = t.step;
 }
@@ -608,7 +606,7 @@ std::string Trainer::Validate() {
   Impl& t = *impl_;
   const TrainConfig& c = t.config;
   const std::string model = t.Path("val-model.safetensors");
-  ExportNets(*t.sp, *t.matcher, t.ExportedOffset(), c.model, model, c.export_half,
+  ExportNets(*t.sp, *t.matcher, t.ExportedFine(), c.model, model, c.export_half,
              "validation, step " + std::to_string(t.step));
   MethodOptions mo;
   mo.weights = model;
@@ -674,7 +672,7 @@ void Trainer::Run() {
     if (t.teacher) add(" teacher desc %.3f det %.3f", s.teacher_descriptor, s.teacher_detector);
     if (c.loss.confidence > 0) add(" conf %.3f", s.confidence);
     if (c.loss.repeatability > 0) add(" rep %.3f", s.repeatability);
-    if (c.loss.offset > 0) add(" offset %.3f (%.2f px)", s.offset, s.offset_px);
+    if (c.loss.fine > 0) add(" fine %.3f (%.2f px)", s.fine, s.fine_px);
     progress.Advance(1, status);
     if (t.step % c.checkpoint_every == 0) SaveCheckpoint();
     if (c.validation.enabled() && t.step % c.validation.every == 0) {
@@ -700,11 +698,11 @@ void ExportCheckpoint(const std::string& run_dir, const std::string& model_path,
   LoadArchive(path, &ar, torch::kCPU);
   LoadEntry(ar, "superpoint", *sp, path);
   LoadEntry(ar, "matcher", *matcher, path);
-  KeypointOffsetNet offset;
+  FineNet fine;
   torch::serialize::InputArchive part;
-  const bool with_offset = ar.try_read("offset", part);
-  if (with_offset) offset->load(part);
-  ExportNets(*sp, *matcher, with_offset ? offset.get() : nullptr, config.model, model_path, half,
+  const bool with_fine = ar.try_read("fine", part);
+  if (with_fine) fine->load(part);
+  ExportNets(*sp, *matcher, with_fine ? fine.get() : nullptr, config.model, model_path, half,
              "trained by mapglue train, step " + std::to_string(LoadStep(ar, path)));
 }
 

@@ -5,7 +5,7 @@
 //
 // Run folder: config.json (the resolved configuration), log.csv (one row per step; with a teacher
 // two more columns, teacher_descriptor and teacher_detector; with confidence_weight > 0 one more,
-// confidence; with offset_weight > 0 two more, offset and offset_px), val.csv (one
+// confidence; with fine_weight > 0 two more, fine and fine_px), val.csv (one
 // row per validation), checkpoint.pt (model + Adam state + step; data order is a function of the
 // seed and the step), model.safetensors (the latest checkpoint exported as a model file).
 #pragma once
@@ -26,7 +26,7 @@ struct StepStats {
   double teacher_descriptor = 0, teacher_detector = 0;  // the distillation losses (0 without a teacher)
   double confidence = 0;                                // ConfidenceLoss (0 when off)
   double repeatability = 0;                             // RepeatabilityLoss (0 when off)
-  double offset = 0, offset_px = 0;                     // KeypointOffsetLoss and its mean miss (px; 0 when off)
+  double fine = 0, fine_px = 0;                         // FineMatchLoss and its mean miss (px; 0 when off)
   double positives = 0;                                 // GT positives per pair
   double grad_norm = 0, seconds = 0, lr = 0;
 };

@@ -1,0 +1,48 @@
+#include <torch/torch.h>
+
+#include "mapglue/features/fine_refine.h"
+
+#include "mapglue/core/error.h"
+#include "mapglue/features/superpoint.h"
+
+namespace mapglue {
+
+namespace {
+// A features' fine map as [C, H, W] (no copy) and its keypoints `indices` in network pixels.
+torch::Tensor FineMap(const Features& f) {
+  Require(f.fine.type() == CV_32F && f.fine.isContinuous() &&
+              f.fine.cols == f.fine_size.width * f.fine_size.height,
+          "RefineMatchesFine: a fine map that does not match its size");
+  return torch::from_blob(const_cast<float*>(f.fine.ptr<float>()), {f.fine.rows, f.fine_size.height, f.fine_size.width},
+                          torch::kFloat32);
+}
+torch::Tensor NetworkPoints(const Features& f, const std::vector<int>& indices) {
+  torch::Tensor out = torch::empty({static_cast<int64_t>(indices.size()), 2});
+  auto a = out.accessor<float, 2>();
+  for (size_t i = 0; i < indices.size(); ++i) {
+    const cv::Point2f& p = f.keypoints[static_cast<size_t>(indices[i])];
+    a[static_cast<int64_t>(i)][0] = static_cast<float>((p.x + 0.5) * f.dense_scale.x - 0.5);
+    a[static_cast<int64_t>(i)][1] = static_cast<float>((p.y + 0.5) * f.dense_scale.y - 0.5);
+  }
+  return out;
+}
+}  // namespace
+
+bool RefineMatchesFine(const Features& features0, const Features& features1, const Matches& matches,
+                       std::vector<cv::Point2f>* points1) {
+  if (features0.fine.empty() || features1.fine.empty() || matches.size() == 0) return false;
+  Require(points1->size() == matches.size(), "RefineMatchesFine: one point per match expected");
+  Require(features0.fine.rows == features1.fine.rows, "RefineMatchesFine: fine maps of different depths");
+  torch::NoGradGuard no_grad;
+  const torch::Tensor kp0 = NetworkPoints(features0, matches.indices0), kp1 = NetworkPoints(features1, matches.indices1);
+  const torch::Tensor moved =
+      torch::round(kp1) + WindowCorrelation(FineAt(FineMap(features0), kp0), FineMap(features1), kp1);
+  const auto m = moved.accessor<float, 2>();
+  for (size_t i = 0; i < points1->size(); ++i) {
+    (*points1)[i].x = static_cast<float>((m[static_cast<int64_t>(i)][0] + 0.5) / features1.dense_scale.x - 0.5);
+    (*points1)[i].y = static_cast<float>((m[static_cast<int64_t>(i)][1] + 0.5) / features1.dense_scale.y - 0.5);
+  }
+  return true;
+}
+
+}  // namespace mapglue

@@ -1,0 +1,20 @@
+// Sub-pixel match positions from a model's fine matching head (FineNet, features/superpoint.h).
+// Torch-free header.
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "mapglue/features/features.h"
+#include "mapglue/matcher/matches.h"
+
+namespace mapglue {
+
+// Moves (*points1)[i], the image1 keypoint of match i, to the soft-argmax of the similarity
+// between image0's fine feature at its keypoint and image1's fine features over the 15 x 15
+// window around it (WindowCorrelation). Needs Features::fine in both (a model with a fine head);
+// otherwise nothing changes and it returns false.
+bool RefineMatchesFine(const Features& features0, const Features& features1, const Matches& matches,
+                       std::vector<cv::Point2f>* points1);
+
+}  // namespace mapglue
