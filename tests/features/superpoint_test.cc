@@ -284,7 +284,7 @@ TEST(FineHead, ExtractGivesTheHeadsMapAndLeavesTheKeypointsAlone) {
   LoadStateDict(*net, file, "superpoint.");
   torch::NoGradGuard no_grad;
   const torch::Tensor gray = RgbToGray(RgbToTensor(image.rgb));
-  const torch::Tensor expected = head->forward(net->Encode(gray), gray)[0].reshape({FineNetImpl::kChannels, -1});
+  const torch::Tensor expected = head->forward(net->EncodePyramid(gray))[0].reshape({FineNetImpl::kChannels, -1});
   EXPECT_LT((MatToTensor(fine.fine) - expected).abs().max().item<float>(), 1e-4);
   file.tensors.erase("fine.convFa.bias");
   WriteSafetensors(path, file);

@@ -223,10 +223,12 @@ TEST(WindowCorrelation, SoftArgmaxOfTheSimilarityAroundEachKeypoint) {
   // A fresh head gives C channels at full resolution, and checks its input.
   FineNet head;
   head->InitForTraining();
-  const torch::Tensor features = torch::randn({1, 128, 4, 5});
-  EXPECT_EQ(head->forward(features, torch::rand({1, 1, 35, 44})).sizes(),
-            (torch::IntArrayRef{1, FineNetImpl::kChannels, 32, 40}));
-  EXPECT_THROW(head->forward(features, torch::rand({1, 1, 31, 44})), Error);
+  const std::vector<torch::Tensor> levels = {torch::rand({1, 64, 35, 44}), torch::rand({1, 64, 17, 22}),
+                                             torch::rand({1, 128, 8, 11}), torch::randn({1, 128, 4, 5})};
+  EXPECT_EQ(head->forward(levels).sizes(), (torch::IntArrayRef{1, FineNetImpl::kChannels, 32, 40}));
+  std::vector<torch::Tensor> small = levels;
+  small[0] = torch::rand({1, 64, 31, 44});
+  EXPECT_THROW(head->forward(small), Error);
 }
 
 TEST(FineMatchLoss, KnownMissesAndFeaturesThatFindTheTruthGiveZero) {

@@ -41,15 +41,18 @@ void SuperPointNetImpl::InitForTraining() {
   }
 }
 
-torch::Tensor SuperPointNetImpl::Encode(const torch::Tensor& image) {
+std::vector<torch::Tensor> SuperPointNetImpl::EncodePyramid(const torch::Tensor& image) {
   auto pool = [](const torch::Tensor& x) { return F::max_pool2d(x, F::MaxPool2dFuncOptions(2).stride(2)); };
-  torch::Tensor x = torch::relu(conv1b(torch::relu(conv1a(image))));
-  x = pool(x);
-  x = torch::relu(conv2b(torch::relu(conv2a(x))));
-  x = pool(x);
-  x = torch::relu(conv3b(torch::relu(conv3a(x))));
-  x = pool(x);
-  return torch::relu(conv4b(torch::relu(conv4a(x))));
+  std::vector<torch::Tensor> levels;
+  levels.push_back(torch::relu(conv1b(torch::relu(conv1a(image)))));
+  levels.push_back(torch::relu(conv2b(torch::relu(conv2a(pool(levels.back()))))));
+  levels.push_back(torch::relu(conv3b(torch::relu(conv3a(pool(levels.back()))))));
+  levels.push_back(torch::relu(conv4b(torch::relu(conv4a(pool(levels.back()))))));
+  return levels;
+}
+
+torch::Tensor SuperPointNetImpl::Encode(const torch::Tensor& image) {
+  return EncodePyramid(image).back();
 }
 
 torch::Tensor SuperPointNetImpl::DetectorLogits(const torch::Tensor& features) {
@@ -69,31 +72,40 @@ FineNetImpl::FineNetImpl() {
   auto conv = [this](const char* name, int in, int out, int k) {
     return register_module(name, torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).padding(k / 2)));
   };
-  convFf = conv("convFf", 128, 16, 1);
-  convFa = conv("convFa", 1 + 16, 32, 3);
-  convFb = conv("convFb", 32, 32, 3);
+  convF1 = conv("convF1", 64, 16, 1);
+  convF2 = conv("convF2", 64, 16, 1);
+  convF3 = conv("convF3", 128, 16, 1);
+  convF4 = conv("convF4", 128, 16, 1);
+  convFa = conv("convFa", 64, 32, 1);
   convFc = conv("convFc", 32, kChannels, 3);
 }
 
-torch::Tensor FineNetImpl::forward(const torch::Tensor& features, const torch::Tensor& gray) {
-  const int64_t h = features.size(2), w = features.size(3);
-  Require(gray.dim() == 4 && gray.size(1) == 1 && gray.size(2) >= 8 * h && gray.size(3) >= 8 * w,
-          "FineNet: the gray input must be [B, 1, >= 8h, >= 8w] for [B, C, h, w] features");
-  const torch::Tensor context =
-      F::interpolate(convFf(features), F::InterpolateFuncOptions()
-                                           .size(std::vector<int64_t>{8 * h, 8 * w})
-                                           .mode(torch::kBilinear)
-                                           .align_corners(false));
-  const torch::Tensor image = gray.slice(2, 0, 8 * h).slice(3, 0, 8 * w).to(context.scalar_type());
-  const torch::Tensor x = torch::relu(convFb(torch::relu(convFa(torch::cat({image, context}, 1)))));
-  return convFc(x);
+torch::Tensor FineNetImpl::forward(const std::vector<torch::Tensor>& levels) {
+  Require(levels.size() == 4, "FineNet: expected the encoder's four levels");
+  const int64_t h = levels[3].size(2), w = levels[3].size(3);
+  torch::nn::Conv2d projections[4] = {convF1, convF2, convF3, convF4};
+  std::vector<torch::Tensor> parts;
+  for (int k = 0; k < 4; ++k) {
+    const int64_t lh = 8 * h >> k, lw = 8 * w >> k;
+    const torch::Tensor& level = levels[static_cast<size_t>(k)];
+    Require(level.dim() == 4 && level.size(2) >= lh && level.size(3) >= lw,
+            "FineNet: level ", k, " is smaller than the last level's ", h, " x ", w, " cells");
+    torch::Tensor p = projections[k](level.slice(2, 0, lh).slice(3, 0, lw));
+    if (k > 0)
+      p = F::interpolate(p, F::InterpolateFuncOptions()
+                                .size(std::vector<int64_t>{8 * h, 8 * w})
+                                .mode(torch::kBilinear)
+                                .align_corners(false));
+    parts.push_back(p);
+  }
+  return convFc(torch::relu(convFa(torch::relu(torch::cat(parts, 1)))));
 }
 
 void FineNetImpl::InitForTraining() {
   torch::NoGradGuard no_grad;
-  for (torch::nn::Conv2d* c : {&convFf, &convFa, &convFb, &convFc}) {
+  for (torch::nn::Conv2d* c : {&convF1, &convF2, &convF3, &convF4, &convFa, &convFc}) {
     const torch::Tensor& wt = (*c)->weight;
-    const double gain = c == &convFc || c == &convFf ? 1.0 : 2.0;  // no ReLU after these
+    const double gain = c == &convFc ? 1.0 : 2.0;  // no ReLU after the output layer
     wt.normal_(0, std::sqrt(gain / static_cast<double>(wt.size(1) * wt.size(2) * wt.size(3))));
     (*c)->bias.zero_();
   }

@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include <utility>
+#include <vector>
 
 #include "mapglue/features/keypoint_config.h"
 
@@ -23,6 +24,9 @@ class SuperPointNetImpl : public torch::nn::Module {
 
   // The stages of forward, for training (which needs the detector's logits). image as above.
   torch::Tensor Encode(const torch::Tensor& image);             // [B, 128, H/8, W/8] shared features
+  // Encode's four levels, each after its second convolution's ReLU: [B, 64, H, W], [B, 64, H/2,
+  // W/2], [B, 128, H/4, W/4] and Encode's [B, 128, H/8, W/8].
+  std::vector<torch::Tensor> EncodePyramid(const torch::Tensor& image);
   torch::Tensor DetectorLogits(const torch::Tensor& features);  // [B, 65, H/8, W/8] before the softmax
   torch::Tensor RawDescriptors(const torch::Tensor& features);  // [B, 256, H/8, W/8] before normalisation
 
@@ -41,8 +45,10 @@ TORCH_MODULE(SuperPointNet);
 // The fine matching head: sub-pixel positions for matches between keypoints on the 8 px lattice.
 // The shipped detector puts every keypoint at one pixel of its 8 x 8 cell, so a match's two
 // keypoints are up to about 4 px from corresponding exactly. This head computes a full-resolution
-// feature map of each image (a small CNN on the gray image beside the encoder's features,
-// projected and upsampled, which say what structure is there across modalities); a match
+// feature map of each image from the encoder's four levels (EncodePyramid: each projected to 16
+// channels and upsampled to full resolution, then two convolutions), so it sees both where
+// edges are, at full resolution, and what structure they belong to, from the deeper levels that
+// the descriptors were trained on across modalities; a match
 // (kp0, kp1) then moves kp1 to the soft-argmax, over the (2 r + 1)^2 window around kp1, of the
 // similarity between image0's fine feature at kp0 and image1's around kp1 (WindowCorrelation),
 // as the fine stage of LoFTR-type matchers does. Trained on FineMatchLoss (train/loss.h): the
@@ -53,13 +59,14 @@ class FineNetImpl : public torch::nn::Module {
   static constexpr int kRadius = 7;  // px of the network's input: the window is 15 x 15
 
   FineNetImpl();
-  // features: [B, 128, h, w] of `gray` [B, 1, H, W] (H >= 8 h, W >= 8 w; its top-left 8h x 8w is
-  // read); returns [B, kChannels, 8 h, 8 w].
-  torch::Tensor forward(const torch::Tensor& features, const torch::Tensor& gray);
+  // levels: EncodePyramid's four, the last [B, 128, h, w] (each level's top-left 8h / 2^k x 8w / 2^k
+  // is read); returns [B, kChannels, 8 h, 8 w].
+  torch::Tensor forward(const std::vector<torch::Tensor>& levels);
   // He-normal convolutions (the output layer with gain 1), zero biases.
   void InitForTraining();
 
-  torch::nn::Conv2d convFf{nullptr}, convFa{nullptr}, convFb{nullptr}, convFc{nullptr};
+  torch::nn::Conv2d convF1{nullptr}, convF2{nullptr}, convF3{nullptr}, convF4{nullptr}, convFa{nullptr},
+      convFc{nullptr};
 };
 TORCH_MODULE(FineNet);
 

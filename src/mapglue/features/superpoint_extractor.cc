@@ -87,10 +87,11 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
     // Only the convolutions in bf16; the softmax and the normalisation run in fp32 below.
     CpuAutocast autocast(impl_->bf16);
     const torch::Tensor input = impl_->bf16 ? gray.contiguous(torch::MemoryFormat::ChannelsLast) : gray;
-    const torch::Tensor x = impl_->net->Encode(input);
+    const std::vector<torch::Tensor> levels = impl_->net->EncodePyramid(input);
+    const torch::Tensor& x = levels.back();
     logits = impl_->net->DetectorLogits(x).to(torch::kFloat32).contiguous();
     raw = impl_->net->RawDescriptors(x).to(torch::kFloat32).contiguous();
-    if (impl_->fine) fine = impl_->fine->forward(x, input).to(torch::kFloat32)[0].to(torch::kCPU);
+    if (impl_->fine) fine = impl_->fine->forward(levels).to(torch::kFloat32)[0].to(torch::kCPU);
   }
   const torch::Tensor scores = CellScores(logits)[0].to(torch::kCPU);
   const torch::Tensor descriptors = NormalizeDescriptors(raw).to(torch::kCPU);

@@ -11,7 +11,8 @@ namespace mapglue {
 
 BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16, FineNetImpl* fine) {
   CpuAutocast autocast(bf16);
-  const torch::Tensor x = net.Encode(image);
+  const std::vector<torch::Tensor> levels = net.EncodePyramid(image);
+  const torch::Tensor& x = levels.back();
   BackboneOutput d;
   d.logits = net.DetectorLogits(x).to(torch::kFloat32);
   {
@@ -19,7 +20,7 @@ BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, b
     d.scores = CellScores(d.logits);
   }
   d.descriptors = NormalizeDescriptors(net.RawDescriptors(x).to(torch::kFloat32));
-  if (fine) d.fine = fine->forward(x, image).to(torch::kFloat32);
+  if (fine) d.fine = fine->forward(levels).to(torch::kFloat32);
   return d;
 }
 

@@ -35,7 +35,7 @@ torch::Tensor CellPositions(const torch::Tensor& logits);
 void ResetDetectorPositions(SuperPointNetImpl& net);
 
 // image: [B, 1, H, W] gray in [0, 1]; bf16: the convolutions under CpuAutocast; `fine` (may be
-// null) the fine matching head, run on the same encoder features.
+// null) the fine matching head, run on the encoder's levels.
 BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16, FineNetImpl* fine = nullptr);
 
 // Keypoints of every view on the current detector (no gradient) with their descriptors (with
