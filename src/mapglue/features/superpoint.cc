@@ -98,7 +98,8 @@ torch::Tensor FineNetImpl::forward(const std::vector<torch::Tensor>& levels) {
                                 .align_corners(false));
     parts.push_back(p);
   }
-  return convFc(torch::relu(convFa(torch::relu(torch::cat(parts, 1)))));
+  return F::normalize(convFc(torch::relu(convFa(torch::relu(torch::cat(parts, 1))))),
+                      F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
 }
 
 void FineNetImpl::InitForTraining() {
@@ -142,7 +143,8 @@ torch::Tensor WindowCorrelation(const torch::Tensor& query, const torch::Tensor&
   if (n == 0) return torch::zeros({0, 2}, fine1.options().dtype(torch::kFloat32));
   const Windows win = WindowPixels(keypoints1, h, w, radius, fine1.device());
   const torch::Tensor around = fine1.reshape({c, h * w}).index_select(1, win.index.flatten()).view({c, n, -1});
-  const torch::Tensor logits = torch::einsum("nc,cnk->nk", {query.to(torch::kFloat32), around.to(torch::kFloat32)});
+  const torch::Tensor logits =
+      torch::einsum("nc,cnk->nk", {query.to(torch::kFloat32), around.to(torch::kFloat32)}) / FineNetImpl::kTemperature;
   const torch::Tensor p = torch::softmax(logits.masked_fill(~win.inside, -1e9), 1);
   return torch::matmul(p, win.steps);
 }

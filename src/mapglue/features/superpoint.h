@@ -57,10 +57,12 @@ class FineNetImpl : public torch::nn::Module {
  public:
   static constexpr int kChannels = 16;
   static constexpr int kRadius = 7;  // px of the network's input: the window is 15 x 15
+  // Of WindowCorrelation's softmax over the features' cosine similarities (as the descriptors').
+  static constexpr double kTemperature = 0.1;
 
   FineNetImpl();
   // levels: EncodePyramid's four, the last [B, 128, h, w] (each level's top-left 8h / 2^k x 8w / 2^k
-  // is read); returns [B, kChannels, 8 h, 8 w].
+  // is read); returns [B, kChannels, 8 h, 8 w], L2-normalised over the channels.
   torch::Tensor forward(const std::vector<torch::Tensor>& levels);
   // He-normal convolutions (the output layer with gain 1), zero biases.
   void InitForTraining();
@@ -70,8 +72,8 @@ class FineNetImpl : public torch::nn::Module {
 };
 TORCH_MODULE(FineNet);
 
-// Each query's move: the soft-argmax of <query_n, fine1 at p> over the pixels p of the window of
-// radius `radius` around keypoints1_n (pixels outside the map left out), as (dx, dy).
+// Each query's move: the soft-argmax of <query_n, fine1 at p> / FineNetImpl::kTemperature over
+// the pixels p of the window of radius `radius` around keypoints1_n (pixels outside the map left out), as (dx, dy).
 // query: [N, C] (image0's fine features at the matches' keypoints0); fine1: [C, H, W];
 // keypoints1: [N, 2] float px, rounded to the window's centre pixel. Returns [N, 2]
 // (differentiable in query and fine1).
