@@ -6,12 +6,16 @@
 # dense losses around the shipped keypoints, so the ground-truth correspondences per pair stay
 # where the shipped lattice puts them (README, "The training campaign").
 # Runs at the lowest priority, so builds and tests come first.
-# Usage: scripts/campaign.sh [RUN_DIR]   (default ../campaign/ft-sim)
+# Usage: scripts/campaign.sh [RUN_DIR [CONFIG]]   (default ../campaign/ft-sim, scripts/campaign.json;
+#   CONFIG starts RUN_DIR when it holds no checkpoint yet: scripts/fine-stage.json for the fine
+#   matching head, in ../campaign/fine)
 #   MAPGLUE_CAMPAIGN_SECONDS  stop after this much wall time (default: no limit; a checkpoint is
 #                             written every config.checkpoint_every steps and on SIGTERM)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 run=${1:-../campaign/ft-sim}
+config=${2:-scripts/campaign.json}
+[ -f "$config" ] || { echo "campaign: no configuration $config" >&2; exit 1; }
 synth=../campaign/synth-train
 [ -x build/mapglue ] || { echo "campaign: build/mapglue is missing (run scripts/setup.sh)" >&2; exit 1; }
 if [ ! -f "$synth/map/s1299.png" ]; then
@@ -36,5 +40,5 @@ train() {
 }
 
 mkdir -p "$(dirname "$run")"
-echo "campaign: $run (scripts/campaign.json)"
-train "$run" scripts/campaign.json
+echo "campaign: $run ($config)"
+train "$run" "$config"

@@ -139,7 +139,7 @@ TEST(ConfigJson, TheProjectsConfigFilesLoadUnchanged) {
     EXPECT_EQ(ReadModelConfig(weights).ToJson(), meta);
     for (const char* file :
          {"scripts/campaign.json", "scripts/detector-stage.json", "scripts/confidence-stage.json",
-          "weights/fastmapglue.train.json"}) {
+          "scripts/fine-stage.json", "weights/fastmapglue.train.json"}) {
       if (!fs::exists(file)) continue;
       const nlohmann::json j = ReadJson(file);
       // Skipped when a file it names (its teacher, its initial weights) is absent.
