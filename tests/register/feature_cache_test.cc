@@ -13,7 +13,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// Two members' features: real descriptors with semantics and a dense map, and binary ones.
+// Two members' features: real descriptors with semantics, a dense and a fine map, and binary ones.
 std::vector<Features> Sample() {
   Features a;
   cv::RNG rng(3);
@@ -30,6 +30,9 @@ std::vector<Features> Sample() {
   a.dense = cv::Mat(15, 16, CV_32F);
   rng.fill(a.dense, cv::RNG::NORMAL, 0, 1);
   a.dense_scale = {0.5, 0.25};
+  a.fine_size = {6, 4};
+  a.fine = cv::Mat(3, 24, CV_32F);
+  rng.fill(a.fine, cv::RNG::NORMAL, 0, 1);
   Features b;
   b.keypoints = {{1, 2}, {3, 4}};
   b.scores = {0.5f, 0.25f};
@@ -45,7 +48,8 @@ bool Same(const Features& x, const Features& y) {
          cv::norm(x.descriptors, y.descriptors, cv::NORM_INF) == 0 && x.semantic.size() == y.semantic.size() &&
          (x.semantic.empty() || cv::norm(x.semantic, y.semantic, cv::NORM_INF) == 0) && x.cells == y.cells &&
          x.dense_scale == y.dense_scale && x.dense.size() == y.dense.size() &&
-         (x.dense.empty() || cv::norm(x.dense, y.dense, cv::NORM_INF) == 0);
+         (x.dense.empty() || cv::norm(x.dense, y.dense, cv::NORM_INF) == 0) && x.fine_size == y.fine_size &&
+         x.fine.size() == y.fine.size() && (x.fine.empty() || cv::norm(x.fine, y.fine, cv::NORM_INF) == 0);
 }
 
 TEST(FeatureCache, AnEntryReadsBackExactlyAndABadOneSaysWhy) {

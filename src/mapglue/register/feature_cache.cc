@@ -16,7 +16,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr char kMagic[] = "MAPGLUE-FEATURES 2\n";  // 2: with the dense descriptor map
+constexpr char kMagic[] = "MAPGLUE-FEATURES 3\n";  // 2: with the dense descriptor map; 3: the fine map
 
 uint64_t Fnv1a(const char* data, size_t n) {
   uint64_t h = 1469598103934665603ull;
@@ -82,7 +82,8 @@ int64_t HeldBytes(const std::vector<Features>& features) {
   for (const Features& f : features)
     bytes +=
         static_cast<int64_t>(f.keypoints.size() * 3 * sizeof(float) + f.descriptors.total() * f.descriptors.elemSize() +
-                             f.semantic.total() * f.semantic.elemSize() + f.dense.total() * f.dense.elemSize());
+                             f.semantic.total() * f.semantic.elemSize() + f.dense.total() * f.dense.elemSize() +
+                             f.fine.total() * f.fine.elemSize());
   return bytes;
 }
 
@@ -121,6 +122,9 @@ std::string FeatureEntryBytes(const std::string& key, const std::vector<Features
     Put(&out, f.dense_scale.x);
     Put(&out, f.dense_scale.y);
     PutMat(&out, f.dense);
+    Put(&out, static_cast<int32_t>(f.fine_size.width));
+    Put(&out, static_cast<int32_t>(f.fine_size.height));
+    PutMat(&out, f.fine);
   }
   Put(&out, static_cast<uint64_t>(out.size() + sizeof(uint64_t)));  // the length up to the checksum
   Put(&out, Fnv1a(out.data(), out.size()));
@@ -190,6 +194,13 @@ bool ParseFeatureEntry(const std::string& bytes, const std::string& key, std::ve
       return false;
     }
     f.cells = {cw, ch};
+    int32_t fw = 0, fh = 0;
+    if (!in.Get(&fw) || !in.Get(&fh) || !GetMat(&in, &f.fine) || fw < 0 || fh < 0 ||
+        (!f.fine.empty() && static_cast<int64_t>(f.fine.cols) != static_cast<int64_t>(fw) * fh)) {
+      *why = "corrupt (bad fine map)";
+      return false;
+    }
+    f.fine_size = {fw, fh};
   }
   if (in.left() != 0) {
     *why = "corrupt (trailing bytes)";
