@@ -8,7 +8,7 @@
 namespace mapglue {
 
 namespace {
-// A features' fine map as [C, H, W] (no copy) and its keypoints `indices` in network pixels.
+// A features' fine map as [C, H, W] (no copy).
 torch::Tensor FineMap(const Features& f) {
   Require(f.fine.type() == CV_32F && f.fine.isContinuous() &&
               f.fine.cols == f.fine_size.width * f.fine_size.height,
@@ -16,6 +16,7 @@ torch::Tensor FineMap(const Features& f) {
   return torch::from_blob(const_cast<float*>(f.fine.ptr<float>()), {f.fine.rows, f.fine_size.height, f.fine_size.width},
                           torch::kFloat32);
 }
+// Keypoints `indices` of `f` in the network's pixels (the extractor's conversion undone).
 torch::Tensor NetworkPoints(const Features& f, const std::vector<int>& indices) {
   torch::Tensor out = torch::empty({static_cast<int64_t>(indices.size()), 2});
   auto a = out.accessor<float, 2>();

@@ -11,10 +11,22 @@ namespace mapglue {
 
 namespace F = torch::nn::functional;
 
+namespace {
+// A k x k convolution with "same" padding, registered in `module` under `name`.
+torch::nn::Conv2d AddConv(torch::nn::Module& module, const char* name, int in, int out, int k) {
+  return module.register_module(name, torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).padding(k / 2)));
+}
+// He-normal weights (fan-in; gain 2 before a ReLU, 1 for a layer no ReLU follows), zero bias.
+void HeNormal(torch::nn::Conv2d& c, bool relu_follows) {
+  const torch::Tensor& w = c->weight;
+  const double fan_in = static_cast<double>(w.size(1) * w.size(2) * w.size(3));
+  w.normal_(0, std::sqrt((relu_follows ? 2.0 : 1.0) / fan_in));
+  c->bias.zero_();
+}
+}  // namespace
+
 SuperPointNetImpl::SuperPointNetImpl() {
-  auto conv = [this](const char* name, int in, int out, int k) {
-    return register_module(name, torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).padding(k / 2)));
-  };
+  auto conv = [this](const char* name, int in, int out, int k) { return AddConv(*this, name, in, out, k); };
   conv1a = conv("conv1a", 1, 64, 3);
   conv1b = conv("conv1b", 64, 64, 3);
   conv2a = conv("conv2a", 64, 64, 3);
@@ -33,26 +45,26 @@ void SuperPointNetImpl::InitForTraining() {
   torch::NoGradGuard no_grad;
   for (torch::nn::Conv2d* c : {&conv1a, &conv1b, &conv2a, &conv2b, &conv3a, &conv3b, &conv4a, &conv4b, &convPa,
                                &convPb, &convDa, &convDb}) {
-    const bool head = c == &convPb || c == &convDb;  // no ReLU follows
-    const torch::Tensor& w = (*c)->weight;
-    const double fan_in = static_cast<double>(w.size(1) * w.size(2) * w.size(3));
-    w.normal_(0, std::sqrt((head ? 1.0 : 2.0) / fan_in));
-    (*c)->bias.zero_();
+    HeNormal(*c, /*relu_follows=*/c != &convPb && c != &convDb);
   }
 }
 
-std::vector<torch::Tensor> SuperPointNetImpl::EncodePyramid(const torch::Tensor& image) {
-  auto pool = [](const torch::Tensor& x) { return F::max_pool2d(x, F::MaxPool2dFuncOptions(2).stride(2)); };
-  std::vector<torch::Tensor> levels;
-  levels.push_back(torch::relu(conv1b(torch::relu(conv1a(image)))));
-  levels.push_back(torch::relu(conv2b(torch::relu(conv2a(pool(levels.back()))))));
-  levels.push_back(torch::relu(conv3b(torch::relu(conv3a(pool(levels.back()))))));
-  levels.push_back(torch::relu(conv4b(torch::relu(conv4a(pool(levels.back()))))));
+std::vector<torch::Tensor> SuperPointNetImpl::EncodeLevels(const torch::Tensor& image, bool keep_all) {
+  std::vector<torch::Tensor> levels{torch::relu(conv1b(torch::relu(conv1a(image))))};
+  for (auto [a, b] : {std::pair{conv2a, conv2b}, std::pair{conv3a, conv3b}, std::pair{conv4a, conv4b}}) {
+    const torch::Tensor pooled = F::max_pool2d(levels.back(), F::MaxPool2dFuncOptions(2).stride(2));
+    if (!keep_all) levels.clear();  // Encode: a level is freed once pooled, as before there were levels
+    levels.push_back(torch::relu(b(torch::relu(a(pooled)))));
+  }
   return levels;
 }
 
+std::vector<torch::Tensor> SuperPointNetImpl::EncodePyramid(const torch::Tensor& image) {
+  return EncodeLevels(image, true);
+}
+
 torch::Tensor SuperPointNetImpl::Encode(const torch::Tensor& image) {
-  return EncodePyramid(image).back();
+  return EncodeLevels(image, false).back();
 }
 
 torch::Tensor SuperPointNetImpl::DetectorLogits(const torch::Tensor& features) {
@@ -69,9 +81,7 @@ std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::
 }
 
 FineNetImpl::FineNetImpl() {
-  auto conv = [this](const char* name, int in, int out, int k) {
-    return register_module(name, torch::nn::Conv2d(torch::nn::Conv2dOptions(in, out, k).padding(k / 2)));
-  };
+  auto conv = [this](const char* name, int in, int out, int k) { return AddConv(*this, name, in, out, k); };
   convF1 = conv("convF1", 64, 16, 1);
   convF2 = conv("convF2", 64, 16, 1);
   convF3 = conv("convF3", 128, 16, 1);
@@ -104,12 +114,8 @@ torch::Tensor FineNetImpl::forward(const std::vector<torch::Tensor>& levels) {
 
 void FineNetImpl::InitForTraining() {
   torch::NoGradGuard no_grad;
-  for (torch::nn::Conv2d* c : {&convF1, &convF2, &convF3, &convF4, &convFa, &convFc}) {
-    const torch::Tensor& wt = (*c)->weight;
-    const double gain = c == &convFc ? 1.0 : 2.0;  // no ReLU after the output layer
-    wt.normal_(0, std::sqrt(gain / static_cast<double>(wt.size(1) * wt.size(2) * wt.size(3))));
-    (*c)->bias.zero_();
-  }
+  for (torch::nn::Conv2d* c : {&convF1, &convF2, &convF3, &convF4, &convFa, &convFc})
+    HeNormal(*c, /*relu_follows=*/c != &convFc);
 }
 
 namespace {

@@ -39,6 +39,11 @@ class SuperPointNetImpl : public torch::nn::Module {
   torch::nn::Conv2d conv1a{nullptr}, conv1b{nullptr}, conv2a{nullptr}, conv2b{nullptr}, conv3a{nullptr},
       conv3b{nullptr}, conv4a{nullptr}, conv4b{nullptr}, convPa{nullptr}, convPb{nullptr}, convDa{nullptr},
       convDb{nullptr};
+
+ private:
+  // Encode's levels: all four (keep_all), or only the last, each freed once the next is pooled
+  // from it (so Encode holds no more than one level at a time).
+  std::vector<torch::Tensor> EncodeLevels(const torch::Tensor& image, bool keep_all);
 };
 TORCH_MODULE(SuperPointNet);
 

@@ -87,7 +87,9 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
     // Only the convolutions in bf16; the softmax and the normalisation run in fp32 below.
     CpuAutocast autocast(impl_->bf16);
     const torch::Tensor input = impl_->bf16 ? gray.contiguous(torch::MemoryFormat::ChannelsLast) : gray;
-    const std::vector<torch::Tensor> levels = impl_->net->EncodePyramid(input);
+    // All four levels only for the fine head; Encode holds one at a time.
+    const std::vector<torch::Tensor> levels =
+        impl_->fine ? impl_->net->EncodePyramid(input) : std::vector<torch::Tensor>{impl_->net->Encode(input)};
     const torch::Tensor& x = levels.back();
     logits = impl_->net->DetectorLogits(x).to(torch::kFloat32).contiguous();
     raw = impl_->net->RawDescriptors(x).to(torch::kFloat32).contiguous();

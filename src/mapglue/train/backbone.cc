@@ -11,7 +11,8 @@ namespace mapglue {
 
 BackboneOutput RunBackbone(SuperPointNetImpl& net, const torch::Tensor& image, bool bf16, FineNetImpl* fine) {
   CpuAutocast autocast(bf16);
-  const std::vector<torch::Tensor> levels = net.EncodePyramid(image);
+  const std::vector<torch::Tensor> levels =
+      fine ? net.EncodePyramid(image) : std::vector<torch::Tensor>{net.Encode(image)};
   const torch::Tensor& x = levels.back();
   BackboneOutput d;
   d.logits = net.DetectorLogits(x).to(torch::kFloat32);

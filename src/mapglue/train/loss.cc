@@ -239,19 +239,6 @@ torch::Tensor CrossViewCellLabels(const torch::Tensor& scores, const std::vector
   return labels.masked_fill(centre, kIgnoredCell);
 }
 
-namespace {
-// Points [N, 2] mapped by h, differentiably (no point behind the camera is expected: the views'
-// homographies keep both images in front).
-torch::Tensor MapPoints(const torch::Tensor& points, const cv::Matx33d& h) {
-  const torch::Tensor m = torch::tensor({h(0, 0), h(0, 1), h(0, 2), h(1, 0), h(1, 1), h(1, 2), h(2, 0), h(2, 1), h(2, 2)},
-                                        points.options().dtype(torch::kFloat64))
-                              .view({3, 3});
-  const torch::Tensor p = points.to(torch::kFloat64);
-  const torch::Tensor q = torch::matmul(torch::cat({p, torch::ones({p.size(0), 1}, p.options())}, 1), m.t());
-  return (q.slice(1, 0, 2) / q.slice(1, 2, 3)).to(points.scalar_type());
-}
-}  // namespace
-
 torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& fine0,
                             const torch::Tensor& fine1, const torch::Tensor& positives, const cv::Matx33d& h_1_from_0,
                             double* distance) {
@@ -266,7 +253,8 @@ torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, 
   const torch::Tensor p0 = torch::round(kp0.index_select(0, i)), p1 = torch::round(kp1.index_select(0, j));
   const torch::Tensor moved1 = p1 + WindowCorrelation(FineAt(fine0, p0), fine1, p1);
   const torch::Tensor moved0 = p0 + WindowCorrelation(FineAt(fine1, p1), fine0, p0);
-  const torch::Tensor r1 = MapPoints(p0, h_1_from_0) - moved1, r0 = MapPoints(p1, h_1_from_0.inv()) - moved0;
+  // ProjectPoints is differentiable away from the horizon (the views keep both images in front).
+  const torch::Tensor r1 = ProjectPoints(p0, h_1_from_0) - moved1, r0 = ProjectPoints(p1, Invert(h_1_from_0)) - moved0;
   const torch::Tensor d = torch::cat({r1, r0}, 0).pow(2).sum(1);
   if (distance) *distance = torch::sqrt(d.detach()).mean().item<double>();
   return (torch::sqrt(d + eps * eps) - eps).mean();
