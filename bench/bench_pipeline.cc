@@ -1,6 +1,8 @@
 // The whole `match` of a 640 x 480 pair at 1024 keypoints: FastMapGlue and MapGlue (random
 // weights: speed does not depend on their values) beside SIFT in the same run, with the time of
-// each stage and MapGlue's share spent in MobileSAM's encoder. ./build/bench/bench_pipeline
+// each stage and MapGlue's share spent in MobileSAM's encoder; FastMapGlue also with a fine
+// matching head (fine.* in its file, as the shipped model), whose map is made during extraction
+// and whose per-match correlation is in the time of the whole. ./build/bench/bench_pipeline
 #include <benchmark/benchmark.h>
 
 #include <filesystem>
@@ -9,8 +11,10 @@
 
 #include "bench_util.h"
 #include "mapglue/core/runtime.h"
+#include "mapglue/core/safetensors.h"
 #include "mapglue/core/torch_util.h"
 #include "mapglue/data/synthetic.h"
+#include "mapglue/features/superpoint.h"
 #include "mapglue/geometry/transforms.h"
 #include "mapglue/pipeline/model.h"
 #include "mapglue/pipeline/pipeline.h"
@@ -19,12 +23,21 @@
 namespace mapglue {
 namespace {
 
-const std::string& ModelFile(const std::string& name) {
+// A model file of `name` with random weights; with a random fine matching head when `fine`.
+const std::string& ModelFile(const std::string& name, bool fine = false) {
   static std::map<std::string, std::string> files;
-  auto& path = files[name];
+  auto& path = files[name + (fine ? "+fine" : "")];
   if (path.empty()) {
-    path = bench::TempPath(name + ".safetensors");
+    path = bench::TempPath(name + (fine ? "-fine" : "") + ".safetensors");
     WriteInitialModel(path, ModelConfig::Named(name), 0);
+    if (fine) {
+      SafeTensors file = ReadSafetensors(path);
+      torch::manual_seed(0);
+      FineNet head;
+      head->InitForTraining();
+      SaveStateDict(*head, &file, "fine.");
+      WriteSafetensors(path, file);
+    }
   }
   return path;
 }
@@ -40,12 +53,12 @@ std::pair<Image, Image> Pair() {
   return {ImageFromRgb(warped), ImageFromRgb(s.map)};
 }
 
-void BM_Match(benchmark::State& state, const std::string& name, const std::string& precision) {
+void BM_Match(benchmark::State& state, const std::string& name, const std::string& precision, bool fine = false) {
   InitRuntime();
   MethodOptions options;
   options.max_keypoints = 1024;
   options.precision = precision;
-  if (name != "sift") options.weights = ModelFile(name);
+  if (name != "sift") options.weights = ModelFile(name, fine);
   if (name == "mapglue") options.semantic_weights = bench::RandomWeights<TinyViT>("tinyvit", "image_encoder.", true);
   auto method = MakeMethod(name, options);
   const auto [image0, image1] = Pair();
@@ -59,12 +72,17 @@ void BM_Match(benchmark::State& state, const std::string& name, const std::strin
   state.counters["extract_ms"] = 1e3 * (sum.extract0 + sum.extract1) / n;
   state.counters["match_ms"] = 1e3 * sum.match / n;
   state.counters["estimate_ms"] = 1e3 * sum.estimate / n;
+  state.counters["peak_MiB"] = bench::PeakMemoryMiB();  // of the process so far (the runs go in order)
 }
 
 BENCHMARK_CAPTURE(BM_Match, sift, std::string("sift"), std::string("fp32"))->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(BM_Match, fastmapglue_fp32, std::string("fastmapglue"), std::string("fp32"))
     ->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(BM_Match, fastmapglue_auto, std::string("fastmapglue"), std::string("auto"))
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Match, fastmapglue_fine_fp32, std::string("fastmapglue"), std::string("fp32"), true)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Match, fastmapglue_fine_auto, std::string("fastmapglue"), std::string("auto"), true)
     ->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(BM_Match, mapglue_auto, std::string("mapglue"), std::string("auto"))->Unit(benchmark::kMillisecond);
 

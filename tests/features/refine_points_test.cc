@@ -107,6 +107,13 @@ TEST(RefineMatchesFine, MovesEachPointToWhereImage0sFeatureIsInItsWindow) {
   ASSERT_TRUE(RefineMatchesFine(f0, f1, m, &points1));
   EXPECT_NEAR(points1[0].x, 28.5, 1e-3);
   EXPECT_NEAR(points1[0].y, 10.5, 1e-3);
+  // The window is centred on the point as given (a coarser refinement's result), not on the
+  // keypoint: from network (22, 7) the window spans x 15-29, the feature at x 14 is outside it,
+  // the similarity is flat there and the point stays (from the keypoint it would reach x 14).
+  points1 = {{44.5f, 14.5f}};
+  ASSERT_TRUE(RefineMatchesFine(f0, f1, m, &points1));
+  EXPECT_NEAR(points1[0].x, 44.5, 1e-3);
+  EXPECT_NEAR(points1[0].y, 14.5, 1e-3);
   // Without fine maps (a model without the head) nothing moves.
   Features plain1 = f1;
   plain1.fine.release();

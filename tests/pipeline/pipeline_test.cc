@@ -178,33 +178,48 @@ TurnedPair TurnPair(const ImagePair& pair, double angle_deg, double scale, doubl
 
 TEST(RefinePoints, MoreMatchesLandWithin3PxOnRealNirVisiblePairs) {
   // NIR-VIS-RS training pairs, whose truth is exact by construction, turned 12 deg and scaled
-  // 0.95: the same features and matches, image1's points refined or not. The lattice keypoints
-  // put a match up to about 5 px off; the descriptor peak brings more of them within 3 px.
+  // 0.95. The lattice keypoints put a match up to about 5 px off. Two refinements move image1's
+  // points and stack: the model's fine matching head (inside MatchFeatures when the model has one)
+  // and the descriptor-peak refinement (MatchFeatures' last argument). The same keypoints and
+  // matches are scored four ways: neither, descriptor peak alone, fine head alone, both.
   MAPGLUE_REQUIRE_SHARED(nirvis, "nir-vis-rs");
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
   Dataset ds = SelectPairs(OpenDataset("nirvis:" + nirvis), "10,20,25,30");
   MethodOptions mo;
   mo.max_keypoints = 1024;
   auto method = MakeMethod("fastmapglue", mo);
-  int plain = 0, refined = 0;
+  mo.fine_matching = false;
+  auto coarse = MakeMethod("fastmapglue", mo);
+  int plain = 0, peak = 0, fine = 0, both = 0;
   for (const ImagePair& pair : ds.pairs) {
     const auto [image0, target, truth] = TurnPair(pair, 12, 0.95, 10, -8);
     const Features f0 = method->extractor().Extract(image0), f1 = method->extractor().Extract(target);
     ASSERT_FALSE(f1.dense.empty());
-    const PairResult a = MatchFeatures(*method, f0, f1, RegistrationRansac(), false);
-    const PairResult b = MatchFeatures(*method, f0, f1, RegistrationRansac(), true);
+    ASSERT_FALSE(f1.fine.empty()) << "the shipped model has a fine matching head";
+    Features c0 = f0, c1 = f1;  // the same keypoints and descriptors without the fine maps
+    c0.fine = cv::Mat(), c1.fine = cv::Mat();
+    const PairResult a = MatchFeatures(*coarse, c0, c1, RegistrationRansac(), false);
+    const PairResult b = MatchFeatures(*coarse, c0, c1, RegistrationRansac(), true);
+    const PairResult c = MatchFeatures(*method, f0, f1, RegistrationRansac(), false);
+    const PairResult d = MatchFeatures(*method, f0, f1, RegistrationRansac(), true);
     ASSERT_EQ(a.points1.size(), b.points1.size());
+    ASSERT_EQ(a.points1.size(), c.points1.size());
+    ASSERT_EQ(a.points1.size(), d.points1.size());
+    EXPECT_EQ(a.points0, c.points0) << "the fine head moves image1's points only";
     EXPECT_FALSE(a.points_refined);
     ASSERT_TRUE(b.points_refined);
     EXPECT_GT(b.point_refinement.refined, 0);
     EXPECT_GT(b.point_refinement.mean_move, 0.0);
     EXPECT_LE(b.point_refinement.mean_move, 8 * std::sqrt(2.0));  // at most one cell in x and in y
-    const int ca = CountBelow(ReprojectionErrors(truth, a.points0, a.points1), 3.0);
-    const int cb = CountBelow(ReprojectionErrors(truth, b.points0, b.points1), 3.0);
-    std::cout << pair.name << ": " << ca << " -> " << cb << " of " << a.points1.size() << " matches within 3 px\n";
-    plain += ca, refined += cb;
+    const auto within = [&](const PairResult& r) { return CountBelow(ReprojectionErrors(truth, r.points0, r.points1), 3.0); };
+    const int ca = within(a), cb = within(b), cc = within(c), cd = within(d);
+    std::cout << pair.name << ": " << ca << " plain, " << cb << " peak, " << cc << " fine, " << cd << " both, of "
+              << a.points1.size() << " matches within 3 px\n";
+    plain += ca, peak += cb, fine += cc, both += cd;
   }
-  EXPECT_GT(refined, 1.1 * plain) << plain << " -> " << refined;
+  EXPECT_GT(peak, 1.1 * plain) << plain << " -> " << peak;
+  EXPECT_GT(fine, plain) << plain << " -> " << fine;
+  EXPECT_GT(both, fine) << "the descriptor peak still adds on top of the fine head: " << fine << " -> " << both;
 }
 
 // Re-matching under the estimate on real map/photo pairs (SRIF Optical-Map, training range) that

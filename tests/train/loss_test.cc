@@ -249,9 +249,30 @@ TEST(FineMatchLoss, KnownMissesAndFeaturesThatFindTheTruthGiveZero) {
                            .item<double>();
   EXPECT_NEAR(px, 0, 1e-3);
   EXPECT_LT(found, 1e-3);
+  // The cross-entropy term: flat features spread each window's 225 pixels evenly (log 225 nats
+  // each way); the marking features put all of it on the true pixel.
+  const double w = 0.5;
+  const double flat_ce =
+      FineMatchLoss(kp0, kp1, torch::zeros({2, 40, 50}), torch::zeros({2, 40, 50}), positives, shift, &px, w)
+          .item<double>();
+  EXPECT_NEAR(flat_ce - flat, w * std::log(225.0), 1e-4);
+  const double found_ce = FineMatchLoss(kp0, kp1, PeakMap({{0, 10, 10}, {1, 11, 10}}),
+                                        PeakMap({{0, 12, 10}, {1, 13, 10}}), positives, shift, &px, w)
+                              .item<double>();
+  EXPECT_NEAR(found_ce - found, 0, 1e-4);
+  // A truth between pixels (view 1 moved 2.5 px): its weight splits over the two pixels beside
+  // it, and against flat features the term is log 225 again.
+  const cv::Matx33d half(1, 0, 2.5, 0, 1, 0, 0, 0, 1);
+  EXPECT_NEAR(FineMatchLoss(kp0, kp1, torch::zeros({2, 40, 50}), torch::zeros({2, 40, 50}), positives, half, &px, w)
+                      .item<double>() -
+                  FineMatchLoss(kp0, kp1, torch::zeros({2, 40, 50}), torch::zeros({2, 40, 50}), positives, half, &px)
+                      .item<double>(),
+              w * std::log(225.0), 1e-4);
+  EXPECT_THROW(FineMatchLoss(kp0, kp1, torch::zeros({2, 40, 50}), torch::zeros({2, 40, 50}), positives, half, &px, -1),
+               Error);
   // The gradient reaches both maps; no positives gives zero.
   const torch::Tensor f0 = torch::randn({2, 40, 50}, torch::requires_grad()), f1 = torch::randn({2, 40, 50}, torch::requires_grad());
-  FineMatchLoss(kp0, kp1, f0, f1, positives, shift).backward();
+  FineMatchLoss(kp0, kp1, f0, f1, positives, shift, nullptr, w).backward();
   EXPECT_GT(f0.grad().abs().sum().item<double>(), 0);
   EXPECT_GT(f1.grad().abs().sum().item<double>(), 0);
   EXPECT_EQ(FineMatchLoss(kp0, kp1, f0, f1, torch::zeros({0, 2}, torch::kInt64), shift, &px).item<double>(), 0);

@@ -16,14 +16,13 @@ torch::Tensor FineMap(const Features& f) {
   return torch::from_blob(const_cast<float*>(f.fine.ptr<float>()), {f.fine.rows, f.fine_size.height, f.fine_size.width},
                           torch::kFloat32);
 }
-// Keypoints `indices` of `f` in the network's pixels (the extractor's conversion undone).
-torch::Tensor NetworkPoints(const Features& f, const std::vector<int>& indices) {
-  torch::Tensor out = torch::empty({static_cast<int64_t>(indices.size()), 2});
+// Image points of `f` in the network's pixels (the extractor's conversion undone).
+torch::Tensor NetworkPoints(const Features& f, const std::vector<cv::Point2f>& points) {
+  torch::Tensor out = torch::empty({static_cast<int64_t>(points.size()), 2});
   auto a = out.accessor<float, 2>();
-  for (size_t i = 0; i < indices.size(); ++i) {
-    const cv::Point2f& p = f.keypoints[static_cast<size_t>(indices[i])];
-    a[static_cast<int64_t>(i)][0] = static_cast<float>((p.x + 0.5) * f.dense_scale.x - 0.5);
-    a[static_cast<int64_t>(i)][1] = static_cast<float>((p.y + 0.5) * f.dense_scale.y - 0.5);
+  for (size_t i = 0; i < points.size(); ++i) {
+    a[static_cast<int64_t>(i)][0] = static_cast<float>((points[i].x + 0.5) * f.dense_scale.x - 0.5);
+    a[static_cast<int64_t>(i)][1] = static_cast<float>((points[i].y + 0.5) * f.dense_scale.y - 0.5);
   }
   return out;
 }
@@ -35,7 +34,10 @@ bool RefineMatchesFine(const Features& features0, const Features& features1, con
   Require(points1->size() == matches.size(), "RefineMatchesFine: one point per match expected");
   Require(features0.fine.rows == features1.fine.rows, "RefineMatchesFine: fine maps of different depths");
   torch::NoGradGuard no_grad;
-  const torch::Tensor kp0 = NetworkPoints(features0, matches.indices0), kp1 = NetworkPoints(features1, matches.indices1);
+  std::vector<cv::Point2f> keypoints0;
+  keypoints0.reserve(matches.size());
+  for (int i : matches.indices0) keypoints0.push_back(features0.keypoints[static_cast<size_t>(i)]);
+  const torch::Tensor kp0 = NetworkPoints(features0, keypoints0), kp1 = NetworkPoints(features1, *points1);
   const torch::Tensor moved =
       torch::round(kp1) + WindowCorrelation(FineAt(FineMap(features0), kp0), FineMap(features1), kp1);
   const auto m = moved.accessor<float, 2>();

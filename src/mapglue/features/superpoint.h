@@ -85,6 +85,15 @@ TORCH_MODULE(FineNet);
 torch::Tensor WindowCorrelation(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
                                 int radius = FineNetImpl::kRadius);
 
+// WindowCorrelation's softmax itself: log_p [N, K] over the K = (2 radius + 1)^2 pixels of each
+// window (row-major from the top-left, pixels outside the map about -1e9) and steps [K, 2], each
+// pixel's (dx, dy) from the window's centre pixel.
+struct WindowDistribution {
+  torch::Tensor log_p, steps;
+};
+WindowDistribution WindowSoftmax(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
+                                 int radius = FineNetImpl::kRadius);
+
 // The fine features at integer pixels: fine [C, H, W], keypoints [N, 2] float px (rounded,
 // clamped to the map); returns [N, C].
 torch::Tensor FineAt(const torch::Tensor& fine, const torch::Tensor& keypoints);

@@ -239,11 +239,24 @@ torch::Tensor CrossViewCellLabels(const torch::Tensor& scores, const std::vector
   return labels.masked_fill(centre, kIgnoredCell);
 }
 
+namespace {
+// The mean over the rows of -sum_k w_k log_p_k, w the bilinear weights of each row's true offset
+// `target` [N, 2] (px from the window's centre) on the window's pixel steps [K, 2]; rows whose
+// target falls outside the window count as zero.
+torch::Tensor WindowCrossEntropy(const WindowDistribution& win, const torch::Tensor& target) {
+  const torch::Tensor d = (win.steps.unsqueeze(0) - target.detach().unsqueeze(1)).abs();  // [N, K, 2]
+  const torch::Tensor w = (1 - d).clamp_min(0).prod(2);
+  const torch::Tensor total = w.sum(1, true);
+  return (-(w / total.clamp_min(1e-6)) * win.log_p).sum(1).mean();
+}
+}  // namespace
+
 torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& fine0,
                             const torch::Tensor& fine1, const torch::Tensor& positives, const cv::Matx33d& h_1_from_0,
-                            double* distance) {
+                            double* distance, double cross_entropy_weight) {
   Require(kp0.dim() == 2 && kp1.dim() == 2 && fine0.dim() == 3 && fine1.dim() == 3,
           "FineMatchLoss: expected keypoints [N, 2] and fine maps [C, H, W]");
+  Require(cross_entropy_weight >= 0, "FineMatchLoss: the cross-entropy weight must be >= 0");
   if (positives.size(0) == 0) {
     if (distance) *distance = 0;
     return (fine0.sum() + fine1.sum()) * 0;
@@ -251,13 +264,20 @@ torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, 
   constexpr double eps = 0.5;
   const torch::Tensor i = positives.select(1, 0).to(kp0.device()), j = positives.select(1, 1).to(kp0.device());
   const torch::Tensor p0 = torch::round(kp0.index_select(0, i)), p1 = torch::round(kp1.index_select(0, j));
-  const torch::Tensor moved1 = p1 + WindowCorrelation(FineAt(fine0, p0), fine1, p1);
-  const torch::Tensor moved0 = p0 + WindowCorrelation(FineAt(fine1, p1), fine0, p0);
-  // ProjectPoints is differentiable away from the horizon (the views keep both images in front).
-  const torch::Tensor r1 = ProjectPoints(p0, h_1_from_0) - moved1, r0 = ProjectPoints(p1, Invert(h_1_from_0)) - moved0;
+  const WindowDistribution win1 = WindowSoftmax(FineAt(fine0, p0), fine1, p1);
+  const WindowDistribution win0 = WindowSoftmax(FineAt(fine1, p1), fine0, p0);
+  // The truth in each direction, as an offset from the window's centre; the moves are
+  // WindowCorrelation's (the softmax's expectation). ProjectPoints is differentiable away from
+  // the horizon (the views keep both images in front).
+  const torch::Tensor t1 = ProjectPoints(p0, h_1_from_0) - p1, t0 = ProjectPoints(p1, Invert(h_1_from_0)) - p0;
+  const torch::Tensor r1 = t1 - torch::matmul(win1.log_p.exp(), win1.steps);
+  const torch::Tensor r0 = t0 - torch::matmul(win0.log_p.exp(), win0.steps);
   const torch::Tensor d = torch::cat({r1, r0}, 0).pow(2).sum(1);
   if (distance) *distance = torch::sqrt(d.detach()).mean().item<double>();
-  return (torch::sqrt(d + eps * eps) - eps).mean();
+  torch::Tensor loss = (torch::sqrt(d + eps * eps) - eps).mean();
+  if (cross_entropy_weight > 0)
+    loss = loss + cross_entropy_weight * 0.5 * (WindowCrossEntropy(win1, t1) + WindowCrossEntropy(win0, t0));
+  return loss;
 }
 
 }  // namespace mapglue

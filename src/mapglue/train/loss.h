@@ -109,10 +109,14 @@ torch::Tensor CrossViewCellLabels(const torch::Tensor& scores, const std::vector
 // and both directions of the Charbonnier distance sqrt(|r|^2 + eps^2) - eps (eps 0.5 px: about
 // |r| for misses of a pixel or more, quadratic below). kp0 [M, 2], kp1 [N, 2] float px at integer
 // positions; fine0, fine1: [C, H, W] (with gradient); positives [P, 2] int64 (i, j).
-// `distance`, when given, gets the mean |r| (px).
+// `distance`, when given, gets the mean |r| (px). cross_entropy_weight > 0 adds that times the
+// mean cross-entropy of each window's softmax against the truth's bilinear weights on its four
+// nearest pixels: a first-order pull of the probability onto the true pixel, which the
+// expectation alone gives only weakly (a broad softmax's expectation is near the centre whatever
+// its peak).
 torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& fine0,
                             const torch::Tensor& fine1, const torch::Tensor& positives, const cv::Matx33d& h_1_from_0,
-                            double* distance = nullptr);
+                            double* distance = nullptr, double cross_entropy_weight = 0);
 
 // The predicted-match mask Pr above: [M, N] bool.
 torch::Tensor PredictedMatches(const torch::Tensor& log_p, double threshold);

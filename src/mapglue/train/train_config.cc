@@ -31,6 +31,7 @@ void LossWeights::Check() const {
   Require(dense_descriptor >= 0, "train: dense_descriptor_weight must be >= 0");
   Require(repeatability >= 0, "train: repeatability_weight must be >= 0");
   Require(fine >= 0, "train: fine_weight must be >= 0");
+  Require(fine_cross_entropy >= 0, "train: fine_cross_entropy_weight must be >= 0");
   Require(repeatability_patch >= 2 && repeatability_patch % 2 == 0 && repeatability_patch <= 64,
           "train: repeatability_patch must be even and in [2, 64], got ", repeatability_patch);
   Require(detector >= 0, "train: detector_weight must be >= 0");

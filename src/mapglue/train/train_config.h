@@ -67,6 +67,9 @@ struct LossWeights {
   // puts it in the run's checkpoints and model files. 0: off (a head loaded with init_weights is
   // kept, frozen, and exported).
   double fine = 0;
+  // Weight of FineMatchLoss's cross-entropy term (inside `fine`): the window's softmax against
+  // the truth's pixel. 0: the distance term alone.
+  double fine_cross_entropy = 0;
   void Check() const;
 };
 
@@ -190,6 +193,7 @@ struct TrainConfig {
     visit("repeatability_weight", self.loss.repeatability);
     visit("repeatability_patch", self.loss.repeatability_patch);
     visit("fine_weight", self.loss.fine);
+    visit("fine_cross_entropy_weight", self.loss.fine_cross_entropy);
     visit("descriptor_temperature", self.loss.descriptor_temperature);
     visit("matcher_init", self.init.matcher_init);
     visit("init_weights", self.init.weights);
