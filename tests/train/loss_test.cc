@@ -225,7 +225,16 @@ TEST(WindowCorrelation, SoftArgmaxOfTheSimilarityAroundEachKeypoint) {
   head->InitForTraining();
   const std::vector<torch::Tensor> levels = {torch::rand({1, 64, 35, 44}), torch::rand({1, 64, 17, 22}),
                                              torch::rand({1, 128, 8, 11}), torch::randn({1, 128, 4, 5})};
-  EXPECT_EQ(head->forward(levels).sizes(), (torch::IntArrayRef{1, FineNetImpl::kChannels, 32, 40}));
+  const torch::Tensor out = head->forward(levels);
+  EXPECT_EQ(out.sizes(), (torch::IntArrayRef{1, FineNetImpl::kChannels, 32, 40}));
+  EXPECT_NEAR(out.pow(2).sum(1).mean().item<double>(), 1, 1e-5);
+  // Its features are centred over the image before their unit length: what every pixel shares
+  // (here the last convolution's bias) does not change them.
+  {
+    torch::NoGradGuard no_grad;
+    head->convFc->bias.add_(5);
+  }
+  EXPECT_TRUE(torch::allclose(head->forward(levels), out, 1e-4, 1e-5));
   std::vector<torch::Tensor> small = levels;
   small[0] = torch::rand({1, 64, 31, 44});
   EXPECT_THROW(head->forward(small), Error);

@@ -108,8 +108,11 @@ torch::Tensor FineNetImpl::forward(const std::vector<torch::Tensor>& levels) {
                                 .align_corners(false));
     parts.push_back(p);
   }
-  return F::normalize(convFc(torch::relu(convFa(torch::relu(torch::cat(parts, 1))))),
-                      F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
+  // Centred over the image before the unit length: a component shared by every pixel says
+  // nothing about where a point is, and left in it dominates each feature's direction (the
+  // deepest level's upsampled part does), so every window's similarities come out nearly flat.
+  const torch::Tensor f = convFc(torch::relu(convFa(torch::relu(torch::cat(parts, 1)))));
+  return F::normalize(f - f.mean({2, 3}, true), F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
 }
 
 void FineNetImpl::InitForTraining() {
