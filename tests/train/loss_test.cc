@@ -228,13 +228,18 @@ TEST(WindowCorrelation, SoftArgmaxOfTheSimilarityAroundEachKeypoint) {
   const torch::Tensor out = head->forward(levels);
   EXPECT_EQ(out.sizes(), (torch::IntArrayRef{1, FineNetImpl::kChannels, 32, 40}));
   EXPECT_NEAR(out.pow(2).sum(1).mean().item<double>(), 1, 1e-5);
-  // Its features are centred over the image before their unit length: what every pixel shares
-  // (here the last convolution's bias) does not change them.
+  // A centred head's features are centred over the image before their unit length: what every
+  // pixel shares (here the last convolution's bias) does not change them; an uncentred one's it does.
+  FineNet centred(true);
+  centred->InitForTraining();
+  const torch::Tensor before = centred->forward(levels);
   {
     torch::NoGradGuard no_grad;
+    centred->convFc->bias.add_(5);
     head->convFc->bias.add_(5);
   }
-  EXPECT_TRUE(torch::allclose(head->forward(levels), out, 1e-4, 1e-5));
+  EXPECT_TRUE(torch::allclose(centred->forward(levels), before, 1e-4, 1e-5));
+  EXPECT_FALSE(torch::allclose(head->forward(levels), out, 1e-2, 1e-2));
   std::vector<torch::Tensor> small = levels;
   small[0] = torch::rand({1, 64, 31, 44});
   EXPECT_THROW(head->forward(small), Error);

@@ -133,10 +133,29 @@ TEST(ConfigJson, TheProjectsConfigFilesLoadUnchanged) {
   if (!fs::exists(fs::path(MAPGLUE_SOURCE_DIR) / "weights" / "fastmapglue.safetensors"))
     GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
   InSourceDir([] {
-    // The model config in the shipped weights' metadata: read and written back to the letter.
+    // Every key of a file has its value in what it reads as, inside arrays too (merge_patch would replace a
+    // whole array: a file's data.sources lacks the keys added to DataSource since it was written;
+    // the shipped weights' metadata lacks the ModelConfig keys added since).
+    std::function<void(const nlohmann::json&, const nlohmann::json&, const std::string&)> contained =
+        [&](const nlohmann::json& f, const nlohmann::json& o, const std::string& path) {
+          if (f.is_object() && o.is_object()) {
+            for (auto it = f.begin(); it != f.end(); ++it) {
+              ASSERT_TRUE(o.contains(it.key())) << path << it.key();
+              contained(it.value(), o.at(it.key()), path + it.key() + ".");
+            }
+          } else if (f.is_array() && o.is_array() && f.size() == o.size()) {
+            for (size_t i = 0; i < f.size(); ++i) contained(f[i], o[i], path + std::to_string(i) + ".");
+          } else {
+            EXPECT_EQ(f, o) << path;
+          }
+        };
+    // The model config in the shipped weights' metadata: every key read back with its value, and
+    // what it writes reads back to the letter.
     const SafeTensors weights = ReadSafetensors("weights/fastmapglue.safetensors");
     const nlohmann::json meta = nlohmann::json::parse(weights.metadata.at("mapglue_config"));
-    EXPECT_EQ(ReadModelConfig(weights).ToJson(), meta);
+    const nlohmann::json model = ReadModelConfig(weights).ToJson();
+    contained(meta, model, "weights: ");
+    EXPECT_EQ(ModelConfig::FromJson(model).ToJson(), model);
     for (const char* file :
          {"scripts/campaign.json", "scripts/detector-stage.json", "scripts/confidence-stage.json",
           "scripts/fine-stage.json", "weights/fastmapglue.train.json"}) {
@@ -149,22 +168,7 @@ TEST(ConfigJson, TheProjectsConfigFilesLoadUnchanged) {
       };
       if (absent("teacher") || absent("init_weights")) continue;
       const nlohmann::json out = TrainConfig::FromJson(j).ToJson();
-      // Every key of the file has its value in `out`, inside arrays too (merge_patch would replace a
-      // whole array: a file's data.sources lacks the keys added to DataSource since it was written).
-      std::function<void(const nlohmann::json&, const nlohmann::json&, const std::string&)> contained =
-          [&](const nlohmann::json& f, const nlohmann::json& o, const std::string& path) {
-            if (f.is_object() && o.is_object()) {
-              for (auto it = f.begin(); it != f.end(); ++it) {
-                ASSERT_TRUE(o.contains(it.key())) << file << ": " << path << it.key();
-                contained(it.value(), o.at(it.key()), path + it.key() + ".");
-              }
-            } else if (f.is_array() && o.is_array() && f.size() == o.size()) {
-              for (size_t i = 0; i < f.size(); ++i) contained(f[i], o[i], path + std::to_string(i) + ".");
-            } else {
-              EXPECT_EQ(f, o) << file << ": " << path;
-            }
-          };
-      contained(j, out, "");
+      contained(j, out, std::string(file) + ": ");
       EXPECT_EQ(TrainConfig::FromJson(out).ToJson(), out) << file;
     }
   });

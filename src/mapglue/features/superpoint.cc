@@ -80,7 +80,7 @@ std::pair<torch::Tensor, torch::Tensor> SuperPointNetImpl::forward(const torch::
   return {CellScores(DetectorLogits(x)), NormalizeDescriptors(RawDescriptors(x))};
 }
 
-FineNetImpl::FineNetImpl() {
+FineNetImpl::FineNetImpl(bool centred_) : centred(centred_) {
   auto conv = [this](const char* name, int in, int out, int k) { return AddConv(*this, name, in, out, k); };
   convF1 = conv("convF1", 64, 16, 1);
   convF2 = conv("convF2", 64, 16, 1);
@@ -108,11 +108,13 @@ torch::Tensor FineNetImpl::forward(const std::vector<torch::Tensor>& levels) {
                                 .align_corners(false));
     parts.push_back(p);
   }
-  // Centred over the image before the unit length: a component shared by every pixel says
-  // nothing about where a point is, and left in it dominates each feature's direction (the
-  // deepest level's upsampled part does), so every window's similarities come out nearly flat.
-  const torch::Tensor f = convFc(torch::relu(convFa(torch::relu(torch::cat(parts, 1)))));
-  return F::normalize(f - f.mean({2, 3}, true), F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
+  // Centred: a component shared by every pixel says nothing about where a point is, and left in
+  // it can dominate each feature's direction (in the stage-4 head the deepest level's upsampled
+  // part does: neighbours 7 px apart have cosine 0.96), so every window's similarities come out
+  // nearly flat.
+  torch::Tensor f = convFc(torch::relu(convFa(torch::relu(torch::cat(parts, 1)))));
+  if (centred) f = f - f.mean({2, 3}, true);
+  return F::normalize(f, F::NormalizeFuncOptions().p(2).dim(1).eps(1e-12));
 }
 
 void FineNetImpl::InitForTraining() {

@@ -65,7 +65,9 @@ class FineNetImpl : public torch::nn::Module {
   // Of WindowCorrelation's softmax over the features' cosine similarities (as the descriptors').
   static constexpr double kTemperature = 0.1;
 
-  FineNetImpl();
+  // centred: the features are centred over the image before their unit length (ModelConfig's
+  // fine_centred; the shipped stage-4 head is not).
+  explicit FineNetImpl(bool centred = false);
   // levels: EncodePyramid's four, the last [B, 128, h, w] (each level's top-left 8h / 2^k x 8w / 2^k
   // is read); returns [B, kChannels, 8 h, 8 w], L2-normalised over the channels.
   torch::Tensor forward(const std::vector<torch::Tensor>& levels);
@@ -74,6 +76,7 @@ class FineNetImpl : public torch::nn::Module {
 
   torch::nn::Conv2d convF1{nullptr}, convF2{nullptr}, convF3{nullptr}, convF4{nullptr}, convFa{nullptr},
       convFc{nullptr};
+  bool centred = false;
 };
 TORCH_MODULE(FineNet);
 

@@ -47,7 +47,7 @@ SuperPointExtractor::SuperPointExtractor(const SuperPointOptions& options, const
   impl_->net->eval();
   impl_->net->to(impl_->device);
   if (!options.fine_prefix.empty()) {
-    impl_->fine = FineNet();
+    impl_->fine = FineNet(options.fine_centred);
     LoadStateDict(*impl_->fine, file, options.fine_prefix);
     impl_->fine->eval();
     impl_->fine->to(impl_->device);

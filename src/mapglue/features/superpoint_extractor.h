@@ -18,6 +18,7 @@ struct SuperPointOptions {
   // Prefix of the fine matching head's tensors in that file (FineNet, features/superpoint.h;
   // "fine." in a model file), "" for none. With it, Extract also gives Features::fine.
   std::string fine_prefix;
+  bool fine_centred = false;  // FineNetImpl::centred
   int max_keypoints = 2048;       // top K by score (fewer when there are fewer candidates)
   int max_side = 0;               // network input longer side (0 = the image as given)
   std::string device = "cpu";

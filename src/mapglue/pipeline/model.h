@@ -26,6 +26,9 @@ struct ModelConfig {
   KeypointConfig keypoints;  // ses on/off and its parameters (weights come from the model file)
   bool semantic = false;     // MobileSAM descriptors: fusion (Eq. 3) and the semantic graph (Eq. 9)
   MatcherConfig matcher;
+  // The fine matching head (when the file has one) centres its features over the image
+  // (FineNetImpl::centred); false for heads trained before it existed.
+  bool fine_centred = false;
   void Check() const;
   nlohmann::json ToJson() const;
   // Reads the keys present over ModelConfig's defaults; an unknown key is an Error naming it.
@@ -37,6 +40,7 @@ struct ModelConfig {
     visit("keypoints", self.keypoints);
     visit("semantic", self.semantic);
     visit("matcher", self.matcher);
+    visit("fine_centred", self.fine_centred);
   }
   // fastmapglue, mapglue, and Table V's rows: fastmapglue-superpoint, mapglue-superpoint,
   // mapglue-nograph, mapglue-nograph-superpoint. Throws Error listing them for another name.

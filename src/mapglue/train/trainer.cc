@@ -360,7 +360,7 @@ void Trainer::Impl::InitNetworks() {
   sp = SuperPointNet();
   // A resumed run overwrites these from its checkpoint.
   sp->InitForTraining();
-  fine = FineNet();
+  fine = FineNet(config.model.fine_centred);
   fine->InitForTraining();
   with_fine = config.loss.fine > 0;
   matcher = MapGlueNet(config.model.matcher);
@@ -699,7 +699,7 @@ void ExportCheckpoint(const std::string& run_dir, const std::string& model_path,
   LoadArchive(path, &ar, torch::kCPU);
   LoadEntry(ar, "superpoint", *sp, path);
   LoadEntry(ar, "matcher", *matcher, path);
-  FineNet fine;
+  FineNet fine(config.model.fine_centred);
   torch::serialize::InputArchive part;
   const bool with_fine = ar.try_read("fine", part);
   if (with_fine) fine->load(part);
