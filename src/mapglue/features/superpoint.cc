@@ -152,6 +152,7 @@ WindowDistribution WindowSoftmax(const torch::Tensor& query, const torch::Tensor
   Require(radius >= 0, "WindowCorrelation: radius must be >= 0, got ", radius);
   const int64_t c = fine1.size(0), h = fine1.size(1), w = fine1.size(2), n = query.size(0);
   const Windows win = WindowPixels(keypoints1, h, w, radius, fine1.device());
+  if (n == 0) return {torch::zeros({0, win.steps.size(0)}, fine1.options().dtype(torch::kFloat32)), win.steps};
   const torch::Tensor around = fine1.reshape({c, h * w}).index_select(1, win.index.flatten()).view({c, n, -1});
   const torch::Tensor logits =
       torch::einsum("nc,cnk->nk", {query.to(torch::kFloat32), around.to(torch::kFloat32)}) / FineNetImpl::kTemperature;
@@ -160,9 +161,7 @@ WindowDistribution WindowSoftmax(const torch::Tensor& query, const torch::Tensor
 
 torch::Tensor WindowCorrelation(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
                                 int radius) {
-  if (query.dim() == 2 && query.size(0) == 0) return torch::zeros({0, 2}, fine1.options().dtype(torch::kFloat32));
-  const WindowDistribution win = WindowSoftmax(query, fine1, keypoints1, radius);
-  return torch::matmul(win.log_p.exp(), win.steps);
+  return WindowSoftmax(query, fine1, keypoints1, radius).Mean();
 }
 
 torch::Tensor FineAt(const torch::Tensor& fine, const torch::Tensor& keypoints) {

@@ -93,6 +93,8 @@ torch::Tensor WindowCorrelation(const torch::Tensor& query, const torch::Tensor&
 // pixel's (dx, dy) from the window's centre pixel.
 struct WindowDistribution {
   torch::Tensor log_p, steps;
+  // The expected step, [N, 2]: WindowCorrelation's move.
+  torch::Tensor Mean() const { return torch::matmul(log_p.exp(), steps); }
 };
 WindowDistribution WindowSoftmax(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
                                  int radius = FineNetImpl::kRadius);

@@ -270,8 +270,7 @@ torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, 
   // WindowCorrelation's (the softmax's expectation). ProjectPoints is differentiable away from
   // the horizon (the views keep both images in front).
   const torch::Tensor t1 = ProjectPoints(p0, h_1_from_0) - p1, t0 = ProjectPoints(p1, Invert(h_1_from_0)) - p0;
-  const torch::Tensor r1 = t1 - torch::matmul(win1.log_p.exp(), win1.steps);
-  const torch::Tensor r0 = t0 - torch::matmul(win0.log_p.exp(), win0.steps);
+  const torch::Tensor r1 = t1 - win1.Mean(), r0 = t0 - win0.Mean();
   const torch::Tensor d = torch::cat({r1, r0}, 0).pow(2).sum(1);
   if (distance) *distance = torch::sqrt(d.detach()).mean().item<double>();
   torch::Tensor loss = (torch::sqrt(d + eps * eps) - eps).mean();
