@@ -81,6 +81,10 @@ class RegisterCommand : public Command {
                     "When SRC is roughly georeferenced, search REF within its footprint widened by this many REF px "
                     "(< 0: a quarter of the footprint, at least 256)")
         ->capture_default_str();
+    sub->add_option("--georef-scale-tolerance", options_.georef_scale_tolerance,
+                    "With both georeferenced: refuse a coarse match whose scale is off theirs by more than this "
+                    "factor (0: no check)")
+        ->capture_default_str();
     sub->add_option("--coarse-side", options_.coarse_side, "Longer side of both images for the coarse match")
         ->capture_default_str();
     sub->add_option("--coarse-levels", options_.coarse_levels,

@@ -373,7 +373,9 @@ TEST(Register, FinerCoarseLevelsFindASourceTheFirstCoarseMatchMisses) {
   // REF 2048 px whose detail is 4 px (a 512 px scene upsampled); SRC a 512 px part of it turned by
   // 10 degrees, with a world file 40 px off. With coarse_side 128 and a wide margin the first match
   // sees SRC at about 30 px and fails (at 64 px, coarse_side 256, the shipped model of session 12
-  // matches it already); a finer level reads REF in windows.
+  // matches it already): the model of session 13 finds nothing there, that of session 15 an H at
+  // 2.1 times the georeferencings' scale, which georef_scale_tolerance refuses. A finer level
+  // reads REF in windows.
   const std::string dir = test::TempDir("register-levels");
   const cv::Size src_size(512, 512);
   const GeoCase c = UpsampledCase(dir, 512, 4, src_size, SrcFromRefAt({1180, 860}, src_size, 10, 1.0), 41);
@@ -402,6 +404,39 @@ TEST(Register, FinerCoarseLevelsFindASourceTheFirstCoarseMatchMisses) {
   std::cout << "finer levels: " << r.coarse_attempts.size() << " attempts, kept 1/" << kept.ref_px_per_px << " with "
             << kept.windows << " windows; corner error " << e << " px (" << r.seconds.total << " s)\n";
   EXPECT_LT(e, 1.5);
+}
+
+TEST(Register, ACoarseMatchOffTheGeoreferencedScaleIsRefusedNotKept) {
+  // SRC's world file gives it twice its true pixel size, so the georeferencings say 2 REF px per
+  // SRC px where the truth is 1. SIFT (scale-invariant, no model involved) finds the true H anyway;
+  // it is refused, and registration fails saying why, unless the check is off.
+  const std::string dir = test::TempDir("register-off-scale");
+  const cv::Size src_size(300, 300);
+  const GeoCase c = UpsampledCase(dir, 512, 1, src_size, SrcFromRefAt({256, 256}, src_size, 8, 1.0), 47);
+  const cv::Point2d tl = Project(c.ref_from_src, cv::Point2d(0, 0));
+  const auto& g = kUtmGeotransform;
+  std::ofstream(dir + "/src.pgw") << std::setprecision(15) << 2 * g[1] << "\n0\n0\n"
+                                  << 2 * g[5] << "\n"
+                                  << g[0] + (tl.x + 0.5) * g[1] << "\n"
+                                  << g[3] + (tl.y + 0.5) * g[5] << "\n";
+  MatchOptions m = Quick();
+  m.method = "sift";
+  RegisterOptions o;
+  o.search_margin = 1024;
+  const RegisterResult refused = Registrar(m, o).Register(c.src, c.ref);
+  ASSERT_TRUE(refused.searched_by_georef);
+  EXPECT_NEAR(refused.georef_ref_px_per_src_px, 2.0, 0.01);
+  EXPECT_FALSE(refused.success);
+  EXPECT_NE(refused.failure.find("georeferencings'"), std::string::npos) << refused.failure;
+  ASSERT_GE(refused.coarse_attempts.size(), 1u);
+  EXPECT_FALSE(refused.coarse_attempts[0].verified);
+  o.georef_scale_tolerance = 0;
+  const RegisterResult kept = Registrar(m, o).Register(c.src, c.ref);
+  ASSERT_TRUE(kept.success) << kept.failure;
+  EXPECT_NEAR(kept.ref_px_per_src_px, 1.0, 0.05);
+  EXPECT_LT(CornerError(kept.fit.model, c.ref_from_src, c.src_size), 1.5);
+  o.georef_scale_tolerance = 1;
+  EXPECT_THROW(o.Check(), Error);
 }
 
 TEST(Register, ScaleSearchFindsASourceThreeTimesFinerWithoutGeoreferencing) {

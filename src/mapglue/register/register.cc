@@ -22,6 +22,8 @@ void RegisterOptions::Check() const {
   Require(min_tile_cover > 0 && min_tile_cover <= 1, "register: min_tile_cover must be in (0, 1], got ",
           min_tile_cover);
   Require(std::isfinite(search_margin), "register: search_margin must be finite");
+  Require(georef_scale_tolerance == 0 || georef_scale_tolerance > 1,
+          "register: georef_scale_tolerance must be > 1 (0: no check), got ", georef_scale_tolerance);
   Require(tile_margin >= 0, "register: tile_margin must be >= 0, got ", tile_margin);
   Require(max_tile_shift > 0, "register: max_tile_shift must be > 0, got ", max_tile_shift);
   Require(grid >= 1 && coarse_grid >= 2, "register: grid must be >= 1 and coarse_grid >= 2");
@@ -113,6 +115,17 @@ double MatchNfa(const MatchResult& m) {
   const double t = m.options.ransac.threshold;
   const int agreeing = CountBelow(ReprojectionErrors(p.homography.H, p.points0, p.points1), t);
   return Log10MatchNfa(static_cast<int>(p.points0.size()), agreeing, t, m.matched1.rgb.size());
+}
+
+// Turns a coarse match into a failure when its scale at SRC's centre is off the georeferencings'
+// (`georef_scale` REF px per SRC px; 0: unknown) by more than `tolerance` times (0: no check).
+void RefuseOffScale(MatchResult* m, const cv::Size& src_size, double georef_scale, double tolerance) {
+  if (!m->success || georef_scale <= 0 || tolerance <= 0) return;
+  const double s = LocalScale(m->H, cv::Point2d((src_size.width - 1) / 2.0, (src_size.height - 1) / 2.0));
+  if (std::isfinite(s) && std::abs(std::log(s / georef_scale)) <= std::log(tolerance)) return;
+  m->success = false;
+  m->failure = detail::Concat("its scale, ", s, " REF px per SRC px, is not within ", tolerance,
+                              "x of the georeferencings' ", georef_scale);
 }
 
 // The power of two nearest `x` in log scale (x > 0).
@@ -307,6 +320,7 @@ Registrar::CoarseTry Registrar::WholeAttempt(RegisterResult* r, double georef_sc
       ReferenceImage(r->ref, r->search_window, r->ref_size, std::min(ref_side, options_.coarse_side));
   CoarseTry t;
   t.match = coarse_.Match(src_coarse, *ref_coarse, ReferenceFeatures(coarse_, *ref_coarse, r, r->search_window));
+  RefuseOffScale(&t.match, r->src_size, r->georef_ref_px_per_src_px, options_.georef_scale_tolerance);
   t.log10_nfa = MatchNfa(t.match);
   t.src_scale = src_coarse.from_original(0, 0);
   t.ref_scale = ref_coarse->from_original(0, 0);
@@ -377,6 +391,7 @@ Registrar::CoarseTry Registrar::GridAttempt(RegisterResult* r, const std::string
   for (const cv::Rect& w : windows) {
     const auto image = ReferenceImage(r->ref, w, r->ref_size, MaxSideFor(w, 1.0 / d));
     MatchResult m = coarse_.Match(src, *image, ReferenceFeatures(coarse_, *image, r, w));
+    RefuseOffScale(&m, r->src_size, r->georef_ref_px_per_src_px, options_.georef_scale_tolerance);
     ++a.windows;
     const double nfa = MatchNfa(m);
     if (nfa < best.log10_nfa || a.windows == 1) {
@@ -485,6 +500,7 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
       if (window.area() > 0) {
         r.search_window = window;
         r.searched_by_georef = true;
+        r.georef_ref_px_per_src_px = georef_scale;
       }
     }
     if (!r.searched_by_georef) r.failure = "SRC's own georeferencing does not overlap REF; searched all of REF";
@@ -762,7 +778,10 @@ nlohmann::json RegisterReportJson(const RegisterResult& r) {
       {"crs", r.ref_georef.wkt},
       {"ref_geotransform", r.ref_georef.geotransform},
       {"src_has_georeference", r.src_georef.valid()},
-      {"search", {{"window", RectJson(r.search_window)}, {"from_src_georeference", r.searched_by_georef}}},
+      {"search",
+       {{"window", RectJson(r.search_window)},
+        {"from_src_georeference", r.searched_by_georef},
+        {"georef_ref_px_per_src_px", r.georef_ref_px_per_src_px}}},
       {"coarse", ToJson(r.coarse)},
       {"coarse_attempts", attempts},
       {"ref_features",

@@ -36,6 +36,10 @@ struct RegisterOptions {
   // by this many REF pixels (< 0: a quarter of the footprint's longer side, at least 256 px), and
   // both are read for the coarse match at one ground resolution (the larger at coarse_side).
   double search_margin = -1;
+  // With both georeferenced, a coarse match whose scale at SRC's centre differs from theirs by
+  // more than this factor is refused however well its matches agree (wrong matches clustered on
+  // a reduced, smooth REF can verify a wrong H); 0: no check.
+  double georef_scale_tolerance = 1.5;
   // Multi-scale coarse search. When that first coarse match fails verification and SRC's scale
   // against REF is known (both georeferenced), REF is searched again at up to coarse_levels finer
   // levels, each about twice as fine, REF read at a power of two of its pixels: SRC (its centre
@@ -133,6 +137,7 @@ struct RegisterResult {
   Georeference src_georef, ref_georef;
   bool searched_by_georef = false;  // the search window came from SRC's own georeferencing
   cv::Rect search_window;           // REF pixels the coarse match saw
+  double georef_ref_px_per_src_px = 0;  // SRC's scale from the two georeferencings (0: unknown)
   MatchResult coarse;               // H maps SRC pixels to REF pixels
   std::vector<CoarseAttempt> coarse_attempts;  // in order; the kept one is `coarse`
   double ref_px_per_src_px = 1;     // local scale of the coarse model at SRC's centre
