@@ -25,5 +25,6 @@ std::unique_ptr<Command> MakeRegisterCommand();
 std::unique_ptr<Command> MakeAnnotateCommand();
 std::unique_ptr<Command> MakeTrainCommand();
 std::unique_ptr<Command> MakeSynthCommand();
+std::unique_ptr<Command> MakeModelCommand();
 
 }  // namespace mapglue::cli

@@ -23,6 +23,7 @@ int main(int argc, char** argv) {
   commands.push_back(MakeAnnotateCommand());
   commands.push_back(MakeTrainCommand());
   commands.push_back(MakeSynthCommand());
+  commands.push_back(MakeModelCommand());
   std::vector<std::pair<CLI::App*, Command*>> subcommands;
   for (auto& command : commands) subcommands.emplace_back(command->Add(app), command.get());
 

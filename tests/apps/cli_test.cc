@@ -45,6 +45,32 @@ TEST(Cli, InfoPrintsVersionsThreadsAndDevices) {
     EXPECT_NE(out.find(key), std::string::npos) << key << " missing in:\n" << out;
 }
 
+TEST(Cli, ModelPrintsAndSetsAModelFilesConfigurationKeepingItsTensors) {
+  const std::string dir = test::TempDir("cli-model");
+  const std::string path = dir + "/m.safetensors", out = dir + "/set.safetensors";
+  WriteInitialModel(path, ModelConfig::Named("fastmapglue"), 3);
+  std::string text;
+  ASSERT_EQ(test::RunCommand(Cli("model " + path), &text), 0) << text;
+  EXPECT_NE(text.find("\"fine_temperature\": 0.1"), std::string::npos) << text;
+  ASSERT_EQ(test::RunCommand(Cli("model " + path + " --set fine_temperature=0.03 --set matcher.filter_threshold=0.2 --out " + out), &text), 0)
+      << text;
+  const SafeTensors before = ReadSafetensors(path), after = ReadSafetensors(out);
+  const ModelConfig set = ReadModelConfig(after);
+  EXPECT_EQ(set.fine_temperature, 0.03);
+  EXPECT_EQ(set.matcher.filter_threshold, 0.2);
+  EXPECT_EQ(ReadModelConfig(before).fine_temperature, 0.1);  // FILE itself untouched with --out
+  ASSERT_EQ(before.tensors.size(), after.tensors.size());
+  for (const auto& [name, t] : before.tensors) EXPECT_EQ(t.bytes, after.at(name).bytes) << name;
+  // Refused, and OUT left as it was: an unknown key, a value that is not JSON, a bad value, and
+  // a key that changes the architecture (the tensors no longer fit).
+  for (const char* bad : {"nope=1", "fine_temperature=abc", "fine_temperature=-1", "matcher.n_layers=5"}) {
+    EXPECT_EQ(test::RunCommand(Cli("model " + path + " --set " + bad + " --out " + out), &text), 1) << bad;
+    EXPECT_NE(text.find("mapglue: error:"), std::string::npos) << bad << ": " << text;
+    EXPECT_EQ(ReadModelConfig(ReadSafetensors(out)).fine_temperature, 0.03) << bad;
+    EXPECT_FALSE(fs::exists(out + ".staged")) << bad;
+  }
+}
+
 TEST(Cli, DemoWritesItsOutputsAndRegistersASameModalityPair) {
   for (const std::string reference : {"map", "aerial"}) {
     const std::string dir = test::TempDir("cli-demo-" + reference);

@@ -2,6 +2,8 @@
 
 #include "mapglue/features/fine_refine.h"
 
+#include "mapglue/core/error.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -120,6 +122,31 @@ TEST(RefineMatchesFine, MovesEachPointToWhereImage0sFeatureIsInItsWindow) {
   points1 = f1.keypoints;
   EXPECT_FALSE(RefineMatchesFine(f0, plain1, m, &points1));
   EXPECT_EQ(points1[0], f1.keypoints[0]);
+}
+
+TEST(RefineMatchesFine, MovesBySoftmaxAtTheFeaturesTemperature) {
+  // A weak similarity, 0.1 at one pixel of the window and 0 at the other 224: at temperature t the
+  // point moves by that pixel's step s times (e^(0.1 / t) - 1) / (e^(0.1 / t) + 224) (its own
+  // probability, less the others' equal share of -s: the window's steps sum to zero).
+  Features f0, f1;
+  for (Features* f : {&f0, &f1}) f->dense_scale = cv::Point2d(0.5, 0.5), f->fine_size = cv::Size(30, 20);
+  f0.keypoints = {{20.5f, 16.5f}};  // network (10, 8)
+  f0.fine = FineWithPeak(10, 8) / 30;
+  f1.keypoints = {{24.5f, 14.5f}};  // network (12, 7); the similar pixel is 2 right, 2 up
+  f1.fine = FineWithPeak(14, 5) / 300;
+  Matches m;
+  m.indices0 = {0}, m.indices1 = {0}, m.scores = {1};
+  for (const double t : {0.1, 0.02}) {
+    f1.fine_temperature = t;
+    std::vector<cv::Point2f> points1 = f1.keypoints;
+    ASSERT_TRUE(RefineMatchesFine(f0, f1, m, &points1));
+    const double p = (std::exp(0.1 / t) - 1) / (std::exp(0.1 / t) + 224);
+    EXPECT_NEAR(points1[0].x, 24.5 + 2 * 2 * p, 1e-4) << "temperature " << t;  // 2 network px = 4 image px
+    EXPECT_NEAR(points1[0].y, 14.5 - 2 * 2 * p, 1e-4) << "temperature " << t;
+  }
+  f1.fine_temperature = 0;
+  std::vector<cv::Point2f> points1 = f1.keypoints;
+  EXPECT_THROW(RefineMatchesFine(f0, f1, m, &points1), Error);
 }
 
 }  // namespace

@@ -286,14 +286,17 @@ TEST(FineHead, ExtractGivesTheHeadsMapAndLeavesTheKeypointsAlone) {
   const torch::Tensor gray = RgbToGray(RgbToTensor(image.rgb));
   const torch::Tensor expected = head->forward(net->EncodePyramid(gray))[0].reshape({FineNetImpl::kChannels, -1});
   EXPECT_LT((MatToTensor(fine.fine) - expected).abs().max().item<float>(), 1e-4);
-  // fine_centred runs the same weights as a centred head.
+  EXPECT_EQ(fine.fine_temperature, FineNetImpl::kTemperature);
+  // fine_centred runs the same weights as a centred head; fine_temperature goes to the features.
   o.fine_centred = true;
+  o.fine_temperature = 0.03;
   FineNet centred(true);
   LoadStateDict(*centred, file, "fine.");
   const torch::Tensor expected_centred =
       centred->forward(net->EncodePyramid(gray))[0].reshape({FineNetImpl::kChannels, -1});
   const Features fine_centred = SuperPointExtractor(o).Extract(image);
   EXPECT_LT((MatToTensor(fine_centred.fine) - expected_centred).abs().max().item<float>(), 1e-4);
+  EXPECT_EQ(fine_centred.fine_temperature, 0.03);
   EXPECT_GT((expected_centred - expected).abs().max().item<float>(), 1e-2);
   file.tensors.erase("fine.convFa.bias");
   WriteSafetensors(path, file);

@@ -121,6 +121,8 @@ TEST(ConfigJson, IntegersMustBeWholeAndInRangeAndModelNamesKnown) {
   EXPECT_EQ(TrainConfig::FromJson({{"steps", 20.0}}).optimizer.steps, 20);  // a whole float is a whole number
   e = ErrorOf([] { TrainConfig::FromJson({{"model", {{"name", "foo"}}}}); });
   EXPECT_NE(e.find("unknown model.name 'foo' (known: fastmapglue, mapglue"), std::string::npos) << e;
+  e = ErrorOf([] { TrainConfig::FromJson({{"model", {{"fine_temperature", 0.0}}}}); });
+  EXPECT_NE(e.find("model.fine_temperature must be > 0"), std::string::npos) << e;
 }
 
 TEST(ConfigJson, AGivenModelIsReadOverModelConfigDefaults) {

@@ -26,6 +26,7 @@ struct Features {
   // input (scaled by dense_scale). Read by RefineMatchesFine (features/fine_refine.h).
   cv::Mat fine;
   cv::Size fine_size;
+  double fine_temperature = 0.1;  // of the head's window softmax (ModelConfig::fine_temperature)
 
   size_t size() const { return keypoints.size(); }
   bool binary() const { return descriptors.type() == CV_8U; }

@@ -39,7 +39,8 @@ bool RefineMatchesFine(const Features& features0, const Features& features1, con
   for (int i : matches.indices0) keypoints0.push_back(features0.keypoints[static_cast<size_t>(i)]);
   const torch::Tensor kp0 = NetworkPoints(features0, keypoints0), kp1 = NetworkPoints(features1, *points1);
   const torch::Tensor moved =
-      torch::round(kp1) + WindowCorrelation(FineAt(FineMap(features0), kp0), FineMap(features1), kp1);
+      torch::round(kp1) + WindowCorrelation(FineAt(FineMap(features0), kp0), FineMap(features1), kp1,
+                                            FineNetImpl::kRadius, features1.fine_temperature);
   const auto m = moved.accessor<float, 2>();
   for (size_t i = 0; i < points1->size(); ++i) {
     (*points1)[i].x = static_cast<float>((m[static_cast<int64_t>(i)][0] + 0.5) / features1.dense_scale.x - 0.5);

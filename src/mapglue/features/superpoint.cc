@@ -145,23 +145,24 @@ Windows WindowPixels(const torch::Tensor& points, int64_t h, int64_t w, int radi
 }  // namespace
 
 WindowDistribution WindowSoftmax(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
-                                 int radius) {
+                                 int radius, double temperature) {
   Require(fine1.dim() == 3 && query.dim() == 2 && query.size(1) == fine1.size(0) && keypoints1.dim() == 2 &&
               keypoints1.size(0) == query.size(0),
           "WindowCorrelation: expected query [N, C], fine1 [C, H, W] and keypoints1 [N, 2]");
   Require(radius >= 0, "WindowCorrelation: radius must be >= 0, got ", radius);
+  Require(temperature > 0, "WindowCorrelation: temperature must be > 0, got ", temperature);
   const int64_t c = fine1.size(0), h = fine1.size(1), w = fine1.size(2), n = query.size(0);
   const Windows win = WindowPixels(keypoints1, h, w, radius, fine1.device());
   if (n == 0) return {torch::zeros({0, win.steps.size(0)}, fine1.options().dtype(torch::kFloat32)), win.steps};
   const torch::Tensor around = fine1.reshape({c, h * w}).index_select(1, win.index.flatten()).view({c, n, -1});
   const torch::Tensor logits =
-      torch::einsum("nc,cnk->nk", {query.to(torch::kFloat32), around.to(torch::kFloat32)}) / FineNetImpl::kTemperature;
+      torch::einsum("nc,cnk->nk", {query.to(torch::kFloat32), around.to(torch::kFloat32)}) / temperature;
   return {torch::log_softmax(logits.masked_fill(~win.inside, -1e9), 1), win.steps};
 }
 
 torch::Tensor WindowCorrelation(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
-                                int radius) {
-  return WindowSoftmax(query, fine1, keypoints1, radius).Mean();
+                                int radius, double temperature) {
+  return WindowSoftmax(query, fine1, keypoints1, radius, temperature).Mean();
 }
 
 torch::Tensor FineAt(const torch::Tensor& fine, const torch::Tensor& keypoints) {

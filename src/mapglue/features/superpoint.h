@@ -62,7 +62,8 @@ class FineNetImpl : public torch::nn::Module {
  public:
   static constexpr int kChannels = 16;
   static constexpr int kRadius = 7;  // px of the network's input: the window is 15 x 15
-  // Of WindowCorrelation's softmax over the features' cosine similarities (as the descriptors').
+  // Of WindowCorrelation's softmax over the features' cosine similarities (as the descriptors'):
+  // the default, and what every shipped head was trained at (ModelConfig::fine_temperature).
   static constexpr double kTemperature = 0.1;
 
   // centred: the features are centred over the image before their unit length (ModelConfig's
@@ -80,13 +81,13 @@ class FineNetImpl : public torch::nn::Module {
 };
 TORCH_MODULE(FineNet);
 
-// Each query's move: the soft-argmax of <query_n, fine1 at p> / FineNetImpl::kTemperature over
+// Each query's move: the soft-argmax of <query_n, fine1 at p> / temperature over
 // the pixels p of the window of radius `radius` around keypoints1_n (pixels outside the map left out), as (dx, dy).
 // query: [N, C] (image0's fine features at the matches' keypoints0); fine1: [C, H, W];
 // keypoints1: [N, 2] float px, rounded to the window's centre pixel. Returns [N, 2]
 // (differentiable in query and fine1).
 torch::Tensor WindowCorrelation(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
-                                int radius = FineNetImpl::kRadius);
+                                int radius = FineNetImpl::kRadius, double temperature = FineNetImpl::kTemperature);
 
 // WindowCorrelation's softmax itself: log_p [N, K] over the K = (2 radius + 1)^2 pixels of each
 // window (row-major from the top-left, pixels outside the map about -1e9) and steps [K, 2], each
@@ -97,7 +98,7 @@ struct WindowDistribution {
   torch::Tensor Mean() const { return torch::matmul(log_p.exp(), steps); }
 };
 WindowDistribution WindowSoftmax(const torch::Tensor& query, const torch::Tensor& fine1, const torch::Tensor& keypoints1,
-                                 int radius = FineNetImpl::kRadius);
+                                 int radius = FineNetImpl::kRadius, double temperature = FineNetImpl::kTemperature);
 
 // The fine features at integer pixels: fine [C, H, W], keypoints [N, 2] float px (rounded,
 // clamped to the map); returns [N, C].

@@ -16,6 +16,7 @@ void SuperPointOptions::Check() const {
   keypoints.Check();
   Require(max_keypoints > 0, "max keypoints must be > 0, got ", max_keypoints);
   Require(max_side >= 0, "max side must be >= 0, got ", max_side);
+  Require(fine_temperature > 0, "fine temperature must be > 0, got ", fine_temperature);
   Require(precision == "auto" || precision == "fp32" || precision == "bf16",
           "SuperPoint precision must be auto, fp32 or bf16, got '", precision, "'");
 }
@@ -126,6 +127,7 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   f.dense_scale = cv::Point2d(sx, sy);
   if (fine.defined()) {
     f.fine_size = cv::Size(static_cast<int>(fine.size(2)), static_cast<int>(fine.size(1)));
+    f.fine_temperature = o.fine_temperature;
     f.fine = TensorToMat(fine.reshape({fine.size(0), -1}).contiguous());
   }
   if (dense) {

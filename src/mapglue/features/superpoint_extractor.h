@@ -19,6 +19,7 @@ struct SuperPointOptions {
   // "fine." in a model file), "" for none. With it, Extract also gives Features::fine.
   std::string fine_prefix;
   bool fine_centred = false;  // FineNetImpl::centred
+  double fine_temperature = 0.1;  // Features::fine_temperature (ModelConfig's)
   int max_keypoints = 2048;       // top K by score (fewer when there are fewer candidates)
   int max_side = 0;               // network input longer side (0 = the image as given)
   std::string device = "cpu";

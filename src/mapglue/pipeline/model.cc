@@ -68,6 +68,7 @@ std::unique_ptr<Method> MakeLearnedMethod(const std::string& name, const MethodO
   superpoint.prefix = "superpoint.";
   if (options.fine_matching && file.contains_prefix("fine.")) superpoint.fine_prefix = "fine.";
   superpoint.fine_centred = config.fine_centred;
+  superpoint.fine_temperature = config.fine_temperature;
   superpoint.max_keypoints = options.max_keypoints;
   superpoint.device = options.device;
   superpoint.precision = options.precision;

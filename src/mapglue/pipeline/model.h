@@ -29,6 +29,9 @@ struct ModelConfig {
   // The fine matching head (when the file has one) centres its features over the image
   // (FineNetImpl::centred); false for heads trained before it existed.
   bool fine_centred = false;
+  // Its window softmax's temperature, in matching and in training (FineNetImpl::kTemperature,
+  // 0.1, unless a model sets another).
+  double fine_temperature = 0.1;
   void Check() const;
   nlohmann::json ToJson() const;
   // Reads the keys present over ModelConfig's defaults; an unknown key is an Error naming it.
@@ -41,6 +44,7 @@ struct ModelConfig {
     visit("semantic", self.semantic);
     visit("matcher", self.matcher);
     visit("fine_centred", self.fine_centred);
+    visit("fine_temperature", self.fine_temperature);
   }
   // fastmapglue, mapglue, and Table V's rows: fastmapglue-superpoint, mapglue-superpoint,
   // mapglue-nograph, mapglue-nograph-superpoint. Throws Error listing them for another name.

@@ -13,6 +13,8 @@ void ModelConfig::Check() const {
   keypoints.Check();
   matcher.Check();
   RequireOneOf(name, Names(), "model.name");
+  Require(fine_temperature > 0 && std::isfinite(fine_temperature), "model.fine_temperature must be > 0, got ",
+          fine_temperature);
 }
 
 nlohmann::json ModelConfig::ToJson() const {

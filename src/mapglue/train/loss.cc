@@ -253,7 +253,7 @@ torch::Tensor WindowCrossEntropy(const WindowDistribution& win, const torch::Ten
 
 torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& fine0,
                             const torch::Tensor& fine1, const torch::Tensor& positives, const cv::Matx33d& h_1_from_0,
-                            double* distance, double cross_entropy_weight) {
+                            double* distance, double cross_entropy_weight, double temperature) {
   Require(kp0.dim() == 2 && kp1.dim() == 2 && fine0.dim() == 3 && fine1.dim() == 3,
           "FineMatchLoss: expected keypoints [N, 2] and fine maps [C, H, W]");
   Require(cross_entropy_weight >= 0, "FineMatchLoss: the cross-entropy weight must be >= 0");
@@ -264,8 +264,8 @@ torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, 
   constexpr double eps = 0.5;
   const torch::Tensor i = positives.select(1, 0).to(kp0.device()), j = positives.select(1, 1).to(kp0.device());
   const torch::Tensor p0 = torch::round(kp0.index_select(0, i)), p1 = torch::round(kp1.index_select(0, j));
-  const WindowDistribution win1 = WindowSoftmax(FineAt(fine0, p0), fine1, p1);
-  const WindowDistribution win0 = WindowSoftmax(FineAt(fine1, p1), fine0, p0);
+  const WindowDistribution win1 = WindowSoftmax(FineAt(fine0, p0), fine1, p1, FineNetImpl::kRadius, temperature);
+  const WindowDistribution win0 = WindowSoftmax(FineAt(fine1, p1), fine0, p0, FineNetImpl::kRadius, temperature);
   // The truth in each direction, as an offset from the window's centre; the moves are
   // WindowCorrelation's (the softmax's expectation). ProjectPoints is differentiable away from
   // the horizon (the views keep both images in front).

@@ -7,6 +7,8 @@
 #include <vector>
 #include <opencv2/core.hpp>
 
+#include "mapglue/features/superpoint.h"
+
 namespace mapglue {
 
 struct LossOptions {
@@ -116,7 +118,8 @@ torch::Tensor CrossViewCellLabels(const torch::Tensor& scores, const std::vector
 // its peak).
 torch::Tensor FineMatchLoss(const torch::Tensor& kp0, const torch::Tensor& kp1, const torch::Tensor& fine0,
                             const torch::Tensor& fine1, const torch::Tensor& positives, const cv::Matx33d& h_1_from_0,
-                            double* distance = nullptr, double cross_entropy_weight = 0);
+                            double* distance = nullptr, double cross_entropy_weight = 0,
+                            double temperature = FineNetImpl::kTemperature);
 
 // The predicted-match mask Pr above: [M, N] bool.
 torch::Tensor PredictedMatches(const torch::Tensor& log_p, double threshold);

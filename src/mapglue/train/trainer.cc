@@ -303,7 +303,7 @@ torch::Tensor Trainer::Impl::MicroLoss(const TrainBatch& batch, size_t begin, si
     if (w.fine > 0) {
       double px = 0;
       const torch::Tensor fl = FineMatchLoss(kps[i], kps[b + i], dense.fine[i], dense.fine[b + i], positives, h, &px,
-                                             w.fine_cross_entropy);
+                                             w.fine_cross_entropy, c.model.fine_temperature);
       match_loss = match_loss + w.fine * fl;
       acc->fine += fl.item<double>(), acc->fine_px += px;
     }
