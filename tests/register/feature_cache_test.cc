@@ -31,6 +31,7 @@ std::vector<Features> Sample() {
   rng.fill(a.dense, cv::RNG::NORMAL, 0, 1);
   a.dense_scale = {0.5, 0.25};
   a.fine_size = {6, 4};
+  a.fine_temperature = 0.05;
   a.fine = cv::Mat(3, 24, CV_32F);
   rng.fill(a.fine, cv::RNG::NORMAL, 0, 1);
   Features b;
@@ -49,6 +50,7 @@ bool Same(const Features& x, const Features& y) {
          (x.semantic.empty() || cv::norm(x.semantic, y.semantic, cv::NORM_INF) == 0) && x.cells == y.cells &&
          x.dense_scale == y.dense_scale && x.dense.size() == y.dense.size() &&
          (x.dense.empty() || cv::norm(x.dense, y.dense, cv::NORM_INF) == 0) && x.fine_size == y.fine_size &&
+         x.fine_temperature == y.fine_temperature &&
          x.fine.size() == y.fine.size() && (x.fine.empty() || cv::norm(x.fine, y.fine, cv::NORM_INF) == 0);
 }
 

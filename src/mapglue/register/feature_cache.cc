@@ -16,7 +16,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr char kMagic[] = "MAPGLUE-FEATURES 3\n";  // 2: with the dense descriptor map; 3: the fine map
+constexpr char kMagic[] = "MAPGLUE-FEATURES 4\n";  // 2: with the dense descriptor map; 3: the fine map; 4: its temperature
 
 uint64_t Fnv1a(const char* data, size_t n) {
   uint64_t h = 1469598103934665603ull;
@@ -124,6 +124,7 @@ std::string FeatureEntryBytes(const std::string& key, const std::vector<Features
     PutMat(&out, f.dense);
     Put(&out, static_cast<int32_t>(f.fine_size.width));
     Put(&out, static_cast<int32_t>(f.fine_size.height));
+    Put(&out, f.fine_temperature);
     PutMat(&out, f.fine);
   }
   Put(&out, static_cast<uint64_t>(out.size() + sizeof(uint64_t)));  // the length up to the checksum
@@ -195,7 +196,8 @@ bool ParseFeatureEntry(const std::string& bytes, const std::string& key, std::ve
     }
     f.cells = {cw, ch};
     int32_t fw = 0, fh = 0;
-    if (!in.Get(&fw) || !in.Get(&fh) || !GetMat(&in, &f.fine) || fw < 0 || fh < 0 ||
+    if (!in.Get(&fw) || !in.Get(&fh) || !in.Get(&f.fine_temperature) || !GetMat(&in, &f.fine) || fw < 0 || fh < 0 ||
+        !(f.fine_temperature > 0) ||
         (!f.fine.empty() && static_cast<int64_t>(f.fine.cols) != static_cast<int64_t>(fw) * fh)) {
       *why = "corrupt (bad fine map)";
       return false;
