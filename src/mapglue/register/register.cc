@@ -300,7 +300,8 @@ ImageMatcher::MemberFeatureSource Registrar::ReferenceFeatures(ImageMatcher& mat
   };
 }
 
-Registrar::CoarseTry Registrar::WholeAttempt(RegisterResult* r, double georef_scale) {
+Registrar::CoarseTry Registrar::WholeAttempt(RegisterResult* r) {
+  const double georef_scale = r->georef_ref_px_per_src_px;
   // With both georeferencings, both are read at one ground resolution (the matcher then sees one
   // scale), the larger of SRC and REF's window at coarse_side; otherwise each at coarse_side.
   Stopwatch watch;
@@ -411,8 +412,9 @@ Registrar::CoarseTry Registrar::GridAttempt(RegisterResult* r, const std::string
   return best;
 }
 
-Registrar::CoarseTry Registrar::CoarseSearch(RegisterResult* r, double georef_scale, double margin) {
-  CoarseTry best = WholeAttempt(r, georef_scale);
+Registrar::CoarseTry Registrar::CoarseSearch(RegisterResult* r, double margin) {
+  const double georef_scale = r->georef_ref_px_per_src_px;
+  CoarseTry best = WholeAttempt(r);
   if (best.match.success) return best;
   const int half = options_.coarse_side / 2;
   auto skip = [&](const std::string& kind, double scale, double d, const std::string& why) {
@@ -486,13 +488,13 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
 
   // Where to look in REF: SRC's footprint through both georeferencings, widened.
   r.search_window = ref_rect;
-  double georef_scale = 0;  // REF px per SRC px from the two georeferencings (0: unknown)
-  double margin = 0;        // REF px
+  double margin = 0;  // REF px
   if (r.src_georef.valid() && r.ref_georef.valid()) {
     const auto footprint = PixelsThroughGeoreference(src, ref, Outline(Extent(cv::Rect(cv::Point(), r.src_size))));
     if (!footprint.empty()) {
       std::vector<cv::Point2f> polygon(footprint.begin(), footprint.end());
-      georef_scale = std::sqrt(cv::contourArea(polygon) / (double(r.src_size.width) * r.src_size.height));
+      const double georef_scale =
+          std::sqrt(cv::contourArea(polygon) / (double(r.src_size.width) * r.src_size.height));
       const cv::Rect box = BoundingRect(footprint, 0);
       margin = options_.search_margin >= 0 ? options_.search_margin
                                            : std::max(256.0, 0.25 * std::max(box.width, box.height));
@@ -509,7 +511,7 @@ RegisterResult Registrar::Register(const std::string& src, const std::string& re
   // Coarse: both images reduced, then finer levels or other scales when that fails.
   if (progress) progress("coarse", 0, 1);
   Stopwatch coarse_time;
-  CoarseTry coarse = CoarseSearch(&r, georef_scale, margin);
+  CoarseTry coarse = CoarseSearch(&r, margin);
   r.coarse = std::move(coarse.match);
   r.seconds.coarse = coarse_time.seconds();
   const Homography& H = r.coarse.H;

@@ -185,9 +185,9 @@ class Registrar {
   // `image` by reference: for a Match call that follows at once.
   ImageMatcher::MemberFeatureSource ReferenceFeatures(ImageMatcher& matcher, const Image& image, RegisterResult* r,
                                                       const cv::Rect& window, const cv::Rect& crop = {});
-  CoarseTry WholeAttempt(RegisterResult* r, double georef_scale);
+  CoarseTry WholeAttempt(RegisterResult* r);
   CoarseTry GridAttempt(RegisterResult* r, const std::string& kind, double scale, double ref_px_per_px, double margin);
-  CoarseTry CoarseSearch(RegisterResult* r, double georef_scale, double margin);
+  CoarseTry CoarseSearch(RegisterResult* r, double margin);
   void FineStage(RegisterResult* r, const RegisterProgress& progress);
 
   RegisterOptions options_;
