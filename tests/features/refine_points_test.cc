@@ -103,24 +103,22 @@ TEST(RefineMatchesFine, MovesEachPointToWhereImage0sFeatureIsInItsWindow) {
   f0.fine = FineWithPeak(10, 8);
   f1.keypoints = {{24.5f, 14.5f}};  // network (12, 7); the feature is at (14, 5)
   f1.fine = FineWithPeak(14, 5);
-  Matches m;
-  m.indices0 = {0}, m.indices1 = {0}, m.scores = {1};
   std::vector<cv::Point2f> points1 = f1.keypoints;
-  ASSERT_TRUE(RefineMatchesFine(f0, f1, m, &points1));
+  ASSERT_TRUE(RefineMatchesFine(f0, f1, f0.keypoints, &points1));
   EXPECT_NEAR(points1[0].x, 28.5, 1e-3);
   EXPECT_NEAR(points1[0].y, 10.5, 1e-3);
   // The window is centred on the point as given (a coarser refinement's result), not on the
   // keypoint: from network (22, 7) the window spans x 15-29, the feature at x 14 is outside it,
   // the similarity is flat there and the point stays (from the keypoint it would reach x 14).
   points1 = {{44.5f, 14.5f}};
-  ASSERT_TRUE(RefineMatchesFine(f0, f1, m, &points1));
+  ASSERT_TRUE(RefineMatchesFine(f0, f1, f0.keypoints, &points1));
   EXPECT_NEAR(points1[0].x, 44.5, 1e-3);
   EXPECT_NEAR(points1[0].y, 14.5, 1e-3);
   // Without fine maps (a model without the head) nothing moves.
   Features plain1 = f1;
   plain1.fine.release();
   points1 = f1.keypoints;
-  EXPECT_FALSE(RefineMatchesFine(f0, plain1, m, &points1));
+  EXPECT_FALSE(RefineMatchesFine(f0, plain1, f0.keypoints, &points1));
   EXPECT_EQ(points1[0], f1.keypoints[0]);
 }
 
@@ -134,19 +132,44 @@ TEST(RefineMatchesFine, MovesBySoftmaxAtTheFeaturesTemperature) {
   f0.fine = FineWithPeak(10, 8) / 30;
   f1.keypoints = {{24.5f, 14.5f}};  // network (12, 7); the similar pixel is 2 right, 2 up
   f1.fine = FineWithPeak(14, 5) / 300;
-  Matches m;
-  m.indices0 = {0}, m.indices1 = {0}, m.scores = {1};
   for (const double t : {0.1, 0.02}) {
     f1.fine_temperature = t;
     std::vector<cv::Point2f> points1 = f1.keypoints;
-    ASSERT_TRUE(RefineMatchesFine(f0, f1, m, &points1));
+    ASSERT_TRUE(RefineMatchesFine(f0, f1, f0.keypoints, &points1));
     const double p = (std::exp(0.1 / t) - 1) / (std::exp(0.1 / t) + 224);
     EXPECT_NEAR(points1[0].x, 24.5 + 2 * 2 * p, 1e-4) << "temperature " << t;  // 2 network px = 4 image px
     EXPECT_NEAR(points1[0].y, 14.5 - 2 * 2 * p, 1e-4) << "temperature " << t;
   }
   f1.fine_temperature = 0;
   std::vector<cv::Point2f> points1 = f1.keypoints;
-  EXPECT_THROW(RefineMatchesFine(f0, f1, m, &points1), Error);
+  EXPECT_THROW(RefineMatchesFine(f0, f1, f0.keypoints, &points1), Error);
+}
+
+TEST(RefineMatchesFine, BothWaysMovesEachImagesPointHalfWayAndThePairStillCorresponds) {
+  // Image1 is image0 shifted by (+4, -3) network px. Feature A (channel 0) is at (10, 8) in image0
+  // and (14, 5) in image1; feature B (channel 1) at (8, 10) and (12, 7). The match pairs image0's
+  // A at (10, 8) with image1's B at (12, 7): one way, image1's point moves to A at (14, 5); the
+  // other, image0's point moves to B at (8, 10). Both ways, each moves half: (9, 9) and (13, 6),
+  // which differ by the shift, as the two one-way pairs do.
+  Features f0, f1;
+  for (Features* f : {&f0, &f1}) f->dense_scale = cv::Point2d(0.5, 0.5), f->fine_size = cv::Size(30, 20);
+  f0.fine = cv::Mat::zeros(2, 30 * 20, CV_32F), f1.fine = cv::Mat::zeros(2, 30 * 20, CV_32F);
+  f0.fine.at<float>(0, 8 * 30 + 10) = 30, f0.fine.at<float>(1, 10 * 30 + 8) = 30;
+  f1.fine.at<float>(0, 5 * 30 + 14) = 30, f1.fine.at<float>(1, 7 * 30 + 12) = 30;
+  auto image = [](double x, double y) { return cv::Point2f(static_cast<float>(2 * x + 0.5), static_cast<float>(2 * y + 0.5)); };
+  std::vector<cv::Point2f> points0 = {image(10, 8)}, points1 = {image(12, 7)};
+  ASSERT_TRUE(RefineMatchesFineBothWays(f0, f1, &points0, &points1));
+  EXPECT_NEAR(points0[0].x, image(9, 9).x, 1e-3);
+  EXPECT_NEAR(points0[0].y, image(9, 9).y, 1e-3);
+  EXPECT_NEAR(points1[0].x, image(13, 6).x, 1e-3);
+  EXPECT_NEAR(points1[0].y, image(13, 6).y, 1e-3);
+  // Without fine maps neither point moves.
+  Features plain1 = f1;
+  plain1.fine.release();
+  points0 = {image(10, 8)}, points1 = {image(12, 7)};
+  EXPECT_FALSE(RefineMatchesFineBothWays(f0, plain1, &points0, &points1));
+  EXPECT_EQ(points0[0], image(10, 8));
+  EXPECT_EQ(points1[0], image(12, 7));
 }
 
 }  // namespace

@@ -178,9 +178,10 @@ TurnedPair TurnPair(const ImagePair& pair, double angle_deg, double scale, doubl
 
 TEST(RefinePoints, MoreMatchesLandWithin3PxOnRealNirVisiblePairs) {
   // NIR-VIS-RS training pairs, whose truth is exact by construction, turned 12 deg and scaled
-  // 0.95. The lattice keypoints put a match up to about 5 px off. Two refinements move image1's
-  // points and stack: the model's fine matching head (inside MatchFeatures when the model has one)
-  // and the descriptor-peak refinement (MatchFeatures' last argument). The same keypoints and
+  // 0.95. The lattice keypoints put a match up to about 5 px off. Two refinements move the points
+  // and stack: the descriptor-peak refinement (MatchFeatures' last argument; image1's points) and
+  // the model's fine matching head (inside MatchFeatures when the model has one; read both ways,
+  // it moves both images' points). The same keypoints and
   // matches are scored four ways: neither, descriptor peak alone, fine head alone, both.
   MAPGLUE_REQUIRE_SHARED(nirvis, "nir-vis-rs");
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
@@ -205,7 +206,8 @@ TEST(RefinePoints, MoreMatchesLandWithin3PxOnRealNirVisiblePairs) {
     ASSERT_EQ(a.points1.size(), b.points1.size());
     ASSERT_EQ(a.points1.size(), c.points1.size());
     ASSERT_EQ(a.points1.size(), d.points1.size());
-    EXPECT_EQ(a.points0, c.points0) << "the fine head moves image1's points only";
+    EXPECT_EQ(a.points0, b.points0) << "the descriptor peak moves image1's points only";
+    EXPECT_NE(a.points0, c.points0) << "the fine head, read both ways, moves image0's points too";
     EXPECT_FALSE(a.points_refined);
     ASSERT_TRUE(b.points_refined);
     EXPECT_GT(b.point_refinement.refined, 0);

@@ -28,16 +28,13 @@ torch::Tensor NetworkPoints(const Features& f, const std::vector<cv::Point2f>& p
 }
 }  // namespace
 
-bool RefineMatchesFine(const Features& features0, const Features& features1, const Matches& matches,
+bool RefineMatchesFine(const Features& features0, const Features& features1, const std::vector<cv::Point2f>& points0,
                        std::vector<cv::Point2f>* points1) {
-  if (features0.fine.empty() || features1.fine.empty() || matches.size() == 0) return false;
-  Require(points1->size() == matches.size(), "RefineMatchesFine: one point per match expected");
+  if (features0.fine.empty() || features1.fine.empty() || points0.empty()) return false;
+  Require(points1->size() == points0.size(), "RefineMatchesFine: one point in image1 per point in image0 expected");
   Require(features0.fine.rows == features1.fine.rows, "RefineMatchesFine: fine maps of different depths");
   torch::NoGradGuard no_grad;
-  std::vector<cv::Point2f> keypoints0;
-  keypoints0.reserve(matches.size());
-  for (int i : matches.indices0) keypoints0.push_back(features0.keypoints[static_cast<size_t>(i)]);
-  const torch::Tensor kp0 = NetworkPoints(features0, keypoints0), kp1 = NetworkPoints(features1, *points1);
+  const torch::Tensor kp0 = NetworkPoints(features0, points0), kp1 = NetworkPoints(features1, *points1);
   const torch::Tensor moved =
       torch::round(kp1) + WindowCorrelation(FineAt(FineMap(features0), kp0), FineMap(features1), kp1,
                                             FineNetImpl::kRadius, features1.fine_temperature);
@@ -45,6 +42,18 @@ bool RefineMatchesFine(const Features& features0, const Features& features1, con
   for (size_t i = 0; i < points1->size(); ++i) {
     (*points1)[i].x = static_cast<float>((m[static_cast<int64_t>(i)][0] + 0.5) / features1.dense_scale.x - 0.5);
     (*points1)[i].y = static_cast<float>((m[static_cast<int64_t>(i)][1] + 0.5) / features1.dense_scale.y - 0.5);
+  }
+  return true;
+}
+
+bool RefineMatchesFineBothWays(const Features& features0, const Features& features1,
+                               std::vector<cv::Point2f>* points0, std::vector<cv::Point2f>* points1) {
+  std::vector<cv::Point2f> moved1 = *points1, moved0 = *points0;
+  if (!RefineMatchesFine(features0, features1, *points0, &moved1)) return false;
+  RefineMatchesFine(features1, features0, *points1, &moved0);
+  for (size_t i = 0; i < points0->size(); ++i) {
+    (*points0)[i] = 0.5f * ((*points0)[i] + moved0[i]);
+    (*points1)[i] = 0.5f * ((*points1)[i] + moved1[i]);
   }
   return true;
 }

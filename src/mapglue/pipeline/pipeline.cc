@@ -131,12 +131,12 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
     r.points1.push_back(r.features1.keypoints[b]);
   }
   // Coarse to fine: the descriptor peak moves image1's points by up to a cell, then a model's fine
-  // matching head (when it has one) corrects them to the pixel from there.
+  // matching head (when it has one) corrects both images' points to the pixel from there.
   if (refine_points) {
     r.points_refined = true;
     r.point_refinement = RefineMatchPoints(r.features0, r.features1, r.matches, &r.points1);
   }
-  RefineMatchesFine(r.features0, r.features1, r.matches, &r.points1);
+  RefineMatchesFineBothWays(r.features0, r.features1, &r.points0, &r.points1);
   r.times.estimate =
       TimeSeconds([&] { r.homography = EstimateHomography(r.points0, r.points1, ransac, r.matches.scores); });
   RotationCandidate c;

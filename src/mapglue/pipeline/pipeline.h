@@ -45,7 +45,7 @@ nlohmann::json ToJson(const RematchStats& rematch);
 struct PairResult {
   Features features0, features1;  // features0 of the winning rotation, keypoints in image0's pixels
   Matches matches;
-  std::vector<cv::Point2f> points0, points1;  // [M] matched keypoints, pixels of the given images
+  std::vector<cv::Point2f> points0, points1;  // [M] matched keypoints as refined, pixels of the given images
   HomographyResult homography;                // H maps image0 pixels to image1 pixels
   StageTimes times;
   double rotation_deg = 0;                   // the winning rotation of image0 (0 without a search)
