@@ -65,7 +65,13 @@ std::string Number(double v) {
 }
 
 void Plot(const std::map<std::string, std::vector<Point>>& series, const std::string& title, const std::string& out) {
-  const int width = 960, height = 600, left = 80, right = 300, top = 50, bottom = 60;
+  const int font = cv::FONT_HERSHEY_SIMPLEX;
+  // The legend is as wide as its longest label, so that no label is cut off.
+  int label = 0, baseline = 0;
+  for (const auto& [name, points] : series) label = std::max(label, cv::getTextSize(name, font, 0.45, 1, &baseline).width);
+  const int rows = static_cast<int>(series.size()), row_height = rows > 20 ? 18 : 24;
+  const int plot = 580, left = 80, right = 80 + label, top = 50, bottom = 60, width = left + plot + right,
+            height = std::max(600, top + 40 + row_height * rows);
   double x0 = 1e300, x1 = -1e300, y1 = 0;
   for (const auto& [name, points] : series)
     for (const Point& p : points) x0 = std::min(x0, p.samples), x1 = std::max(x1, p.samples), y1 = std::max(y1, p.value);
@@ -78,7 +84,6 @@ void Plot(const std::map<std::string, std::vector<Point>>& series, const std::st
 
   cv::Mat canvas(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
   const cv::Scalar ink(40, 40, 40), grid(225, 225, 225);
-  const int font = cv::FONT_HERSHEY_SIMPLEX;
   for (double y = 0; y <= y1 + 1e-9; y += ystep) {
     cv::line(canvas, {px(x0), py(y)}, {px(x1), py(y)}, grid, 1);
     cv::putText(canvas, Number(y), {left - 45, py(y) + 5}, font, 0.45, ink, 1, cv::LINE_AA);
@@ -91,17 +96,22 @@ void Plot(const std::map<std::string, std::vector<Point>>& series, const std::st
   cv::putText(canvas, "pair samples seen", {left + 200, height - 15}, font, 0.55, ink, 1, cv::LINE_AA);
   cv::putText(canvas, title, {left, 30}, font, 0.65, ink, 1, cv::LINE_AA);
 
-  const std::vector<cv::Scalar> colours{{180, 90, 30},  {40, 40, 200}, {40, 150, 40},  {160, 40, 160},
-                                        {20, 140, 200}, {120, 120, 0}, {90, 90, 90},   {200, 120, 160}};
+  // One hue per series, spread by the golden ratio so that neighbours in the legend differ.
+  const auto colour_of = [](int row) {
+    cv::Mat hsv(1, 1, CV_8UC3, cv::Scalar(std::fmod(row * 0.618034, 1.0) * 180, 220, row % 2 ? 150 : 200)), bgr;
+    cv::cvtColor(hsv, bgr, cv::COLOR_HSV2BGR);
+    const cv::Vec3b c = bgr.at<cv::Vec3b>(0, 0);
+    return cv::Scalar(c[0], c[1], c[2]);
+  };
   int row = 0;
   for (const auto& [name, points] : series) {
-    const cv::Scalar colour = colours[row % colours.size()];
+    const cv::Scalar colour = colour_of(row);
     for (size_t i = 0; i < points.size(); ++i) {
       const cv::Point p(px(points[i].samples), py(points[i].value));
       cv::circle(canvas, p, 4, colour, cv::FILLED, cv::LINE_AA);
       if (i > 0) cv::line(canvas, {px(points[i - 1].samples), py(points[i - 1].value)}, p, colour, 2, cv::LINE_AA);
     }
-    const int ly = top + 20 + 24 * row++;
+    const int ly = top + 20 + row_height * row++;
     cv::line(canvas, {width - right + 20, ly - 4}, {width - right + 50, ly - 4}, colour, 2, cv::LINE_AA);
     cv::putText(canvas, name, {width - right + 58, ly}, font, 0.45, ink, 1, cv::LINE_AA);
   }

@@ -9,7 +9,8 @@
 # Usage: scripts/campaign.sh [RUN_DIR [CONFIG]]   (default ../campaign/ft-sim, scripts/campaign.json;
 #   CONFIG starts RUN_DIR when it holds no checkpoint yet: scripts/fine-stage.json for the fine
 #   matching head, in ../campaign/fine; scripts/fine-centred-stage.json for its centred
-#   successor, in ../campaign/fine-centred)
+#   successor, in ../campaign/fine-centred; scripts/joint-stage.json for the joint stage of sessions
+#   16-17 (backbone, matcher and fine head together), in ../campaign/joint)
 #   MAPGLUE_CAMPAIGN_SECONDS  stop after this much wall time (default: no limit; a checkpoint is
 #                             written every config.checkpoint_every steps and on SIGTERM)
 set -euo pipefail
