@@ -69,7 +69,7 @@ void Plot(const std::map<std::string, std::vector<Point>>& series, const std::st
   // The legend is as wide as its longest label, so that no label is cut off.
   int label = 0, baseline = 0;
   for (const auto& [name, points] : series) label = std::max(label, cv::getTextSize(name, font, 0.45, 1, &baseline).width);
-  const int rows = static_cast<int>(series.size()), row_height = rows > 20 ? 18 : 24;
+  const int row_height = 24, rows = static_cast<int>(series.size());
   const int plot = 580, left = 80, right = 80 + label, top = 50, bottom = 60, width = left + plot + right,
             height = std::max(600, top + 40 + row_height * rows);
   double x0 = 1e300, x1 = -1e300, y1 = 0;
