@@ -3,6 +3,8 @@
 # Idempotent: running it again only rebuilds what changed.
 #   MAPGLUE_BUILD_DIR   build folder (default: build)
 #   MAPGLUE_BUILD_TYPE  CMake build type (default: Release)
+#   MAPGLUE_BUILD_TARGET  build only this target, e.g. mapglue_cli (the program) to start the
+#                       training campaign before the tests are built (default: everything)
 #   MAPGLUE_WERROR      ON: warnings are errors (.ci/run sets it), OFF: they are not; unset: the
 #                       build folder keeps its setting (a new one: OFF)
 set -euo pipefail
@@ -32,5 +34,5 @@ fi
 build_dir=${MAPGLUE_BUILD_DIR:-build}
 cmake -S . -B "$build_dir" -DCMAKE_BUILD_TYPE="${MAPGLUE_BUILD_TYPE:-Release}" \
   ${MAPGLUE_WERROR:+-DMAPGLUE_WERROR="$MAPGLUE_WERROR"} >/dev/null
-cmake --build "$build_dir" -j"$(nproc)"
+cmake --build "$build_dir" -j"$(nproc)" ${MAPGLUE_BUILD_TARGET:+--target "$MAPGLUE_BUILD_TARGET"}
 echo "setup: built $build_dir/mapglue"
