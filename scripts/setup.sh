@@ -35,4 +35,4 @@ build_dir=${MAPGLUE_BUILD_DIR:-build}
 cmake -S . -B "$build_dir" -DCMAKE_BUILD_TYPE="${MAPGLUE_BUILD_TYPE:-Release}" \
   ${MAPGLUE_WERROR:+-DMAPGLUE_WERROR="$MAPGLUE_WERROR"} >/dev/null
 cmake --build "$build_dir" -j"$(nproc)" ${MAPGLUE_BUILD_TARGET:+--target "$MAPGLUE_BUILD_TARGET"}
-echo "setup: built $build_dir/mapglue"
+echo "setup: built ${MAPGLUE_BUILD_TARGET:-everything} in $build_dir"
