@@ -1,7 +1,8 @@
-// `mapglue model FILE [--set KEY=VALUE ...] [--out OUT]`: prints a model file's configuration (its
-// `mapglue_config` metadata over ModelConfig's defaults), or changes keys of it and writes the file
-// again with the same tensors: settings chosen after training, such as the fine head's
-// temperature, without retraining.
+// `mapglue model FILE [--set KEY=VALUE ...] [--average OTHER ...] [--out OUT]`: prints a model
+// file's configuration (its `mapglue_config` metadata over ModelConfig's defaults), or changes keys
+// of it and writes the file again with the same tensors: settings chosen after training, such as
+// the fine head's temperature, without retraining. `--average` writes the mean of FILE's weights
+// and the OTHERs' (checkpoints of one run: stochastic weight averaging), with FILE's configuration.
 #include <filesystem>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -46,11 +47,24 @@ class ModelCommand : public Command {
     sub->add_option("file", path_, "Model file (.safetensors with mapglue_config metadata)")->required();
     sub->add_option("--set", sets_,
                     "KEY=VALUE (VALUE in JSON; dots for nested keys, e.g. fine_temperature=0.03); repeatable");
+    sub->add_option("--average", averaged_,
+                    "Average FILE's weights with these model files' (same architecture); needs --out");
     sub->add_option("--out", out_, "Write the changed file here (default: replace FILE, atomically)");
     return sub;
   }
   int Run() override {
     SafeTensors file = ReadSafetensors(path_);
+    if (!averaged_.empty()) {
+      Require(!out_.empty(), "model --average: give --out (FILE is not replaced by an average)");
+      std::vector<SafeTensors> files{file};
+      std::string note = "average of " + std::to_string(averaged_.size() + 1) + " model files: " + path_;
+      for (const std::string& other : averaged_) {
+        files.push_back(ReadSafetensors(other));
+        note += ", " + other;
+      }
+      file = AverageSafetensors(files);
+      file.metadata["note"] = note;
+    }
     nlohmann::json config = ReadModelConfig(file).ToJson();
     for (const std::string& s : sets_) SetKey(&config, s);
     ModelConfig checked;
@@ -60,7 +74,7 @@ class ModelCommand : public Command {
     } catch (const Error& e) {
       Fail(path_, ": ", e.what());
     }
-    if (!sets_.empty() || !out_.empty()) {
+    if (!sets_.empty() || !averaged_.empty() || !out_.empty()) {
       file.metadata["mapglue_config"] = checked.ToJson().dump();
       const std::string out = out_.empty() ? path_ : out_;
       // Written beside OUT and loaded before it replaces OUT: a key that changes the architecture
@@ -86,7 +100,7 @@ class ModelCommand : public Command {
 
  private:
   std::string path_, out_;
-  std::vector<std::string> sets_;
+  std::vector<std::string> sets_, averaged_;
 };
 
 }  // namespace

@@ -71,6 +71,41 @@ TEST(Cli, ModelPrintsAndSetsAModelFilesConfigurationKeepingItsTensors) {
   }
 }
 
+TEST(Cli, ModelAveragesTheWeightsOfModelFiles) {
+  const std::string dir = test::TempDir("cli-model-average");
+  const std::string a = dir + "/a.safetensors", b = dir + "/b.safetensors", out = dir + "/mean.safetensors";
+  WriteInitialModel(a, ModelConfig::Named("fastmapglue"), 3);
+  WriteInitialModel(b, ModelConfig::Named("fastmapglue"), 4);
+  std::string text;
+  ASSERT_EQ(test::RunCommand(Cli("model " + a + " --average " + b + " --out " + out), &text), 0) << text;
+  const SafeTensors fa = ReadSafetensors(a), fb = ReadSafetensors(b), mean = ReadSafetensors(out);
+  ASSERT_EQ(mean.tensors.size(), fa.tensors.size());
+  size_t differing = 0;
+  for (const auto& [name, t] : fa.tensors) {
+    if (t.dtype != DType::F32 && t.dtype != DType::F16) continue;
+    const std::vector<float> x = t.ToFloat(), y = fb.at(name).ToFloat(), m = mean.at(name).ToFloat();
+    ASSERT_EQ(m.size(), x.size()) << name;
+    for (size_t i = 0; i < m.size(); ++i) {
+      ASSERT_NEAR(m[i], 0.5 * (x[i] + y[i]), 1e-3 * (1 + std::abs(x[i]) + std::abs(y[i]))) << name << "[" << i << "]";
+      differing += x[i] != y[i];
+    }
+  }
+  EXPECT_GT(differing, 1000u) << "the two seeds should give different weights";
+  EXPECT_NE(mean.metadata.at("note").find("average of 2 model files"), std::string::npos);
+  // Without --out, with a file of another architecture, or with a missing file: refused.
+  ModelConfig other = ModelConfig::Named("fastmapglue");
+  other.matcher.n_layers = 2;
+  WriteInitialModel(dir + "/other.safetensors", other, 3);
+  const std::string x = " --out " + dir + "/x.safetensors";
+  for (const std::string& bad :
+       {"model " + a + " --average " + b, "model " + a + " --average " + dir + "/other.safetensors" + x,
+        "model " + a + " --average " + dir + "/none.safetensors" + x}) {
+    EXPECT_EQ(test::RunCommand(Cli(bad), &text), 1) << bad;
+    EXPECT_NE(text.find("mapglue: error:"), std::string::npos) << bad << ": " << text;
+  }
+  EXPECT_FALSE(fs::exists(dir + "/x.safetensors"));
+}
+
 TEST(Cli, DemoWritesItsOutputsAndRegistersASameModalityPair) {
   for (const std::string reference : {"map", "aerial"}) {
     const std::string dir = test::TempDir("cli-demo-" + reference);

@@ -157,6 +157,53 @@ TEST(Safetensors, WriteReadRoundTripAndLayout) {
   EXPECT_EQ(back.at("h.f16").ToFloat(), (std::vector<float>{0.5f, -1.0f}));
 }
 
+TEST(Safetensors, AverageIsTheElementwiseMeanAndRefusesOtherModels) {
+  SafeTensors a, b, c;
+  a.tensors["w"] = TensorData::FromFloat({1, 2, -3}, {3});
+  b.tensors["w"] = TensorData::FromFloat({3, 6, 1}, {3});
+  c.tensors["w"] = TensorData::FromFloat({2, 1, 5}, {3});
+  a.tensors["h"] = TensorData::FromFloatAsF16({0.5f, -1.0f}, {2});
+  b.tensors["h"] = TensorData::FromFloatAsF16({1.5f, 2.0f}, {2});
+  c.tensors["h"] = TensorData::FromFloatAsF16({1.0f, 0.5f}, {2});
+  for (SafeTensors* f : {&a, &b, &c}) f->tensors["step"] = TensorData::FromInt64({7}, {});
+  a.metadata["note"] = "first";
+  b.metadata["note"] = "second";
+  a.source = "a.safetensors", b.source = "b.safetensors", c.source = "c.safetensors";
+  const SafeTensors mean = AverageSafetensors({a, b, c});
+  EXPECT_EQ(mean.at("w").dtype, DType::F32);
+  EXPECT_EQ(mean.at("w").ToFloat(), (std::vector<float>{2, 3, 1}));
+  EXPECT_EQ(mean.at("h").dtype, DType::F16);
+  EXPECT_EQ(mean.at("h").ToFloat(), (std::vector<float>{1.0f, 0.5f}));
+  EXPECT_EQ(mean.at("step").ToFloat(), std::vector<float>{7});
+  EXPECT_EQ(mean.metadata.at("note"), "first");
+  // One file is its own average.
+  EXPECT_EQ(AverageSafetensors({b}).at("w").bytes, b.at("w").bytes);
+
+  auto refused = [&](SafeTensors other, const std::string& expected) {
+    other.source = "other.safetensors";
+    try {
+      AverageSafetensors({a, other});
+      ADD_FAILURE() << "accepted: " << expected;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("other.safetensors"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(expected), std::string::npos) << e.what();
+    }
+  };
+  SafeTensors shape = b, dtype = b, missing = b, integer = b, extra = b;
+  shape.tensors["w"] = TensorData::FromFloat({1, 2, 3}, {1, 3});
+  dtype.tensors["w"] = TensorData::FromFloatAsF16({1, 2, 3}, {3});
+  missing.tensors.erase("w");
+  missing.tensors["v"] = TensorData::FromFloat({1, 2, 3}, {3});
+  integer.tensors["step"] = TensorData::FromInt64({8}, {});
+  extra.tensors["x"] = TensorData::FromFloat({1}, {1});
+  refused(shape, "'w'");
+  refused(dtype, "'w'");
+  refused(missing, "no tensor 'w'");
+  refused(integer, "'step' differs");
+  refused(extra, "4 tensors");
+  EXPECT_THROW(AverageSafetensors({}), Error);
+}
+
 TEST(Safetensors, WriterRejectsInconsistentTensor) {
   const std::string dir = test::TempDir("safetensors-bad-write");
   SafeTensors st;

@@ -298,6 +298,39 @@ void WriteSafetensors(const std::string& path, const SafeTensors& file) {
   });
 }
 
+SafeTensors AverageSafetensors(const std::vector<SafeTensors>& files) {
+  Require(!files.empty(), "AverageSafetensors: no files");
+  SafeTensors out = files.front();
+  for (const SafeTensors& f : files)
+    Require(f.tensors.size() == out.tensors.size(), f.source, ": ", f.tensors.size(), " tensors, ",
+            files.front().source, ": ", out.tensors.size(), "; only files of one model can be averaged");
+  for (auto& [name, mean] : out.tensors) {
+    const bool floating = mean.dtype == DType::F32 || mean.dtype == DType::F16;
+    std::vector<double> sum(static_cast<size_t>(mean.numel()), 0.0);
+    for (const SafeTensors& f : files) {
+      const auto it = f.tensors.find(name);
+      Require(it != f.tensors.end(), f.source, ": no tensor '", name, "' (", files.front().source, " has it)");
+      const TensorData& t = it->second;
+      Require(t.dtype == mean.dtype && t.shape == mean.shape, f.source, ": tensor '", name, "' is ", DTypeName(t.dtype),
+              " ", ShapeString(t.shape), ", ", files.front().source, " has ", DTypeName(mean.dtype), " ",
+              ShapeString(mean.shape));
+      if (!floating) {
+        Require(t.bytes == mean.bytes, f.source, ": ", DTypeName(t.dtype), " tensor '", name, "' differs from ",
+                files.front().source, "'s; only floating-point tensors are averaged");
+        continue;
+      }
+      const std::vector<float> v = t.ToFloat();
+      for (size_t i = 0; i < v.size(); ++i) sum[i] += v[i];
+    }
+    if (!floating) continue;
+    std::vector<float> m(sum.size());
+    for (size_t i = 0; i < m.size(); ++i) m[i] = static_cast<float>(sum[i] / static_cast<double>(files.size()));
+    mean = mean.dtype == DType::F16 ? TensorData::FromFloatAsF16(m, mean.shape) : TensorData::FromFloat(m, mean.shape);
+  }
+  out.source.clear();
+  return out;
+}
+
 float HalfToFloat(uint16_t h) {
   const uint32_t sign = static_cast<uint32_t>(h & 0x8000u) << 16;
   const uint32_t exponent = (h >> 10) & 0x1fu;

@@ -55,6 +55,12 @@ SafeTensors ParseSafetensors(const std::vector<char>& buffer, const std::string&
 // padded with spaces so data starts 8-byte aligned.
 void WriteSafetensors(const std::string& path, const SafeTensors& file);
 
+// The element-wise mean of `files` (weight averaging along a training run, as in stochastic weight
+// averaging): every file must hold the same tensor names, dtypes and shapes. F32 and F16 tensors
+// are averaged in double and stored back in their dtype; tensors of any other dtype must be equal
+// in every file. Metadata is the first file's. Throws Error naming the files on a mismatch.
+SafeTensors AverageSafetensors(const std::vector<SafeTensors>& files);
+
 // IEEE half <-> float conversions (exact for half -> float).
 float HalfToFloat(uint16_t h);
 uint16_t FloatToHalf(float f);
