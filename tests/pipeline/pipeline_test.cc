@@ -273,7 +273,8 @@ TEST(Rematch, AlignedSecondPassLandsCloserOnTurnedRealPairs) {
   // Measured (1,024 keypoints, refinement on): 10.5 / 6.1 / 9.2 px in one pass, 9.4 / 6.1 / 3.8 re-matched;
   // stage 5 at temperature 0.05: 10.2 / 5.7 / 7.3 and 8.4 / 5.6 / 5.6; stage 7: 10.4 / 2.4 / 3.4 and
   // 10.2 / 2.2 / 3.0. Its first pass is already within 3.5 px on two of the pairs, so the gain is
-  // now a smaller share of the error: re-matched, no pair is worse and the sum falls by 0.5 px or more.
+  // now a smaller share of the error: re-matched, no pair may get worse by 0.5 px and the sum must fall by
+  // 0.5 px or more.
   EXPECT_LT(sum_again, sum_plain - 0.5);
   EXPECT_LT(sum_again / n, 7.5);
 }
