@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <functional>
 #include <nlohmann/json.hpp>
@@ -60,6 +61,38 @@ TEST(TrainConfig, DefaultsRoundTripAndBadKeyIsAClearError) {
   }
   EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"data", {{"sizes", 3}}}}), Error);
   EXPECT_THROW(TrainConfig::FromJson(nlohmann::json{{"micro_batch", 32}}), Error);
+}
+
+TEST(TrainConfig, TheLearningRateWarmsUpThenFallsByACosineAndHolds) {
+  OptimizerOptions o;
+  o.lr = 1e-4;
+  o.warmup_steps = 10;
+  EXPECT_DOUBLE_EQ(o.LearningRate(0), 1e-5);  // steps 0..9 ramp to lr
+  EXPECT_DOUBLE_EQ(o.LearningRate(9), 1e-4);
+  EXPECT_DOUBLE_EQ(o.LearningRate(5000), 1e-4);  // no decay by default
+  o.decay_start = 100;
+  o.decay_steps = 200;
+  o.decay_to = 0.1;
+  EXPECT_DOUBLE_EQ(o.LearningRate(99), 1e-4);
+  EXPECT_DOUBLE_EQ(o.LearningRate(100), 1e-4);
+  EXPECT_NEAR(o.LearningRate(200), 1e-4 * (0.1 + 0.9 * 0.5), 1e-15);  // half way: the cosine's mean
+  EXPECT_NEAR(o.LearningRate(150), 1e-4 * (0.1 + 0.9 * 0.5 * (1 + std::cos(M_PI / 4))), 1e-15);
+  EXPECT_NEAR(o.LearningRate(300), 1e-5, 1e-15);
+  EXPECT_NEAR(o.LearningRate(100000), 1e-5, 1e-15);  // held at the floor
+  for (int64_t step = 100; step < 300; ++step) EXPECT_LT(o.LearningRate(step + 1), o.LearningRate(step)) << step;
+  // A decay inside the warm-up multiplies its ramp.
+  o.decay_start = 0;
+  EXPECT_LT(o.LearningRate(5), 6e-5);
+  EXPECT_NO_THROW(o.Check());
+  const auto error = [](const nlohmann::json& j) { return ErrorOf([&] { TrainConfig::FromJson(j); }); };
+  EXPECT_NE(error({{"decay_to", 0.0}}).find("decay_to"), std::string::npos);
+  EXPECT_NE(error({{"decay_to", 1.5}}).find("decay_to"), std::string::npos);
+  EXPECT_NE(error({{"decay_steps", -1}}).find("decay_steps"), std::string::npos);
+  const TrainConfig read = TrainConfig::FromJson({{"decay_start", 4000}, {"decay_steps", 1000}, {"decay_to", 0.2}});
+  EXPECT_EQ(read.optimizer.decay_start, 4000);
+  EXPECT_EQ(read.optimizer.decay_steps, 1000);
+  EXPECT_DOUBLE_EQ(read.optimizer.decay_to, 0.2);
+  EXPECT_EQ(read.ToJson().at("decay_to"), 0.2);
 }
 
 TEST(TrainConfig, DefaultConstructedPassesItsCheckAndNamesNoData) {

@@ -1,5 +1,7 @@
 #include "mapglue/train/train_config.h"
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 
 #include "mapglue/core/config_json.h"
@@ -19,6 +21,17 @@ void OptimizerOptions::Check() const {
           "train: need 1 <= micro_batch <= batch_size, got ", micro_batch, " and ", batch_size);
   Require(lr > 0 && warmup_steps >= 0, "train: lr must be > 0 and warmup_steps >= 0");
   Require(matcher_lr_scale > 0, "train: matcher_lr_scale must be > 0");
+  Require(decay_start >= 0 && decay_steps >= 0, "train: decay_start and decay_steps must be >= 0");
+  Require(decay_to > 0 && decay_to <= 1, "train: decay_to must be in (0, 1], got ", decay_to);
+}
+
+double OptimizerOptions::LearningRate(int64_t step) const {
+  double factor = warmup_steps > 0 ? std::min(1.0, static_cast<double>(step + 1) / warmup_steps) : 1.0;
+  if (decay_steps > 0 && step >= decay_start) {
+    const double t = std::min(1.0, static_cast<double>(step - decay_start) / decay_steps);
+    factor *= decay_to + (1 - decay_to) * 0.5 * (1 + std::cos(M_PI * t));
+  }
+  return lr * factor;
 }
 
 void LossWeights::Check() const {

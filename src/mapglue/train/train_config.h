@@ -30,8 +30,16 @@ struct OptimizerOptions {
   // (elements ~ d^-1/2), so a step of Adam moves its residual branches by a large fraction of them.
   double matcher_lr_scale = 1;
   int warmup_steps = 0;    // linear learning-rate warm-up
+  // Cosine decay of the learning rate from lr to lr * decay_to over decay_steps optimiser steps,
+  // from step decay_start on, and held at lr * decay_to after them (decay_steps 0: no decay). A
+  // run at a constant lr and small batches ends on a noisy draw; the decay lets it settle.
+  int64_t decay_start = 0;
+  int64_t decay_steps = 0;
+  double decay_to = 0.1;
   double grad_clip = 1.0;  // max gradient norm of each network, SuperPoint and matcher (<= 0: off)
   void Check() const;
+  // The learning rate of (0-based) step `step`: the warm-up's ramp times the decay's factor.
+  double LearningRate(int64_t step) const;
 };
 
 // The losses of a step (train/losses.h) and their weights.
@@ -178,6 +186,9 @@ struct TrainConfig {
     visit("lr", self.optimizer.lr);
     visit("matcher_lr_scale", self.optimizer.matcher_lr_scale);
     visit("warmup_steps", self.optimizer.warmup_steps);
+    visit("decay_start", self.optimizer.decay_start);
+    visit("decay_steps", self.optimizer.decay_steps);
+    visit("decay_to", self.optimizer.decay_to);
     visit("grad_clip", self.optimizer.grad_clip);
     visit("keypoints", self.keypoints);
     visit("positive_threshold", self.loss.positive_threshold);

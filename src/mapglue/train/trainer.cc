@@ -487,7 +487,7 @@ StepStats Trainer::Step() {
   t.matcher->train();
   t.adam->zero_grad();
   StepStats s;
-  s.lr = o.lr * (o.warmup_steps > 0 ? std::min(1.0, static_cast<double>(t.step + 1) / o.warmup_steps) : 1.0);
+  s.lr = o.LearningRate(t.step);
   auto& groups = t.adam->param_groups();
   static_cast<torch::optim::AdamOptions&>(groups.at(0).options()).lr(s.lr);
   static_cast<torch::optim::AdamOptions&>(groups.at(1).options()).lr(s.lr * o.matcher_lr_scale);
