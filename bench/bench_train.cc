@@ -2,11 +2,12 @@
 // Arguments: image size, keypoints per image, conv1 frozen, dense descriptor loss weight, matcher
 // weight (0: the backbone-only step, the baseline of the row above it), bf16 convolutions (1) or
 // fp32 (0), ALIKE-t teacher detector loss (1, when ../shared/weights/alike is there) or none (0).
-// Last argument: the two-stage campaign's stage 2 of sessions 9-11 (1: only the descriptor head
-// and the matcher learn, the confidence loss on) or everything learns (0).
-// Row 2 is the shipped model's stage 2 (weights/fastmapglue.md); rows 6-7 are the old campaign's
-// step (all of it learning, the ALIKE detector loss) in fp32 and bf16, row 8 that stage 2
-// in bf16. ./build/bench/bench_train
+// Last argument: a descriptor-and-matcher stage (1: only the descriptor head and the matcher
+// learn, the confidence loss on; the detector-first experiment of docs/training.md) or everything
+// learns (0).
+// Row 2 is the shipped model's stage 2 (weights/fastmapglue.md); rows 6-7 are a step with
+// everything learning and the ALIKE detector loss, in fp32 and bf16, row 8 the
+// descriptor-and-matcher stage in bf16. ./build/bench/bench_train
 #include <benchmark/benchmark.h>
 #include <torch/torch.h>
 

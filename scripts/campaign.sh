@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
-# The training campaign (issue 13): one run folder beside the checkout, continued with --resume in
-# every session and started again from the shipped weights when it is gone (a new machine).
+# Starts or resumes a training run of the shipped model's stages (docs/training.md): one run
+# folder beside the checkout, continued with --resume when it holds a checkpoint, started from
+# CONFIG (whose init_weights is the shipped file) when it does not, e.g. on a new machine.
 # scripts/campaign.json fine-tunes the shipped model with its detector head frozen (no detector
 # loss): the encoder, the descriptor head and the matcher learn the matching, raw-descriptor and
 # dense losses around the shipped keypoints, so the ground-truth correspondences per pair stay
-# where the shipped lattice puts them (README, "The training campaign").
+# where the shipped lattice puts them (docs/training.md, the recipe's stage 3).
 # Runs at the lowest priority, so builds and tests come first.
 # Usage: scripts/campaign.sh [RUN_DIR [CONFIG]]   (default ../campaign/ft-sim, scripts/campaign.json;
 #   CONFIG starts RUN_DIR when it holds no checkpoint yet: scripts/fine-stage.json for the fine
 #   matching head, in ../campaign/fine; scripts/fine-centred-stage.json for its centred
-#   successor, in ../campaign/fine-centred; scripts/joint-stage.json for the joint stage of sessions
-#   16-17 (backbone, matcher and fine head together), in ../campaign/joint)
+#   successor, in ../campaign/fine-centred; scripts/joint-stage.json for the joint stage
+#   (backbone, matcher and fine head together), in ../campaign/joint)
 #   MAPGLUE_CAMPAIGN_SECONDS  stop after this much wall time (default: no limit; a checkpoint is
 #                             written every config.checkpoint_every steps and on SIGTERM)
 set -euo pipefail

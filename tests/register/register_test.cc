@@ -372,9 +372,9 @@ TEST(Register, SourceGeoreferencingLimitsTheSearchWindow) {
 TEST(Register, FinerCoarseLevelsFindASourceTheFirstCoarseMatchMisses) {
   // REF 2048 px whose detail is 4 px (a 512 px scene upsampled); SRC a 512 px part of it turned by
   // 10 degrees, with a world file 40 px off. With coarse_side 128 and a wide margin the first match
-  // sees SRC at about 30 px and fails (at 64 px, coarse_side 256, the shipped model of session 12
-  // matches it already): the model of session 13 finds nothing there, that of session 15 an H at
-  // 2.1 times the georeferencings' scale, which georef_scale_tolerance refuses. A finer level
+  // sees SRC at about 30 px and fails (at 64 px, coarse_side 256, a learned model can match it
+  // already): a model finds nothing there, or an H at about twice the georeferencings' scale from
+  // wrong matches clustered on the reduced REF, which georef_scale_tolerance refuses. A finer level
   // reads REF in windows.
   const std::string dir = test::TempDir("register-levels");
   const cv::Size src_size(512, 512);
