@@ -43,6 +43,38 @@ inline bool ProjectFront(const Homography& h, double x, double y, double* u, dou
   return std::isfinite(*u) && std::isfinite(*v);
 }
 
+// How a structure vector of image1 at H x is read in image0's frame. The fields are doubled-angle
+// gradient orientations (align/structure.h): where H turns the ground by phi, image1's vectors are
+// turned by 2 phi, so comparing them unturned refuses a right H about 45-135 deg away from upright
+// (at 90 deg every vector flips sign). phi is the rotation of H's local Jacobian J at x (the
+// rotation of J's polar decomposition, which J^-T, the map of gradients, shares); a J with a
+// negative determinant (a mirrored pair) also reflects the orientation.
+struct Turn {
+  float c = 1, s = 0;  // cos 2 phi, sin 2 phi
+  bool flip = false;
+  cv::Vec2f operator()(const cv::Vec2f& b) const {
+    const cv::Vec2f r(c * b[0] + s * b[1], -s * b[0] + c * b[1]);
+    return flip ? cv::Vec2f(r[0], -r[1]) : r;
+  }
+};
+
+// The Turn of h at the image0 pixel that it maps to (u, v) in front of the camera (denominator
+// w > 0, as ProjectFront requires): J * w = [h00 - u h20, h01 - u h21; h10 - v h20, h11 - v h21].
+inline Turn TurnAt(const Homography& h, double u, double v) {
+  const double j00 = h(0, 0) - u * h(2, 0), j01 = h(0, 1) - u * h(2, 1);
+  const double j10 = h(1, 0) - v * h(2, 0), j11 = h(1, 1) - v * h(2, 1);
+  Turn t;
+  t.flip = j00 * j11 - j01 * j10 < 0;
+  // Rotation part: J = R(phi) S (S symmetric), or J = R(phi) diag(1, -1) S when mirrored.
+  const double a = t.flip ? j00 - j11 : j00 + j11, b = t.flip ? j10 + j01 : j10 - j01;
+  const double r = a * a + b * b;
+  if (r > 0) {
+    t.c = static_cast<float>((a * a - b * b) / r);
+    t.s = static_cast<float>(2 * a * b / r);
+  }
+  return t;
+}
+
 inline bool Inside(double u, double v, const cv::Size& size, double guard) {
   return u >= guard && v >= guard && u <= size.width - 1 - guard && v <= size.height - 1 - guard;
 }
@@ -183,7 +215,8 @@ Evaluation Evaluate(const Level& l, const Homography& h, const RefineHomographyO
       continue;
     }
     ++e.valid;
-    const cv::Vec2f f = Sample(l.F1, u, v);
+    const Turn turn = TurnAt(h, u, v);
+    const cv::Vec2f f = turn(Sample(l.F1, u, v));
     const double r0 = f[0] - l.f0[i][0], r1 = f[1] - l.f0[i][1];
     const double err = std::sqrt(r0 * r0 + r1 * r1);
     cost += Rho(o.loss, k, err);
@@ -191,8 +224,9 @@ Evaluation Evaluate(const Level& l, const Homography& h, const RefineHomographyO
     const double w = Weight(o.loss, k, err);
     if (w <= 0) continue;
     // Gradient of F1 at H x (central differences; the guard keeps u +- 1, v +- 1 inside).
-    const cv::Vec2f ax = (Sample(l.F1, u + 1, v) - Sample(l.F1, u - 1, v)) * 0.5f;
-    const cv::Vec2f ay = (Sample(l.F1, u, v + 1) - Sample(l.F1, u, v - 1)) * 0.5f;
+    // The turn is held fixed over an iteration (it changes with H far more slowly than F1 does).
+    const cv::Vec2f ax = turn((Sample(l.F1, u + 1, v) - Sample(l.F1, u - 1, v)) * 0.5f);
+    const cv::Vec2f ay = turn((Sample(l.F1, u, v + 1) - Sample(l.F1, u, v - 1)) * 0.5f);
     // d(H x)/dx: the 2x2 Jacobian of the projective map at the sample.
     const double den = h(2, 0) * x + h(2, 1) * y + h(2, 2);
     const double j00 = (h(0, 0) - u * h(2, 0)) / den, j01 = (h(0, 1) - u * h(2, 1)) / den;
@@ -257,8 +291,12 @@ bool AllFinite(const Vec8& v) {
 }  // namespace
 
 std::vector<double> StructureScores(const cv::Mat& F0, const cv::Mat& F1, const std::vector<Homography>& hs, int guard,
-                                    int* count) {
+                                    int* count, const cv::Mat& valid0, const cv::Mat& valid1) {
   Require(F0.type() == CV_32FC2 && F1.type() == CV_32FC2, "StructureScore: expected CV_32FC2 feature fields");
+  Require(valid0.empty() || (valid0.type() == CV_8UC1 && valid0.size() == F0.size()),
+          "StructureScore: valid0 must be CV_8UC1 of the field's size");
+  Require(valid1.empty() || (valid1.type() == CV_8UC1 && valid1.size() == F1.size()),
+          "StructureScore: valid1 must be CV_8UC1 of the field's size");
   const int m = static_cast<int>(hs.size());
   std::vector<double> scores(m, 0.0);
   if (count) *count = 0;
@@ -282,12 +320,14 @@ std::vector<double> StructureScores(const cv::Mat& F0, const cv::Mat& F1, const 
     std::vector<cv::Vec2f> b(m);
     for (int y = rows.start; y < rows.end; ++y) {
       const cv::Vec2f* a = F0.ptr<cv::Vec2f>(y);
+      const uint8_t* data0 = valid0.empty() ? nullptr : valid0.ptr<uint8_t>(y);
       for (int x = 0; x < F0.cols; ++x) {
-        bool ok = true;
+        bool ok = !data0 || data0[x];
         for (int j = 0; j < m && ok; ++j) {
           double u, v;
-          ok = ProjectFront(hn[j], x, y, &u, &v) && Inside(u, v, F1.size(), g);
-          if (ok) b[j] = Sample(F1, u, v);
+          ok = ProjectFront(hn[j], x, y, &u, &v) && Inside(u, v, F1.size(), g) &&
+               (valid1.empty() || valid1.at<uint8_t>(static_cast<int>(std::lround(v)), static_cast<int>(std::lround(u))));
+          if (ok) b[j] = TurnAt(hn[j], u, v)(Sample(F1, u, v));
         }
         if (!ok) continue;
         ++part.n;
@@ -322,8 +362,9 @@ std::vector<double> StructureScores(const cv::Mat& F0, const cv::Mat& F1, const 
   return scores;
 }
 
-double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_1_from_0, int guard, int* count) {
-  return StructureScores(F0, F1, {H_1_from_0}, guard, count)[0];
+double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_1_from_0, int guard, int* count,
+                      const cv::Mat& valid0, const cv::Mat& valid1) {
+  return StructureScores(F0, F1, {H_1_from_0}, guard, count, valid0, valid1)[0];
 }
 
 cv::Point2d BestShift(const cv::Mat& image0, const cv::Mat& image1, const Homography& H_1_from_0, int radius) {

@@ -93,12 +93,15 @@ RefineHomographyResult RefineHomography(const cv::Mat& image0, const cv::Mat& im
 // that map at least `guard` px inside image1. 0 when fewer than 16 pixels overlap or a field is
 // constant there. *count (optional): the pixels used.
 double StructureScore(const cv::Mat& F0, const cv::Mat& F1, const Homography& H_1_from_0, int guard = 1,
-                      int* count = nullptr);
+                      int* count = nullptr, const cv::Mat& valid0 = cv::Mat(), const cv::Mat& valid1 = cv::Mat());
 
 // The same score for several homographies at once, each over the pixels of image0 that every one
 // of them maps inside image1 (so the scores compare like with like). All 0 when one is not finite.
+// valid0, valid1 (CV_8UC1 of the fields' sizes, 0 = nodata; empty: all data): pixels of image0
+// that are nodata, or that map onto nodata of image1 (nearest pixel), are left out too.
 std::vector<double> StructureScores(const cv::Mat& F0, const cv::Mat& F1, const std::vector<Homography>& Hs_1_from_0,
-                                    int guard = 1, int* count = nullptr);
+                                    int guard = 1, int* count = nullptr, const cv::Mat& valid0 = cv::Mat(),
+                                    const cv::Mat& valid1 = cv::Mat());
 
 // The translation t (image1 pixels, |t.x|, |t.y| <= radius) for which Translation(t) * H_1_from_0
 // aligns the two images' structure best: the integer shift of the highest StructureScores
