@@ -13,6 +13,7 @@
 #include "mapglue/core/error.h"
 #include "mapglue/core/files.h"
 #include "mapglue/geometry/homography.h"
+#include "mapglue/io/image_from_mat.h"
 #include "test_util.h"
 
 namespace fs = std::filesystem;
@@ -317,6 +318,188 @@ TEST(ImageLoad, TruncatedJpegIsRefused) {
   }
 }
 
+TEST(ImageLoad, FormatIsReadFromTheBytesNotTheName) {
+  const std::string dir = test::TempDir("image-format");
+  cv::Mat rgb(48, 64, CV_8UC3);
+  cv::randu(rgb, 0, 255);
+  auto encoded = [&](const std::string& ext) {
+    std::vector<uchar> bytes;
+    EXPECT_TRUE(cv::imencode(ext, rgb, bytes));
+    return std::string(bytes.begin(), bytes.end());
+  };
+  // A PNG named .jpg (and one named .tif) loads as the PNG it is, pixel for pixel.
+  for (const std::string name : {"png.jpg", "png.tif"}) {
+    WriteBytes(dir + "/" + name, encoded(".png"));
+    EXPECT_EQ(SniffImageFormat(dir + "/" + name), "png");
+    const Image image = LoadImage(dir + "/" + name);
+    cv::Mat expected;
+    cv::cvtColor(rgb, expected, cv::COLOR_BGR2RGB);
+    EXPECT_EQ(cv::norm(image.rgb, expected, cv::NORM_INF), 0) << name;
+  }
+  // A JPEG named .png and a TIFF named .jpg load too.
+  WriteBytes(dir + "/jpeg.png", encoded(".jpg"));
+  EXPECT_EQ(SniffImageFormat(dir + "/jpeg.png"), "jpeg");
+  EXPECT_EQ(LoadImage(dir + "/jpeg.png").size(), cv::Size(64, 48));
+  WriteBytes(dir + "/tiff.jpg", encoded(".tif"));
+  EXPECT_EQ(SniffImageFormat(dir + "/tiff.jpg"), "tiff");
+  EXPECT_EQ(LoadImage(dir + "/tiff.jpg").size(), cv::Size(64, 48));
+  WriteBytes(dir + "/bmp.jpg", encoded(".bmp"));
+  EXPECT_EQ(SniffImageFormat(dir + "/bmp.jpg"), "bmp");
+  EXPECT_EQ(LoadImage(dir + "/bmp.jpg").size(), cv::Size(64, 48));
+  // The other signatures, and files that are none of them.
+  const std::vector<std::pair<std::string, std::string>> heads = {
+      {std::string("MM\0*", 4), "tiff"},          {std::string("II+\0", 4), "tiff"},
+      {"GIF89a", "gif"},                          {std::string("RIFF\x10\0\0\0WEBP", 12), "webp"},
+      {std::string("\0\0\0\x0CjP  \r\n\x87\n", 12), "jp2"}, {"\xFF\x4F\xFF\x51", "jp2"},
+      {"text, not an image", ""},                 {"", ""}};
+  for (const auto& [bytes, format] : heads) {
+    WriteBytes(dir + "/head", bytes);
+    EXPECT_EQ(SniffImageFormat(dir + "/head"), format) << format;
+  }
+  EXPECT_EQ(SniffImageFormat(dir + "/missing"), "");
+}
+
+TEST(ImageLoad, TruncatedJpegIsRefusedWhateverItsName) {
+  const std::string dir = test::TempDir("image-jpeg-cut-named");
+  cv::Mat img(64, 80, CV_8UC3);
+  cv::randu(img, 0, 255);
+  std::vector<uchar> jpeg;
+  cv::imencode(".jpg", img, jpeg);
+  for (const std::string name : {"cut.jpg", "cut.png", "cut.tif"}) {
+    const std::string path = dir + "/" + name;
+    WriteBytes(path, std::string(jpeg.begin(), jpeg.begin() + jpeg.size() / 2));
+    const std::string msg = ExpectLoadError(path);  // names the file
+    EXPECT_NE(msg.find(path), std::string::npos) << msg;
+    EXPECT_NE(msg.find("truncated or corrupt JPEG"), std::string::npos) << msg;
+  }
+}
+
+TEST(ImageLoad, AlphaZeroIsNodata) {
+  const std::string dir = test::TempDir("image-alpha");
+  cv::Mat bgra(40, 60, CV_8UC4, cv::Scalar(10, 20, 30, 255));
+  const cv::Rect hole(20, 10, 16, 12);
+  bgra(hole).setTo(cv::Scalar(0, 0, 0, 0));
+  bgra.at<cv::Vec4b>(0, 0)[3] = 1;  // faint, still data
+  ASSERT_TRUE(cv::imwrite(dir + "/a.png", bgra));
+  const Image image = LoadImage(dir + "/a.png");
+  ASSERT_EQ(image.valid.type(), CV_8UC1);
+  ASSERT_EQ(image.valid.size(), image.size());
+  EXPECT_EQ(cv::countNonZero(image.valid), 40 * 60 - hole.area());
+  EXPECT_EQ(cv::countNonZero(image.valid(hole)), 0);
+  EXPECT_EQ(image.valid.at<uchar>(0, 0), 255);
+  EXPECT_EQ(cv::countNonZero(image.Valid()), cv::countNonZero(image.valid));
+
+  // RGBA, 16 bit: the same; the stretch reads only the data.
+  cv::Mat ga(40, 60, CV_16UC2, cv::Scalar(1000, 65535));
+  ga(cv::Rect(0, 0, 60, 20)).setTo(cv::Scalar(3000, 65535));
+  ga(hole).setTo(cv::Scalar(65535, 0));
+  std::vector<cv::Mat> channels;
+  cv::split(ga, channels);
+  cv::Mat bgra16;
+  cv::merge(std::vector<cv::Mat>{channels[0], channels[0], channels[0], channels[1]}, bgra16);
+  ASSERT_TRUE(cv::imwrite(dir + "/a16.png", bgra16));
+  const Image a16 = LoadImage(dir + "/a16.png");
+  EXPECT_EQ(cv::countNonZero(a16.valid(hole)), 0);
+  EXPECT_EQ(a16.rgb.at<cv::Vec3b>(39, 59)[0], 0);    // 1000: the data's low end
+  EXPECT_EQ(a16.rgb.at<cv::Vec3b>(0, 59)[0], 255);   // 3000: its high end (the hole's 65535 left out)
+
+  // A window and max_side carry the mask; an opaque image has none.
+  LoadOptions options;
+  options.window = cv::Rect(10, 0, 40, 40);
+  options.max_side = 20;
+  const Image small = LoadImage(dir + "/a.png", options);
+  ASSERT_EQ(small.valid.size(), cv::Size(20, 20));
+  EXPECT_EQ(small.valid.at<uchar>(8, 8), 0);     // file pixel (27, 17): the hole
+  EXPECT_EQ(small.valid.at<uchar>(19, 0), 255);  // file pixel (11, 39)
+  ASSERT_TRUE(cv::imwrite(dir + "/opaque.png", cv::Mat(8, 8, CV_8UC4, cv::Scalar(1, 2, 3, 255))));
+  EXPECT_TRUE(LoadImage(dir + "/opaque.png").valid.empty());
+  EXPECT_EQ(cv::countNonZero(LoadImage(dir + "/opaque.png").Valid()), 64);
+  EXPECT_TRUE(LoadImage(dir + "/opaque.png").valid.empty());
+
+  // In-memory images read alpha the same way.
+  const Image from_mat = ImageFromMat(bgra, true);
+  EXPECT_EQ(cv::countNonZero(from_mat.valid), 40 * 60 - hole.area());
+}
+
+TEST(ImageLoad, GeoTiffNodataValueMaskBandAndNaN) {
+  const std::string dir = test::TempDir("image-geotiff-nodata");
+  const cv::Size size(50, 40);
+  const cv::Rect hole(10, 5, 20, 10);
+
+  // A nodata value on each of three bands: a pixel is nodata only when all three are.
+  std::vector<cv::Mat> bands(3);
+  for (auto& b : bands) b = Pattern8(size) | 1;  // no zeros in the data
+  for (auto& b : bands) b(hole).setTo(0);
+  bands[0].at<uchar>(30, 40) = 0;  // one channel at the nodata value: still data
+  WriteGeoTiff(dir + "/rgb.tif", bands, GDT_Byte);
+  {
+    GDALDatasetH ds = GDALOpen((dir + "/rgb.tif").c_str(), GA_Update);
+    ASSERT_NE(ds, nullptr);
+    for (int b = 1; b <= 3; ++b) GDALSetRasterNoDataValue(GDALGetRasterBand(ds, b), 0);
+    GDALClose(ds);
+  }
+  const Image rgb = LoadImage(dir + "/rgb.tif");
+  ASSERT_EQ(rgb.valid.size(), size);
+  EXPECT_EQ(cv::countNonZero(rgb.valid), size.area() - hole.area());
+  EXPECT_EQ(cv::countNonZero(rgb.valid(hole)), 0);
+  EXPECT_EQ(rgb.valid.at<uchar>(30, 40), 255);
+
+  // Int16 with nodata -9999: nodata, and left out of the stretch.
+  cv::Mat dem(size, CV_16SC1);
+  for (int y = 0; y < size.height; ++y)
+    for (int x = 0; x < size.width; ++x) dem.at<int16_t>(y, x) = static_cast<int16_t>(100 + x);
+  dem(hole).setTo(-9999);
+  WriteGeoTiff(dir + "/dem.tif", {dem}, GDT_Int16);
+  {
+    GDALDatasetH ds = GDALOpen((dir + "/dem.tif").c_str(), GA_Update);
+    GDALSetRasterNoDataValue(GDALGetRasterBand(ds, 1), -9999);
+    GDALClose(ds);
+  }
+  const Image d = LoadImage(dir + "/dem.tif");
+  EXPECT_EQ(cv::countNonZero(d.valid(hole)), 0);
+  EXPECT_EQ(cv::countNonZero(d.valid), size.area() - hole.area());
+  EXPECT_EQ(d.rgb.at<cv::Vec3b>(30, 0)[0], 0);     // 100, the data's low end
+  EXPECT_EQ(d.rgb.at<cv::Vec3b>(30, 49)[0], 255);  // 149, its high end
+  EXPECT_NEAR(d.rgb.at<cv::Vec3b>(30, 25)[0], 128, 4);
+
+  // A mask band (per dataset), read at a reduced size.
+  WriteGeoTiff(dir + "/masked.tif", {Pattern8(size)}, GDT_Byte);
+  {
+    GDALDatasetH ds = GDALOpen((dir + "/masked.tif").c_str(), GA_Update);
+    ASSERT_EQ(GDALCreateDatasetMaskBand(ds, GMF_PER_DATASET), CE_None);
+    cv::Mat mask(size, CV_8UC1, cv::Scalar(255));
+    mask(hole).setTo(0);
+    GDALRasterBandH m = GDALGetMaskBand(GDALGetRasterBand(ds, 1));
+    ASSERT_EQ(GDALRasterIO(m, GF_Write, 0, 0, size.width, size.height, mask.data, size.width, size.height, GDT_Byte,
+                           0, 0),
+              CE_None);
+    GDALClose(ds);
+  }
+  const Image masked = LoadImage(dir + "/masked.tif");
+  EXPECT_EQ(cv::countNonZero(masked.valid(hole)), 0);
+  EXPECT_EQ(cv::countNonZero(masked.valid), size.area() - hole.area());
+  LoadOptions half;
+  half.max_side = 25;
+  const Image masked_half = LoadImage(dir + "/masked.tif", half);
+  ASSERT_EQ(masked_half.valid.size(), cv::Size(25, 20));
+  EXPECT_EQ(masked_half.valid.at<uchar>(5, 10), 0);  // about file pixel (21, 11): the hole
+  EXPECT_EQ(masked_half.valid.at<uchar>(15, 20), 255);
+
+  // A float raster's NaN is nodata even without a nodata value.
+  cv::Mat f(size, CV_32FC1, cv::Scalar(1.0f));
+  f.at<float>(3, 4) = std::numeric_limits<float>::quiet_NaN();
+  f.at<float>(3, 5) = std::numeric_limits<float>::infinity();
+  WriteGeoTiff(dir + "/f.tif", {f}, GDT_Float32);
+  const Image fl = LoadImage(dir + "/f.tif");
+  EXPECT_EQ(cv::countNonZero(fl.valid), size.area() - 2);
+  EXPECT_EQ(fl.valid.at<uchar>(3, 4), 0);
+  EXPECT_EQ(fl.valid.at<uchar>(3, 5), 0);
+
+  // Without any of these, no mask.
+  WriteGeoTiff(dir + "/plain.tif", {Pattern8(size)}, GDT_Byte);
+  EXPECT_TRUE(LoadImage(dir + "/plain.tif").valid.empty());
+}
+
 TEST(ImageLoad, PixelLimitCountsHugeHeadersIn64Bits) {
   // A sparse 65536 x 65536 GeoTIFF (4.3 Gpx; its int product overflows to 0): over the default limit.
   GDALAllRegister();
@@ -381,6 +564,13 @@ TEST(ImageResize, ResizeToMaxSide) {
   ExpectMatxNear(s, ResizeTransform(cv::Size(60, 100), cv::Size(30, 50)));
   ExpectMatxNear(half.from_original, s);
   EXPECT_EQ(half.rgb.at<cv::Vec3b>(10, 10), cv::Vec3b(1, 2, 3));
+  // The validity mask follows (nearest neighbour).
+  Image holed = img;
+  holed.valid = cv::Mat(img.size(), CV_8UC1, cv::Scalar(255));
+  holed.valid(cv::Rect(0, 0, 30, 50)).setTo(0);
+  const Image holed_half = ResizeToMaxSide(holed, 50);
+  ASSERT_EQ(holed_half.valid.size(), cv::Size(30, 50));
+  EXPECT_EQ(cv::countNonZero(holed_half.valid), 30 * 50 - 15 * 25);
   // Composes with an earlier transform.
   const Image quarter = ResizeToMaxSide(half, 25);
   ExpectMatxNear(quarter.from_original, ResizeTransform(cv::Size(30, 50), cv::Size(15, 25)) * s);

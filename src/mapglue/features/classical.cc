@@ -1,8 +1,10 @@
 #include "mapglue/features/classical.h"
 
+#include <algorithm>
 #include <opencv2/features2d.hpp>
 
 #include "mapglue/core/error.h"
+#include "mapglue/features/signal_mask.h"
 
 namespace mapglue {
 
@@ -19,7 +21,9 @@ class ClassicalExtractor : public Extractor {
     switch (options.kind) {
       case ClassicalKind::kSift:
         name_ = "sift";
-        detector_ = cv::SIFT::create(options.max_keypoints);
+        // Unlimited here, cut to the budget in Extract: OpenCV's SIFT keeps its best before it
+        // applies a mask, so a limit here would spend the budget on masked-out points.
+        detector_ = cv::SIFT::create(0);
         break;
       case ClassicalKind::kOrb:
         name_ = "orb";
@@ -37,9 +41,17 @@ class ClassicalExtractor : public Extractor {
   Features Extract(const Image& image) override {
     Require(!image.rgb.empty(), name_, ": empty image");
     const cv::Mat gray = image.Gray();
+    // Only where the image has signal (SignalMask): the detectors take it as their mask, which
+    // also keeps the budget below for those keypoints; the filter after it holds the rule exactly
+    // (ORB applies its mask on scaled pyramid levels).
+    const cv::Mat signal = SignalMask(image);
     std::vector<cv::KeyPoint> keypoints;
-    detector_->detect(gray, keypoints);
-    // SIFT may return slightly more than asked (ties, several orientations); AKAZE has no limit.
+    detector_->detect(gray, keypoints, signal);
+    keypoints.erase(std::remove_if(keypoints.begin(), keypoints.end(),
+                                   [&](const cv::KeyPoint& kp) { return !OnSignal(signal, kp.pt); }),
+                    keypoints.end());
+    // The strongest within the budget (SIFT and AKAZE have no limit of their own here; ties and
+    // SIFT's several orientations may leave more than asked).
     cv::KeyPointsFilter::retainBest(keypoints, options_.max_keypoints);
     if (static_cast<int>(keypoints.size()) > options_.max_keypoints) keypoints.resize(options_.max_keypoints);
     Features f;

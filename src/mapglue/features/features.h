@@ -32,8 +32,10 @@ struct Features {
   bool binary() const { return descriptors.type() == CV_8U; }
 };
 
-// Detects keypoints and describes them. Implementations: OpenCV SIFT/ORB/AKAZE here, SES and
-// SuperPoint later. Extract() may be called from one thread at a time per instance.
+// Detects keypoints and describes them. Implementations: OpenCV SIFT/ORB/AKAZE (classical.h), SES
+// and SuperPoint (superpoint_extractor.h). Every implementation keeps its keypoints to the pixels
+// with signal (features/signal_mask.h): data, not flat, away from the image's and nodata's edges.
+// Extract() may be called from one thread at a time per instance.
 class Extractor {
  public:
   virtual ~Extractor() = default;

@@ -269,7 +269,7 @@ std::pair<torch::Tensor, torch::Tensor> SelectKeypoints(const torch::Tensor& sco
 }
 
 SelectedKeypoints DetectKeypoints(const torch::Tensor& scores, const torch::Tensor& gray, const KeypointConfig& config,
-                                  double threshold, int max_keypoints) {
+                                  double threshold, int max_keypoints, const torch::Tensor& allowed) {
   SelectedKeypoints out;
   torch::Tensor kept;
   if (config.ses) {
@@ -281,6 +281,13 @@ SelectedKeypoints DetectKeypoints(const torch::Tensor& scores, const torch::Tens
     kept = AdaptiveNms(scores, radius);
   } else {
     kept = SimpleNms(scores.unsqueeze(0), config.nms_radius)[0];
+  }
+  if (allowed.defined()) {
+    Require(allowed.dim() == 2 && allowed.size(0) >= scores.size(0) && allowed.size(1) >= scores.size(1),
+            "DetectKeypoints: the allowed mask must be [H', W'] at least the scores' size");
+    const torch::Tensor here =
+        allowed.slice(0, 0, scores.size(0)).slice(1, 0, scores.size(1)).to(scores.device()) != 0;
+    kept = kept.masked_fill(~here, -1);  // below any threshold, as SelectKeypoints' border
   }
   std::tie(out.keypoints, out.scores) = SelectKeypoints(kept, threshold, config.remove_borders, max_keypoints);
   return out;

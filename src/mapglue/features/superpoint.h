@@ -138,6 +138,8 @@ std::pair<torch::Tensor, torch::Tensor> SelectKeypoints(const torch::Tensor& sco
 // fixed-radius NMS, then SelectKeypoints(threshold, config.remove_borders, max_keypoints).
 // scores: [H, W]; gray: [H', W'] the network's gray input (H' >= H, W' >= W; its top-left H x W
 // is used, on the device of `scores`). threshold: config.detection_threshold at inference.
+// allowed: when defined, [H', W'] (non-zero where keypoints may be, e.g. SignalMask; its top-left
+// H x W is used): the NMS's maxima elsewhere are dropped before the top max_keypoints are taken.
 struct SelectedKeypoints {
   torch::Tensor keypoints;      // [N, 2] float (x, y) pixels, by decreasing score
   torch::Tensor scores;         // [N]
@@ -145,7 +147,7 @@ struct SelectedKeypoints {
   double saliency_seconds = 0;  // spent on the saliency and radius maps
 };
 SelectedKeypoints DetectKeypoints(const torch::Tensor& scores, const torch::Tensor& gray, const KeypointConfig& config,
-                                  double threshold, int max_keypoints);
+                                  double threshold, int max_keypoints, const torch::Tensor& allowed = {});
 
 // Bilinear descriptor sampling at keypoints, SuperPoint's convention: grid coordinate
 // (kp - s/2 + 0.5) / (W*s - s/2 - 0.5) with align_corners, then L2 normalisation.

@@ -8,6 +8,7 @@
 #include "mapglue/core/runtime.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/core/torch_util.h"
+#include "mapglue/features/signal_mask.h"
 #include "mapglue/features/superpoint.h"
 
 namespace mapglue {
@@ -101,8 +102,16 @@ Features SuperPointExtractor::Extract(const Image& image, DenseMaps* dense) {
   times_.cnn = watch.seconds();
 
   watch.reset();
-  const SelectedKeypoints selected =
-      DetectKeypoints(scores, gray[0][0], o.keypoints, o.keypoints.detection_threshold, o.max_keypoints);
+  // Keypoints only where the network's input has signal (SignalMask, in its pixels): the mask
+  // goes into the selection, so the top max_keypoints are taken among those.
+  Image seen = image;
+  seen.rgb = rgb;
+  if (!image.valid.empty() && rgb.size() != image.size())
+    cv::resize(image.valid, seen.valid, rgb.size(), 0, 0, cv::INTER_NEAREST_EXACT);
+  const cv::Mat signal = SignalMask(seen).clone();  // continuous, as from_blob reads it
+  const torch::Tensor allowed = torch::from_blob(signal.data, {signal.rows, signal.cols}, torch::kUInt8).clone();
+  const SelectedKeypoints selected = DetectKeypoints(scores, gray[0][0], o.keypoints, o.keypoints.detection_threshold,
+                                                     o.max_keypoints, allowed);
   const torch::Tensor& keypoints = selected.keypoints;
   const torch::Tensor& values = selected.scores;
   const torch::Tensor& saliency = selected.saliency;

@@ -84,35 +84,44 @@ double HistogramQuantile(const std::vector<uint64_t>& hist, uint64_t total, doub
   return static_cast<double>(hist.size() - 1) - offset;
 }
 
-// The 0.5 % and 99.5 % percentiles of all channels together (NaNs ignored).
-void StretchRange(const cv::Mat& m, double* lo, double* hi) {
-  const size_t count = m.total() * m.channels();
+// The 0.5 % and 99.5 % percentiles of all channels together, over the pixels that hold data
+// (`valid` non-zero; every pixel when it is empty) and are finite.
+void StretchRange(const cv::Mat& m, const cv::Mat& valid, double* lo, double* hi) {
+  const int channels = m.channels();
+  auto holds_data = [&](int y, int x) { return valid.empty() || valid.at<uchar>(y, x) != 0; };
   if (m.depth() == CV_16U || m.depth() == CV_16S) {
     const double offset = m.depth() == CV_16S ? 32768.0 : 0.0;
     std::vector<uint64_t> hist(65536, 0);
+    uint64_t count = 0;
     for (int y = 0; y < m.rows; ++y) {
-      if (m.depth() == CV_16U) {
-        const uint16_t* row = m.ptr<uint16_t>(y);
-        for (int i = 0; i < m.cols * m.channels(); ++i) ++hist[row[i]];
-      } else {
-        const int16_t* row = m.ptr<int16_t>(y);
-        for (int i = 0; i < m.cols * m.channels(); ++i) ++hist[row[i] + 32768];
+      for (int x = 0; x < m.cols; ++x) {
+        if (!holds_data(y, x)) continue;
+        for (int c = 0; c < channels; ++c) {
+          const int i = x * channels + c;
+          ++hist[m.depth() == CV_16U ? m.ptr<uint16_t>(y)[i] : m.ptr<int16_t>(y)[i] + 32768];
+        }
+        count += static_cast<uint64_t>(channels);
       }
+    }
+    if (count == 0) {
+      *lo = *hi = 0;
+      return;
     }
     *lo = HistogramQuantile(hist, count, 0.005, offset);
     *hi = HistogramQuantile(hist, count, 0.995, offset);
     return;
   }
   cv::Mat f = m;
-  if (m.depth() != CV_32F && m.depth() != CV_64F) m.convertTo(f, CV_MAKETYPE(CV_32F, m.channels()));
+  if (m.depth() != CV_32F && m.depth() != CV_64F) m.convertTo(f, CV_MAKETYPE(CV_32F, channels));
   // At most ~4M samples, taken with a regular stride: plenty for two percentiles.
+  const size_t count = m.total() * static_cast<size_t>(channels);
   const size_t stride = std::max<size_t>(1, count / (size_t{1} << 22));
   std::vector<double> values;
   values.reserve(count / stride + 1);
   size_t index = 0;
   for (int y = 0; y < f.rows; ++y) {
-    for (int i = 0; i < f.cols * f.channels(); ++i, ++index) {
-      if (index % stride != 0) continue;
+    for (int i = 0; i < f.cols * channels; ++i, ++index) {
+      if (index % stride != 0 || !holds_data(y, i / channels)) continue;
       const double v = f.depth() == CV_32F ? f.ptr<float>(y)[i] : f.ptr<double>(y)[i];
       if (std::isfinite(v)) values.push_back(v);
     }
@@ -130,26 +139,62 @@ void StretchRange(const cv::Mat& m, double* lo, double* hi) {
   *hi = at(0.995);
 }
 
-// 16-bit / float to 8 bit between the 0.5 % and 99.5 % percentiles. A constant image becomes 0.
-cv::Mat StretchTo8Bit(const cv::Mat& m) {
+// 16-bit / float to 8 bit between the 0.5 % and 99.5 % percentiles of the pixels that hold data.
+// A constant image becomes 0.
+cv::Mat StretchTo8Bit(const cv::Mat& m, const cv::Mat& valid = cv::Mat()) {
   if (m.depth() == CV_8U) return m;
   double lo = 0, hi = 0;
-  StretchRange(m, &lo, &hi);
+  StretchRange(m, valid, &lo, &hi);
   const double scale = hi > lo ? 255.0 / (hi - lo) : 0.0;
   cv::Mat out;
   m.convertTo(out, CV_MAKETYPE(CV_8U, m.channels()), scale, -lo * scale);
   return out;
 }
 
+// 255 where every channel of a floating-point matrix is finite, 0 elsewhere; empty for integer
+// matrices (always finite).
+cv::Mat FiniteMask(const cv::Mat& m) {
+  if (m.depth() != CV_32F && m.depth() != CV_64F) return cv::Mat();
+  const double largest = m.depth() == CV_32F ? std::numeric_limits<float>::max() : std::numeric_limits<double>::max();
+  cv::Mat all(m.size(), CV_8UC1, cv::Scalar(255));
+  for (int c = 0; c < m.channels(); ++c) {
+    cv::Mat channel, finite;
+    cv::extractChannel(m, channel, c);
+    // NaN compares false, so it is left out together with the infinities.
+    cv::compare(cv::abs(channel), largest, finite, cv::CMP_LE);
+    all &= finite;
+  }
+  return all;
+}
+
+// The alpha channel of a 2 (gray + alpha) or 4 channel (RGBA) matrix as a validity mask: 255
+// where alpha > 0. Empty for 1 or 3 channels.
+cv::Mat AlphaMask(const cv::Mat& m) {
+  if (m.channels() != 2 && m.channels() != 4) return cv::Mat();
+  cv::Mat alpha, valid;
+  cv::extractChannel(m, alpha, m.channels() - 1);
+  cv::compare(alpha, 0, valid, cv::CMP_GT);
+  return valid;
+}
+
+// The intersection of two validity masks (empty: every pixel valid), itself empty when every
+// pixel holds data.
+cv::Mat BothValid(const cv::Mat& a, const cv::Mat& b) {
+  cv::Mat both = a.empty() ? b : b.empty() ? a : (a & b);
+  if (!both.empty() && cv::countNonZero(both) == static_cast<int>(both.total())) return cv::Mat();
+  return both;
+}
+
 // Any 1-4 channel matrix to 3-channel RGB of the same depth (alpha dropped, gray replicated).
 cv::Mat ToRgb(const cv::Mat& m, bool bgr_order, const std::string& path) {
   cv::Mat rgb;
   switch (m.channels()) {
-    case 1: cv::cvtColor(m, rgb, cv::COLOR_GRAY2RGB); break;
+    // Gray replicated by merging (cvtColor has no signed 16-bit, which Int16 rasters are).
+    case 1: cv::merge(std::vector<cv::Mat>{m, m, m}, rgb); break;
     case 2: {
       cv::Mat gray;
       cv::extractChannel(m, gray, 0);
-      cv::cvtColor(gray, rgb, cv::COLOR_GRAY2RGB);
+      cv::merge(std::vector<cv::Mat>{gray, gray, gray}, rgb);
       break;
     }
     case 3:
@@ -187,10 +232,38 @@ bool SupportedType(GDALDataType t) {
   }
 }
 
+// Which pixels of `region` (read at `out_size`) hold data, from GDAL's mask of each band read
+// (bands 1-3, or band 1): its nodata value, its mask band or the alpha band. A pixel is nodata
+// only when every band read says so (an RGB nodata value 0 0 0 leaves a pixel with one channel 0
+// alone). Empty when GDAL reports every pixel valid.
+cv::Mat ReadGdalValidity(GDALDatasetH ds, int bands_read, const cv::Rect& region, const cv::Size& out_size,
+                         const std::string& path) {
+  cv::Mat valid;
+  for (int b = 1; b <= bands_read; ++b) {
+    GDALRasterBandH band = GDALGetRasterBand(ds, b);
+    const int flags = GDALGetMaskFlags(band);
+    if (flags & GMF_ALL_VALID) return cv::Mat();
+    cv::Mat mask(out_size, CV_8UC1);
+    GDALRasterIOExtraArg extra;
+    INIT_RASTERIO_EXTRA_ARG(extra);
+    extra.eResampleAlg = GRIORA_NearestNeighbour;  // a mask must not be averaged
+    const CPLErr err = GDALRasterIOEx(GDALGetMaskBand(band), GF_Read, region.x, region.y, region.width,
+                                      region.height, mask.data, out_size.width, out_size.height, GDT_Byte, 1,
+                                      static_cast<GSpacing>(mask.step[0]), &extra);
+    if (err != CE_None) Fail(path, ": cannot read the nodata mask of band ", b, GdalMessage());
+    cv::Mat band_valid;
+    cv::compare(mask, 0, band_valid, cv::CMP_GT);
+    valid = valid.empty() ? band_valid : (valid | band_valid);
+    if (flags & GMF_PER_DATASET) break;  // one mask (alpha or mask band) for all bands
+  }
+  return valid;
+}
+
 // Reads the raster with GDAL: only `region`, resampled directly to `out_size` (GDAL then uses
-// overviews where present, so the full-resolution raster is never held in memory).
+// overviews where present, so the full-resolution raster is never held in memory). Sets *valid
+// to the pixels that hold data (ReadGdalValidity, and finite values of a float raster).
 cv::Mat ReadWithGdal(GDALDatasetH ds, const Probe& probe, const cv::Rect& region, const cv::Size& out_size,
-                     const std::string& path) {
+                     const std::string& path, cv::Mat* valid) {
   GDALRasterBandH first = GDALGetRasterBand(ds, 1);
   GDALColorTableH palette = probe.bands == 1 ? GDALGetRasterColorTable(first) : nullptr;
   int cv_depth = CV_32F;
@@ -219,6 +292,7 @@ cv::Mat ReadWithGdal(GDALDatasetH ds, const Probe& probe, const cv::Rect& region
                                            channels, band_list, static_cast<GSpacing>(element) * channels,
                                            static_cast<GSpacing>(buffer.step[0]), element, &extra);
   if (err != CE_None) Fail(path, ": cannot read the pixels", GdalMessage());
+  *valid = BothValid(ReadGdalValidity(ds, channels, region, out_size, path), FiniteMask(buffer));
   if (palette && probe.type == GDT_Byte) {
     cv::Mat lut(1, 256, CV_8UC3, cv::Scalar(0, 0, 0));
     const int entries = std::min(256, GDALGetColorEntryCount(palette));
@@ -233,7 +307,7 @@ cv::Mat ReadWithGdal(GDALDatasetH ds, const Probe& probe, const cv::Rect& region
     cv::LUT(gray3, lut, rgb);
     return rgb;
   }
-  return StretchTo8Bit(ToRgb(buffer, false, path));
+  return StretchTo8Bit(ToRgb(buffer, false, path), *valid);
 }
 
 }  // namespace
@@ -245,6 +319,10 @@ cv::Mat Image::Gray() const {
   return gray;
 }
 
+cv::Mat Image::Valid() const {
+  return valid.empty() ? cv::Mat(rgb.size(), CV_8UC1, cv::Scalar(255)) : valid;
+}
+
 void LoadOptions::Check() const {
   Require(std::isfinite(max_pixels) && max_pixels > 0, "max_pixels must be > 0 (got ", max_pixels, ")");
   Require(max_side >= 0, "max_side must be >= 0 (0: no limit; got ", max_side, ")");
@@ -252,6 +330,26 @@ void LoadOptions::Check() const {
     Require(window.x >= 0 && window.y >= 0 && window.width > 0 && window.height > 0, "window ",
             RectString(window), " must have x, y >= 0 and a positive width and height");
   }
+}
+
+std::string SniffImageFormat(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string head(12, '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  head.resize(static_cast<size_t>(std::max<std::streamsize>(0, in.gcount())));
+  auto starts = [&](const char* magic, size_t n, size_t at = 0) {
+    return head.size() >= at + n && head.compare(at, n, magic, n) == 0;
+  };
+  if (starts("\xFF\xD8\xFF", 3)) return "jpeg";
+  if (starts("\x89PNG\r\n\x1A\n", 8)) return "png";
+  // Classic TIFF (42) and BigTIFF (43), little- and big-endian.
+  if (starts("II*\0", 4) || starts("MM\0*", 4) || starts("II+\0", 4) || starts("MM\0+", 4)) return "tiff";
+  if (starts("BM", 2)) return "bmp";
+  if (starts("GIF87a", 6) || starts("GIF89a", 6)) return "gif";
+  if (starts("RIFF", 4) && starts("WEBP", 4, 8)) return "webp";
+  // A JP2 signature box, or a bare JPEG 2000 codestream.
+  if (starts("\0\0\0\x0CjP  \r\n\x87\n", 12) || starts("\xFF\x4F\xFF\x51", 4)) return "jp2";
+  return "";
 }
 
 namespace {
@@ -288,7 +386,8 @@ Image LoadImage(const std::string& path, const LoadOptions& options) {
     if (!h) probe.message = GdalMessage();
     return h;
   }());
-  const std::string ext = ToLower(fs::path(path).extension().string());
+  // The format from the file's first bytes: its name may say otherwise.
+  const std::string format = SniffImageFormat(path);
   const bool opencv_can = cv::haveImageReader(path);
   if (ds.get()) {
     probe.opened = true;
@@ -322,7 +421,7 @@ Image LoadImage(const std::string& path, const LoadOptions& options) {
             " = ", pixels, " pixels to decode, more than max_pixels = ", options.max_pixels, ")");
   };
 
-  const bool tiff = ext == ".tif" || ext == ".tiff" || probe.driver == "GTiff";
+  const bool tiff = format == "tiff" || probe.driver == "GTiff";
   const bool use_gdal = probe.opened && (tiff || !opencv_can);
   Image image;
   image.source = path;
@@ -335,7 +434,7 @@ Image LoadImage(const std::string& path, const LoadOptions& options) {
     const cv::Size out_size = ScaledSize(region.size(), options.max_side);
     {
       QuietGdal quiet;
-      image.rgb = ReadWithGdal(ds.get(), probe, region, out_size, path);
+      image.rgb = ReadWithGdal(ds.get(), probe, region, out_size, path, &image.valid);
     }
     image.original_size = probe.size;
     image.from_original = ResizeTransform(region.size(), out_size) * Translation(-region.x, -region.y);
@@ -356,13 +455,14 @@ Image LoadImage(const std::string& path, const LoadOptions& options) {
   // Without a GDAL probe the size is only known now.
   check_layout(decoded.size(), decoded.channels());
   check_pixels(decoded.size());
-  if (ext == ".jpg" || ext == ".jpeg" || probe.driver == "JPEG") RequireJpegEnd(path, bytes);
+  if (format == "jpeg") RequireJpegEnd(path, bytes);
   image.original_size = decoded.size();
   if (has_window) {
     decoded = decoded(window);
     image.from_original = Translation(-window.x, -window.y);
   }
-  image.rgb = StretchTo8Bit(ToRgb(decoded, true, path));
+  image.valid = BothValid(AlphaMask(decoded), FiniteMask(decoded));
+  image.rgb = StretchTo8Bit(ToRgb(decoded, true, path), image.valid);
   if (options.max_side > 0) image = ResizeToMaxSide(image, options.max_side);
   return image;
 }
@@ -384,7 +484,8 @@ Image ImageFromMat(const cv::Mat& image, bool bgr_order, const std::string& sour
   Require(depth == CV_8U || depth == CV_16U || depth == CV_32F, name,
           ": unsupported pixel type (supported: 8-bit or 16-bit unsigned integers, 32-bit float)");
   Image out;
-  out.rgb = StretchTo8Bit(ToRgb(image, bgr_order, name));
+  out.valid = BothValid(AlphaMask(image), FiniteMask(image));
+  out.rgb = StretchTo8Bit(ToRgb(image, bgr_order, name), out.valid);
   if (out.rgb.data == image.data) out.rgb = out.rgb.clone();  // own the pixels
   out.source = source;
   out.original_size = image.size();
@@ -400,6 +501,7 @@ Image ResizeToMaxSide(const Image& image, int max_side, cv::Matx33d* scale) {
   }
   Image out = image;
   cv::resize(image.rgb, out.rgb, to, 0, 0, cv::INTER_AREA);
+  if (!image.valid.empty()) cv::resize(image.valid, out.valid, to, 0, 0, cv::INTER_NEAREST_EXACT);
   const cv::Matx33d s = ResizeTransform(image.size(), to);
   out.from_original = s * image.from_original;
   if (scale) *scale = s;

@@ -16,7 +16,9 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr char kMagic[] = "MAPGLUE-FEATURES 4\n";  // 2: with the dense descriptor map; 3: the fine map; 4: its temperature
+// Versions: 2 with the dense descriptor map; 3 the fine map; 4 its temperature; 5 keypoints only
+// where the image has signal (features/signal_mask.h), so entries of older extractions are recomputed.
+constexpr char kMagic[] = "MAPGLUE-FEATURES 5\n";
 
 uint64_t Fnv1a(const char* data, size_t n) {
   uint64_t h = 1469598103934665603ull;
