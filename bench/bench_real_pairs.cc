@@ -70,6 +70,7 @@ struct Outcome {
   std::string method;    // the winning method
   int inliers = 0;
   double seconds = 0;    // wall time of the Match call
+  double sift_seconds = 0;  // wall time of SIFT's whole `match` on the pair, in the same run
   std::optional<double> px;  // mean corner distance to the reference (success with a reference)
   bool has_reference = false;
   cv::Mat tile;          // the gallery picture (before the caption)
@@ -300,6 +301,7 @@ struct Totals {
   int pairs = 0, with_reference = 0, right = 0, false_successes = 0, failures = 0, unchecked = 0, errors = 0;
   double median_s = 0, worst_s = 0;
   std::string worst_pair;
+  double median_sift_s = 0, median_ratio = 0, worst_ratio = 0;  // ratios: the default's time over SIFT's
 };
 
 Totals Count(const std::vector<Outcome>& outcomes) {
@@ -318,9 +320,20 @@ Totals Count(const std::vector<Outcome>& outcomes) {
     seconds.push_back(o.seconds);
     if (o.seconds >= t.worst_s) t.worst_s = o.seconds, t.worst_pair = o.pair.name;
   }
-  std::sort(seconds.begin(), seconds.end());
-  const size_t n = seconds.size();
-  if (n) t.median_s = n % 2 ? seconds[n / 2] : (seconds[n / 2 - 1] + seconds[n / 2]) / 2;
+  const auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    const size_t n = v.size();
+    return n == 0 ? 0.0 : n % 2 ? v[n / 2] : (v[n / 2 - 1] + v[n / 2]) / 2;
+  };
+  std::vector<double> sift, ratios;
+  for (const Outcome& o : outcomes) {
+    sift.push_back(o.sift_seconds);
+    if (o.sift_seconds > 0) ratios.push_back(o.seconds / o.sift_seconds);
+  }
+  t.median_s = median(seconds);
+  t.median_sift_s = median(sift);
+  t.median_ratio = t.median_sift_s > 0 ? t.median_s / t.median_sift_s : 0;
+  for (const double r : ratios) t.worst_ratio = std::max(t.worst_ratio, r);
   return t;
 }
 
@@ -331,7 +344,8 @@ std::string TotalsLine(const Totals& t) {
   s << "; false successes: " << t.false_successes << "; failures: " << t.failures;
   if (t.unchecked) s << "; registered without a reference: " << t.unchecked;
   s << "; seconds: median " << Fixed(t.median_s, 1) << ", worst " << Fixed(t.worst_s, 1) << " (" << t.worst_pair
-    << ")";
+    << "); SIFT's whole match in the same run: median " << Fixed(t.median_sift_s, 2) << " s; the default's median "
+    << Fixed(t.median_ratio, 1) << "x SIFT's, worst pair " << Fixed(t.worst_ratio, 1) << "x";
   return s.str();
 }
 
@@ -351,8 +365,8 @@ std::string Markdown(const std::vector<Outcome>& outcomes, const Totals& totals,
   if (!reference.empty())
     s << "Reference: " << reference << " (checked by eye, good to a few pixels, not ground truth); right: mean corner "
       << "distance under " << kTolerancePx << " px in image0's pixels; a success farther is a false success.\n\n";
-  s << "| pair | result | method | inliers | seconds | px to reference | verdict |\n";
-  s << "|---|---|---|---:|---:|---:|---|\n";
+  s << "| pair | result | method | inliers | seconds | SIFT s | px to reference | verdict |\n";
+  s << "|---|---|---|---:|---:|---:|---:|---|\n";
   for (const Outcome& o : outcomes) {
     const Verdict v = VerdictOf(o);
     const std::string result = o.success ? "registered" : (o.error ? "error: " : "failed: ") + o.failure;
@@ -360,7 +374,8 @@ std::string Markdown(const std::vector<Outcome>& outcomes, const Totals& totals,
     std::string verdict = VerdictText(v);
     if (v == Verdict::kFalseSuccess) verdict = "**FALSE SUCCESS**";
     s << "| " << o.pair.name << " | " << MarkdownCell(result) << " | " << (o.method.empty() ? "-" : MarkdownCell(o.method)) << " | " << o.inliers
-      << " | " << Fixed(o.seconds, 1) << " | " << px << " | " << verdict << " |\n";
+      << " | " << Fixed(o.seconds, 1) << " | " << Fixed(o.sift_seconds, 2) << " | " << px << " | " << verdict
+      << " |\n";
   }
   s << "\nTotals: " << TotalsLine(totals) << "\n";
   return s.str();
@@ -368,11 +383,11 @@ std::string Markdown(const std::vector<Outcome>& outcomes, const Totals& totals,
 
 std::string Csv(const std::vector<Outcome>& outcomes) {
   std::ostringstream s;
-  s << "pair,image0,image1,success,failure,method,inliers,seconds,px_to_reference,verdict\n";
+  s << "pair,image0,image1,success,failure,method,inliers,seconds,sift_seconds,px_to_reference,verdict\n";
   for (const Outcome& o : outcomes) {
     s << CsvField(o.pair.name) << "," << CsvField(o.pair.path0) << "," << CsvField(o.pair.path1) << ","
       << (o.success ? 1 : 0) << "," << CsvField(o.failure) << "," << CsvField(o.method) << "," << o.inliers << ","
-      << Fixed(o.seconds, 3) << "," << (o.px ? Fixed(*o.px, 2) : "") << "," << VerdictText(VerdictOf(o)) << "\n";
+      << Fixed(o.seconds, 3) << "," << Fixed(o.sift_seconds, 3) << "," << (o.px ? Fixed(*o.px, 2) : "") << "," << VerdictText(VerdictOf(o)) << "\n";
   }
   return s.str();
 }
@@ -411,6 +426,9 @@ int Run(int argc, char** argv) {
 
   const MatchOptions options;  // `mapglue match`'s defaults
   ImageMatcher matcher(options);  // its models load once, for all pairs
+  MatchOptions sift_options;      // the baseline, timed on each pair right after the default
+  sift_options.method = "sift";
+  ImageMatcher sift(sift_options);
   std::vector<Outcome> outcomes;
   int threads = 0;
   for (size_t i = 0; i < pairs.size(); ++i) {
@@ -422,6 +440,9 @@ int Run(int argc, char** argv) {
     try {
       const MatchResult r = matcher.Match(o.pair.path0, o.pair.path1);
       o.seconds = watch.seconds();
+      Stopwatch sift_watch;
+      sift.Match(o.pair.path0, o.pair.path1);
+      o.sift_seconds = sift_watch.seconds();
       threads = r.threads;
       o.success = r.success;
       o.failure = r.failure;

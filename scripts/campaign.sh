@@ -6,12 +6,16 @@
 # loss): the encoder, the descriptor head and the matcher learn the matching, raw-descriptor and
 # dense losses around the shipped keypoints, so the ground-truth correspondences per pair stay
 # where the shipped lattice puts them (docs/training.md, the recipe's stage 3).
-# Runs at the lowest priority, so builds and tests come first.
+# Runs at the lowest priority, so builds and tests come first: nice 19 in a session of its own
+# whose scheduler autogroup is niced too (with autogroups on, a plain nice only ranks a process
+# against its own session's). To keep it off one core: taskset -c 1 scripts/campaign.sh ...
 # Usage: scripts/campaign.sh [RUN_DIR [CONFIG]]   (default ../campaign/ft-sim, scripts/campaign.json;
 #   CONFIG starts RUN_DIR when it holds no checkpoint yet: scripts/fine-stage.json for the fine
 #   matching head, in ../campaign/fine; scripts/fine-centred-stage.json for its centred
 #   successor, in ../campaign/fine-centred; scripts/joint-stage.json for the joint stage
-#   (backbone, matcher and fine head together), in ../campaign/joint)
+#   (backbone, matcher and fine head together), in ../campaign/joint; scripts/repeatable-stage.json
+#   for a model trained from random weights with a cross-view detector target, in
+#   ../campaign/repeatable)
 #   MAPGLUE_CAMPAIGN_SECONDS  stop after this much wall time (default: no limit; a checkpoint is
 #                             written every config.checkpoint_every steps and on SIGTERM)
 set -euo pipefail
@@ -28,6 +32,11 @@ export MAPGLUE_THREADS=${MAPGLUE_THREADS:-2} OMP_WAIT_POLICY=PASSIVE
 deadline=
 [ -n "${MAPGLUE_CAMPAIGN_SECONDS:-}" ] && deadline=$((SECONDS + MAPGLUE_CAMPAIGN_SECONDS))
 
+# lowest COMMAND...: runs COMMAND at nice 19 in a new session whose autogroup is niced as well.
+lowest() {
+  setsid --wait bash -c 'echo 19 > /proc/self/autogroup 2>/dev/null || true; exec nice -n 19 "$@"' lowest "$@"
+}
+
 # train DIR CONFIG: starts or resumes the run in DIR; returns when it stops (steps, deadline, signal).
 train() {
   local dir=$1 config=$2 args
@@ -36,9 +45,9 @@ train() {
   if [ -n "$deadline" ]; then
     local left=$((deadline - SECONDS))
     ((left > 0)) || return 0
-    timeout --signal=TERM "$left" nice -n 19 ./build/mapglue "${args[@]}"
+    lowest timeout --signal=TERM "$left" ./build/mapglue "${args[@]}"
   else
-    nice -n 19 ./build/mapglue "${args[@]}"
+    lowest ./build/mapglue "${args[@]}"
   fi
 }
 

@@ -16,10 +16,16 @@ struct RegistrationFlags {
   void Add(CLI::App* sub, MatchOptions* options) {
     sub->add_option("--rotations", options->rotations,
                     "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); default 8 for learned "
-                    "methods, 1 for classical ones");
+                    "methods, 1 for classical ones. The best two orientations (the image as given first when "
+                    "its evidence is within 80 % of the best) are re-matched, refined and verified; the "
+                    "strongest that verifies is kept");
     sub->add_option("--stop-nfa", options->stop_nfa,
                     "Early stop: a rotation or ensemble member whose matches reach this log10 NFA ends the "
                     "search (0: try all)")
+        ->capture_default_str();
+    sub->add_option("--orientation-scale", options->orientation_scale,
+                    "The rotation search's candidates are matched with both images scaled by this, and only the "
+                    "best at full resolution (1: every candidate at full resolution)")
         ->capture_default_str();
     sub->add_option("--rematch", options->rematch,
                     "Re-match passes: image0 warped onto image1 by the H found and matched again, kept when its "

@@ -28,10 +28,13 @@ RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string
   RegistrationOptions r;
   r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 8 : 1);
   r.stop_nfa = o.stop_nfa;
+  r.orientation_scale = o.orientation_scale;
   r.rematch = o.rematch;
   r.ransac = o.ransac;
   r.refine = o.refine;
   r.refine_points = o.refine_points;
+  r.verify = true;
+  r.verify_options = o.verify;
   r.Check();
   return r;
 }
@@ -103,6 +106,7 @@ nlohmann::json ToJson(const MatchResult& r) {
         {"ransac", RansacJson(o.ransac)},
         {"rotations", r.rotations},
         {"stop_nfa", o.stop_nfa},
+        {"orientation_scale", o.orientation_scale},
         {"rematch", o.rematch},
         {"refine", o.refine},
         {"refine_points", o.refine_points},
@@ -231,7 +235,7 @@ MatchResult ImageMatcher::Run(Load load, const std::pair<cv::Size, cv::Size>* gi
     at_full.homography.H = Normalize(f1 * h_full * Invert(f0));
     RefineRegistration(&at_full, full0, full1, registration.Refinement());
     r.refinement = at_full.refinement;
-    r.refine_seconds += at_full.refine_seconds;
+    r.refine_seconds = at_full.refine_seconds;  // its own time and the full-resolution pass
     h_full = Normalize(Invert(f1) * at_full.homography.H * f0);
     r.homography.H = Normalize(s1 * h_full * Invert(s0));
   }
@@ -303,6 +307,21 @@ nlohmann::json MethodOptionsJson(const std::vector<std::unique_ptr<Method>>& mem
           {"device", options.device},
           {"precision", options.precision},
           {"fine_matching", options.fine_matching}};
+}
+
+EvalOptions MatchPreset(EvalOptions base) {
+  const MatchOptions m;
+  base.ransac = m.ransac;
+  base.rotations = m.rotations;
+  base.stop_nfa = m.stop_nfa;
+  base.orientation_scale = m.orientation_scale;
+  base.rematch = m.rematch;
+  base.refine = m.refine;
+  base.refine_points = m.refine_points;
+  base.verify = true;
+  base.verify_options = m.verify;
+  base.preset = "match";
+  return base;
 }
 
 nlohmann::json EvaluateMethod(const std::string& dataset, const std::string& pairs, const std::string& method,

@@ -70,6 +70,9 @@ struct MatchOptions {
   // rotations tried per cell); an unturned pair stops at the first (Optical-Map pairs 121-126 as
   // given: -711 to -2949).
   double stop_nfa = -300;
+  // The rotation search's orientation pass at this scale of both images, its best candidates
+  // then re-matched at full resolution (RegistrationOptions::orientation_scale); 1: all at full.
+  double orientation_scale = 0.5;
   // Re-match passes under the estimate (RegistrationOptions::rematch): image0 warped onto image1
   // by the H found and matched again, kept only when its matches agree more strongly.
   int rematch = 1;
@@ -185,6 +188,12 @@ class ImageMatcher {
 // a SelectPairs range ("" = every pair).
 nlohmann::json EvaluateMethod(const std::string& dataset, const std::string& pairs, const std::string& method,
                               const MethodOptions& method_options, const EvalOptions& options);
+
+// `mapglue eval --preset match`: `base` with every registration setting of MatchOptions' defaults
+// (estimator, rotation search per member, early stop, re-match, refinements, verification), so
+// the benchmark scores what a user of `mapglue match` gets; its images, repeats and difficulties
+// stay base's. The method of the preset is MatchOptions().method.
+EvalOptions MatchPreset(EvalOptions base);
 
 // The options.method_options of an evaluation of `members` (MakeMethods' result).
 nlohmann::json MethodOptionsJson(const std::vector<std::unique_ptr<Method>>& members, const MethodOptions& options);

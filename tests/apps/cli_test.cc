@@ -288,6 +288,52 @@ TEST(Cli, EvalOnRealPairsWritesTheDocumentedJson) {
   EXPECT_EQ(j["options"]["max_side"], 640);
 }
 
+// --preset match scores what `mapglue match` does: its estimator, per-member rotations, the
+// re-match, refinements and verification, recorded in the JSON; a flag given explicitly wins.
+TEST(Cli, EvalPresetMatchTakesMatchsSettingsAndExplicitFlagsOverrideIt) {
+  MAPGLUE_REQUIRE_SHARED(srif, "srif/Optical-Optical");
+  const std::string dir = test::TempDir("cli-eval-preset");
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli("eval --dataset srif:" + srif + " --preset match --method sift --difficulty easy " +
+                                 "--repeats 1 --pairs 1-2 --quiet --out " + dir + "/preset.json"),
+                             &out),
+            0)
+      << out;
+  const auto j = ReadJson(dir + "/preset.json");
+  const auto& o = j["options"];
+  EXPECT_EQ(o["preset"], "match");
+  EXPECT_EQ(o["ransac"]["model"], "affine");
+  EXPECT_EQ(o["ransac"]["threshold"], 5.0);
+  EXPECT_EQ(o["rotations"], -1);
+  EXPECT_EQ(o["stop_nfa"], -300.0);
+  EXPECT_EQ(o["rematch"], 1);
+  EXPECT_EQ(o["refine"], true);
+  EXPECT_EQ(o["verify"], true);
+  EXPECT_EQ(o["verify_min_inliers"], 10);
+  ASSERT_EQ(test::RunCommand(Cli("eval --dataset srif:" + srif + " --preset match --method sift --difficulty easy " +
+                                 "--repeats 1 --pairs 1 --rotations 2 --refine off --verify off --quiet --out " + dir +
+                                 "/override.json"),
+                             &out),
+            0)
+      << out;
+  const auto k = ReadJson(dir + "/override.json")["options"];
+  EXPECT_EQ(k["rotations"], 2);
+  EXPECT_EQ(k["refine"], false);
+  EXPECT_EQ(k["verify"], false);
+  EXPECT_EQ(k["ransac"]["model"], "affine");
+  // Without the preset, the paper's protocol.
+  ASSERT_EQ(test::RunCommand(Cli("eval --dataset srif:" + srif + " --method sift --difficulty easy --repeats 1 " +
+                                 "--pairs 1 --quiet --out " + dir + "/paper.json"),
+                             &out),
+            0)
+      << out;
+  const auto p = ReadJson(dir + "/paper.json")["options"];
+  EXPECT_TRUE(p["preset"].is_null());
+  EXPECT_EQ(p["ransac"]["model"], "homography");
+  EXPECT_EQ(p["verify"], false);
+  EXPECT_EQ(p["rotations"], 1);
+}
+
 TEST(Cli, ExtractWritesKeypointsDescriptorsAndDenseMaps) {
   MAPGLUE_REQUIRE_FIXTURE(fixture, "superpoint.safetensors");
   const std::string dir = test::TempDir("cli-extract");

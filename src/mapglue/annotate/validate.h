@@ -41,7 +41,9 @@ struct ValidateOptions {
   double sidelobe_radius_px = 6.0;  // r: sidelobes at r and 2 r px
   double max_offset_px = 1.0;       // alignments must end at most this far from H (mean corner distance)
   double basin_px = 3.0;            // the shifted starts (<= 0: only the start at H)
-  double min_score = 0.05;          // structure NCC at H needed
+  // Structure NCC at H needed. Aligned tiles of the synthetic map/photo pair score 0.6-0.7; a
+  // mismatched tile refined to a local optimum of its own scored 0.066 (PSR 2.8) there.
+  double min_score = 0.1;
   // Patches.
   double max_log10_nfa = 0.0;  // accept when log10 NFA < this (NFA < 1)
   int min_patches = 8;         // fewer tested patches: not enough structure to decide

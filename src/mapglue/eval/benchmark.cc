@@ -28,13 +28,18 @@ void EvalOptions::Check() const {
   Require(!auc_thresholds.empty(), "at least one AUC threshold is needed");
   for (double t : auc_thresholds) Require(t > 0, "AUC thresholds must be > 0, got ", t);
   for (double t : correct_thresholds) Require(t > 0, "correct-match thresholds must be > 0, got ", t);
-  Registration().Check();
+  Require(rotations == -1 || rotations >= 1, "rotations must be 1, 2, 4, 8 or -1 (per method), got ", rotations);
+  Registration(true).Check();
+  Registration(false).Check();
 }
 
-RegistrationOptions EvalOptions::Registration() const {
+RegistrationOptions EvalOptions::Registration(bool learned) const {
   RegistrationOptions r;
-  r.rotations = rotations;
+  r.rotations = rotations != -1 ? rotations : (learned ? 8 : 1);
+  r.verify = verify;
+  r.verify_options = verify_options;
   r.stop_nfa = stop_nfa;
+  r.orientation_scale = orientation_scale;
   r.rematch = rematch;
   r.ransac = ransac;
   r.refine = refine;
@@ -102,14 +107,15 @@ CellRecord RunCell(const std::vector<Method*>& methods, const Image& image0, con
     EnsembleMember m;
     m.method = methods[i];
     m.features1 = [&features1, i] { return features1[i]; };
-    m.options = options.Registration();
+    m.options = options.Registration(IsLearnedMethod(methods[i]->name()));
     m.options.ransac.seed = static_cast<int>(c.seed & 0x7fffffff);
     members.push_back(m);
   }
   Stopwatch watch;
   const EnsembleResult ensemble = RegisterEnsemble(members, source, image1);
   const double register_seconds = watch.seconds();
-  const PairResult& r = ensemble.best;
+  PairResult r = ensemble.best;
+  if (options.verify) VerifyRegistration(&r, source, image1, options.verify_options);
   c.found_rotation_deg = r.rotation_deg;
   if (methods.size() > 1) c.winner = ensemble.candidates[ensemble.winner].method;
   c.rematch_kept = r.rematch.kept;
@@ -320,9 +326,14 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"ransac", ransac},
                   {"rotations", o.rotations},
                   {"stop_nfa", o.stop_nfa},
+                  {"orientation_scale", o.orientation_scale},
                   {"refine", o.refine},
                   {"refine_points", o.refine_points},
-                  {"rematch", o.rematch}};
+                  {"rematch", o.rematch},
+                  {"verify", o.verify},
+                  {"verify_min_inliers", o.verify_options.min_inliers},
+                  {"verify_min_score", o.verify_options.min_score},
+                  {"preset", o.preset.empty() ? json(nullptr) : json(o.preset)}};
   json summary = json::object();
   for (const auto& s : report.summary) {
     json entry;

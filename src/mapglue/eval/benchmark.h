@@ -24,11 +24,19 @@ struct EvalOptions {
   uint64_t seed = 0;        // base seed; each (pair, difficulty, repeat) cell derives its own
   int max_side = 640;       // paper: longer side scaled down to 640 px
   RansacOptions ransac;     // paper: 1.5 px, 10,000 iterations, 0.9999
-  int rotations = 1;        // rotation search (pipeline.h RegistrationOptions); 1 = the paper's protocol
+  // Rotation search (pipeline.h RegistrationOptions); 1 = the paper's protocol; -1: 8 for learned
+  // members, 1 for classical ones (as `mapglue match`).
+  int rotations = 1;
   double stop_nfa = 0;  // its early stop (RegistrationOptions); 0 tries every rotation
+  double orientation_scale = 1;  // its orientation pass's scale (RegistrationOptions); 1: full
   bool refine = false;      // structure refinement of each estimate (off: the paper's protocol)
   bool refine_points = false;  // sub-cell refinement of the matched points (RegistrationOptions)
   int rematch = 0;          // re-match passes under the estimate (RegistrationOptions); 0: the paper's
+  // `mapglue match`'s verification (VerifyRegistration): a refused estimate is a failed cell, and
+  // the rotation search and the ensemble choose among verified ones. Off: the paper's protocol.
+  bool verify = false;
+  VerifyOptions verify_options;
+  std::string preset;       // recorded in the output ("match": MatchPreset in mapglue.h)
   std::vector<double> auc_thresholds{3, 5, 10};
   std::vector<double> correct_thresholds{3, 5, 10};
   bool progress = true;     // progress bar on stderr
@@ -40,8 +48,9 @@ struct EvalOptions {
   // from it (the trainer does on SIGINT/SIGTERM, so that a validation pass does not delay a stop).
   std::function<void()> interruption_point;
   void Check() const;
-  // The registration stages each member of a cell runs with (RANSAC seed 0: a cell sets its own).
-  RegistrationOptions Registration() const;
+  // The registration stages a member of a cell runs with (RANSAC seed 0: a cell sets its own);
+  // `learned`: whether the member is a learned method (rotations -1).
+  RegistrationOptions Registration(bool learned = true) const;
 };
 
 // One (pair, difficulty, repeat) cell.

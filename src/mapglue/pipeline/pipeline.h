@@ -28,6 +28,12 @@ struct RotationCandidate {
   int agreeing = 0;                  // matches within the RANSAC threshold of H
   double log10_nfa = 0;              // Log10MatchNfa of `agreeing` of `matches` (0 without H)
   Homography H = Homography::eye();  // this candidate's estimate in image0's own pixels (unrefined)
+  // Finalists (RegistrationOptions::finalists) are re-matched, refined and verified before one
+  // is chosen: whether this one was, whether it passed the verification (true when it is off),
+  // and its log10 NFA after the re-match (its `log10_nfa` when nothing was re-matched).
+  bool finalist = false, verified = false;
+  double final_log10_nfa = 0;
+  double scale = 1;  // the resolution it was matched at, relative to the images given
 };
 
 // The re-match under the estimate (RegistrationOptions::rematch): passes tried and kept, and the
@@ -65,11 +71,31 @@ PairResult MatchPair(Method& method, const Image& image0, const Image& image1, c
 PairResult MatchFeatures(Method& method, Features features0, Features features1, const RansacOptions& ransac = {},
                          bool refine_points = false);
 
+// What a reported success must show, beyond RANSAC finding a model: enough inliers, and images
+// that agree under H (VerificationScore; two empty images, or unrelated ones, score about 0).
+struct VerifyOptions {
+  int min_inliers = 10;
+  double min_score = 0.05;
+  void Check() const;
+};
+
 struct RegistrationOptions {
   // Rotation search: image0 is turned by k * 360 / rotations degrees (k = 0 .. rotations - 1,
-  // counter-clockwise as displayed) about its centre, each copy matched against image1's features,
-  // and the hypothesis with the most inliers wins (ties: the lower inlier residual). 1, 2, 4 or 8.
+  // counter-clockwise as displayed) about its centre and each copy matched against image1's
+  // features. 1, 2, 4 or 8. The candidates are ranked by the log10 NFA of their matches under
+  // their H (lowest first), except that the image as given (k = 0; most GIS pairs come north-up)
+  // goes first while its log10 NFA is at least `upright_share` of the best one's. The first
+  // `finalists` of that ranking are each re-matched, refined and verified (as the options below
+  // say), and the chosen one is the strongest after its re-match among those that verify (the
+  // upright one within the same share); a finalist that fails verification hands over to the
+  // next. When none verifies the first is returned (and fails the caller's verification).
   int rotations = 1;
+  int finalists = 2;
+  double upright_share = 0.8;
+  // With rotations > 1 and a re-match, the orientation pass matches both images scaled by this
+  // (a quarter of the pixels at 0.5) and only the finalists at full resolution, through their
+  // re-match. 1: every rotation at full resolution.
+  double orientation_scale = 0.5;
   // Early stop: a hypothesis whose matches agree with its H at least this strongly (log10 NFA at
   // or below it) ends the search: the rotation search at that candidate (in the order k = 0, 1,
   // ...), and an ensemble (RegisterEnsemble) at that member. 0 never stops early.
@@ -92,10 +118,30 @@ struct RegistrationOptions {
   // similarity over image1's cells (RefineMatchPoints, features/refine_points.h): sub-cell
   // positions for keypoints on the 8 px lattice. Methods without a dense map are unchanged.
   bool refine_points = false;
+  // Whether a finalist must pass VerifyRegistration(verify_options) to be chosen (and an
+  // ensemble member's registration to be kept, RegisterEnsemble).
+  bool verify = false;
+  VerifyOptions verify_options;
   void Check() const;
   // refine_options, affine when the estimator fits affine maps (so refinement keeps the model).
   RefineHomographyOptions Refinement() const;
 };
+
+// How many of the matches lie within `threshold` of H, and the log10 NFA of that count
+// (Log10MatchNfa over `size`, image1's): what the rotation search and the ensemble rank by.
+void MatchAgreement(const Homography& H, const std::vector<cv::Point2f>& points0,
+                    const std::vector<cv::Point2f>& points1, double threshold, const cv::Size& size, int* agreeing,
+                    double* log10_nfa);
+
+// The rotation search's order of preference (RegistrationOptions): the usable candidates by
+// log10 NFA, strongest (lowest) first, except that candidate 0 (the image as given) goes first
+// while its log10 NFA is at least `upright_share` of the strongest one's.
+std::vector<size_t> RankByEvidence(const std::vector<double>& log10_nfa, const std::vector<bool>& usable,
+                                   double upright_share);
+
+// Whether `result` would pass VerifyRegistration (nothing is changed).
+bool PassesVerification(const PairResult& result, const Image& image0, const Image& image1,
+                        const VerifyOptions& options);
 
 // Image0 turned by angle_deg counter-clockwise (as displayed) about its centre, on a canvas that
 // holds all of it (multiples of 90 degrees are exact pixel permutations); *rotated_from_image
@@ -112,18 +158,10 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
 PairResult RegisterPair(Method& method, const Image& image0, const Image& image1, const RegistrationOptions& options);
 
 // How well a registration is verified by the images themselves: the zero-mean NCC of the two
-// images' structure features (align/) under its H, over their overlap; the refined score when
-// the refinement ran. Comparable across methods (it ignores the matches); -1 without a
+// images' structure features (align/) under its H, over their overlap less nodata (Image::valid,
+// with the band along its edge); the refined score when the refinement ran. Comparable across methods (it ignores the matches); -1 without a
 // homography. Unrelated images score about 0, registered map/photo pairs 0.2-0.7.
 double VerificationScore(const PairResult& result, const Image& image0, const Image& image1);
-
-// What a reported success must show, beyond RANSAC finding a model: enough inliers, and images
-// that agree under H (VerificationScore; two empty images, or unrelated ones, score about 0).
-struct VerifyOptions {
-  int min_inliers = 10;
-  double min_score = 0.05;
-  void Check() const;
-};
 
 // Turns result->homography into a failure (success false, `failure` giving the reason, H kept for
 // inspection) when it does not pass `options`; returns its VerificationScore (-1 without H).
@@ -157,6 +195,7 @@ struct EnsembleCandidate {
   double Evidence() const { return log10_nfa - null_log10_nfa + cross_log10_nfa; }
   double seconds = 0;
   bool skipped = false;              // not run: an earlier member reached its early stop
+  bool refused = false;              // it registered the pair, but its H failed the verification
   Homography H = Homography::eye();  // the member's registration (meaningful when success)
 };
 
@@ -171,7 +210,9 @@ struct EnsembleResult {
 nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, size_t winner);
 
 // Registers the pair with every member (RegisterFeatures, refinement as each member's options
-// say) and keeps one registration. Classical members run first (they cost a fraction of a learned
+// say) and keeps one registration. A member whose options.verify is set and whose registration
+// fails VerifyRegistration is out (`refused`): it cannot stop the others early or be kept, so a
+// refused choice falls to the next member. Classical members run first (they cost a fraction of a learned
 // one); one that reaches its options.stop_nfa is kept and the members after it are skipped. When
 // the successful members agree (every two H within twice the RANSAC threshold at image0's
 // corners), the first of them in that order is kept: a classical member's sub-pixel keypoints
