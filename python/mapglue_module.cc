@@ -18,6 +18,7 @@
 
 #include "mapglue/core/error.h"
 #include "mapglue/core/runtime.h"
+#include "mapglue/core/text.h"
 #include "mapglue/data/dataset.h"
 #include "mapglue/eval/benchmark.h"
 #include "mapglue/mapglue.h"
@@ -192,12 +193,8 @@ py::object Evaluate(const std::string& dataset_spec, const std::string& method, 
                     const std::string& device, const std::string& precision) {
   EvalOptions options;
   options.difficulties.clear();
-  std::string rest = difficulties;
-  while (!rest.empty()) {
-    const size_t comma = rest.find(',');
-    const std::string d = rest.substr(0, comma);
+  for (const std::string& d : Split(difficulties, ',')) {
     if (!d.empty()) options.difficulties.push_back(ParseDifficulty(d));
-    rest = comma == std::string::npos ? "" : rest.substr(comma + 1);
   }
   options.repeats = repeats;
   options.seed = seed;

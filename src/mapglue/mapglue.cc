@@ -23,18 +23,25 @@ void MatchOptions::Check() const {
 
 namespace {
 
+// Sets o's search, refinement and verification settings (verification on) on `to`: a
+// RegistrationOptions or an EvalOptions, which name them alike; rotations are left to the caller.
+template <typename To>
+void SetMatchSettings(const MatchOptions& o, To* to) {
+  to->stop_nfa = o.stop_nfa;
+  to->orientation_scale = o.orientation_scale;
+  to->rematch = o.rematch;
+  to->ransac = o.ransac;
+  to->refine = o.refine;
+  to->refine_points = o.refine_points;
+  to->verify = true;
+  to->verify_options = o.verify;
+}
+
 // The registration options of one method of the ensemble.
 RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string& method) {
   RegistrationOptions r;
   r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 8 : 1);
-  r.stop_nfa = o.stop_nfa;
-  r.orientation_scale = o.orientation_scale;
-  r.rematch = o.rematch;
-  r.ransac = o.ransac;
-  r.refine = o.refine;
-  r.refine_points = o.refine_points;
-  r.verify = true;
-  r.verify_options = o.verify;
+  SetMatchSettings(o, &r);
   r.Check();
   return r;
 }
@@ -311,15 +318,8 @@ nlohmann::json MethodOptionsJson(const std::vector<std::unique_ptr<Method>>& mem
 
 EvalOptions MatchPreset(EvalOptions base) {
   const MatchOptions m;
-  base.ransac = m.ransac;
   base.rotations = m.rotations;
-  base.stop_nfa = m.stop_nfa;
-  base.orientation_scale = m.orientation_scale;
-  base.rematch = m.rematch;
-  base.refine = m.refine;
-  base.refine_points = m.refine_points;
-  base.verify = true;
-  base.verify_options = m.verify;
+  SetMatchSettings(m, &base);
   base.preset = "match";
   return base;
 }

@@ -159,6 +159,16 @@ void ExpectStableAndStrict(const Summary& d) {
   EXPECT_EQ(d.mismatch_rejected, d.tiles);
 }
 
+// The scene at the default refinement and validation: stable and strict, at least `min_kept` tiles
+// kept from every start, those within `max_spread` px of each other across starts.
+Summary RunAtDefaults(const char* tag, const TileScene& s, int min_kept, double max_spread) {
+  const Summary d = RunScene(tag, s, RefineOptions{}, ValidateOptions{});
+  ExpectStableAndStrict(d);
+  EXPECT_GE(d.kept_all, min_kept);
+  EXPECT_LT(d.worst_spread, max_spread);
+  return d;
+}
+
 // Measured (this mosaic, 3 starts per tile): the dense method keeps 5 of 20 tiles from every start
 // and 15 from none, the kept ones within 0.82 px of each other; 20 of 20 tiles moved 5 px and 20 of
 // 20 mismatched tiles are rejected. The patch method (at --min-score 0.3; at 0.6 it keeps nothing)
@@ -168,10 +178,7 @@ TEST(AnnotateRealTiles, MapAndPhotoTilesAgreeFromEveryStart) {
   MAPGLUE_REQUIRE_SHARED(dir, "srif");
   const TileScene s = SrifMosaic(dir);
   ASSERT_EQ(s.plans.size(), 20u);
-  const Summary d = RunScene("srif", s, RefineOptions{}, ValidateOptions{});
-  ExpectStableAndStrict(d);
-  EXPECT_GE(d.kept_all, 4);
-  EXPECT_LT(d.worst_spread, 1.0);
+  RunAtDefaults("srif", s, 4, 1.0);
 }
 
 // The exact ground truth: tiles land within 1.5 px of it on average (measured 1.26, worst tile 1.81;
@@ -180,10 +187,7 @@ TEST(AnnotateRealTiles, NirVisibleTilesLandOnTheExactTruth) {
   MAPGLUE_REQUIRE_SHARED(dir, "nir-vis-rs");
   const TileScene s = NirVisPair(dir);
   ASSERT_EQ(s.plans.size(), 9u);
-  const Summary d = RunScene("nirvis", s, RefineOptions{}, ValidateOptions{});
-  ExpectStableAndStrict(d);
-  EXPECT_GE(d.kept_all, 7);
-  EXPECT_LT(d.worst_spread, 0.5);
+  const Summary d = RunAtDefaults("nirvis", s, 7, 0.5);
   EXPECT_LT(d.mean_from_truth, 1.5);
   EXPECT_LT(d.worst_from_truth, 2.0);
 }

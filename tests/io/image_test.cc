@@ -76,6 +76,17 @@ cv::Mat Pattern8(const cv::Size& size) {
   return m;
 }
 
+// `path` (a file of `pattern`) loaded with options.window set: the window's size and pixels, the
+// file's size, and from_original the translation to the window's corner.
+Image LoadWindow(const std::string& path, const cv::Mat& pattern, const LoadOptions& options) {
+  const Image img = LoadImage(path, options);
+  EXPECT_EQ(img.size(), options.window.size());
+  EXPECT_EQ(img.original_size, pattern.size());
+  EXPECT_EQ(cv::norm(img.Gray(), pattern(options.window), cv::NORM_INF), 0);
+  ExpectMatxNear(img.from_original, Translation(-options.window.x, -options.window.y));
+  return img;
+}
+
 TEST(ImageLoad, PngGrayRgbRgba) {
   const std::string dir = test::TempDir("image-png");
   // Gray.
@@ -196,11 +207,7 @@ TEST(ImageLoad, GeoTiffWindow) {
   WriteGeoTiff(dir + "/big.tif", {pattern}, GDT_Byte);
   LoadOptions options;
   options.window = cv::Rect(10, 20, 30, 40);
-  const Image img = LoadImage(dir + "/big.tif", options);
-  EXPECT_EQ(img.size(), cv::Size(30, 40));
-  EXPECT_EQ(img.original_size, cv::Size(120, 90));
-  EXPECT_EQ(cv::norm(img.Gray(), pattern(options.window), cv::NORM_INF), 0);
-  ExpectMatxNear(img.from_original, Translation(-10, -20));
+  const Image img = LoadWindow(dir + "/big.tif", pattern, options);
   const cv::Point2d p = Project(img.from_original, {10, 20});
   EXPECT_NEAR(p.x, 0, 1e-12);
   EXPECT_NEAR(p.y, 0, 1e-12);
@@ -242,11 +249,7 @@ TEST(ImageLoad, PngWindowAndMaxSide) {
   ASSERT_TRUE(cv::imwrite(dir + "/p.png", pattern));
   LoadOptions options;
   options.window = cv::Rect(8, 4, 40, 20);
-  const Image w = LoadImage(dir + "/p.png", options);
-  EXPECT_EQ(w.size(), cv::Size(40, 20));
-  EXPECT_EQ(w.original_size, cv::Size(64, 48));
-  EXPECT_EQ(cv::norm(w.Gray(), pattern(options.window), cv::NORM_INF), 0);
-  ExpectMatxNear(w.from_original, Translation(-8, -4));
+  LoadWindow(dir + "/p.png", pattern, options);
 
   options.max_side = 20;
   const Image s = LoadImage(dir + "/p.png", options);
@@ -299,15 +302,21 @@ TEST(ImageLoad, ErrorsNameTheFile) {
   EXPECT_NE(ExpectLoadError(dir + "/big.tif", outside).find("outside"), std::string::npos);
 }
 
-TEST(ImageLoad, TruncatedJpegIsRefused) {
-  const std::string dir = test::TempDir("image-jpeg-cut");
+// The bytes of an 80 x 64 JPEG of uniform noise.
+std::string NoiseJpeg() {
   cv::Mat img(64, 80, CV_8UC3);
   cv::randu(img, 0, 255);
   std::vector<uchar> jpeg;
   cv::imencode(".jpg", img, jpeg);
+  return std::string(jpeg.begin(), jpeg.end());
+}
+
+TEST(ImageLoad, TruncatedJpegIsRefused) {
+  const std::string dir = test::TempDir("image-jpeg-cut");
+  const std::string jpeg = NoiseJpeg();
   const std::string whole = dir + "/whole.jpg", cut = dir + "/cut.jpg";
-  WriteBytes(whole, std::string(jpeg.begin(), jpeg.end()));
-  WriteBytes(cut, std::string(jpeg.begin(), jpeg.begin() + jpeg.size() / 2));
+  WriteBytes(whole, jpeg);
+  WriteBytes(cut, jpeg.substr(0, jpeg.size() / 2));
   EXPECT_EQ(LoadImage(whole).size(), cv::Size(80, 64));
   try {
     LoadImage(cut);
@@ -361,13 +370,10 @@ TEST(ImageLoad, FormatIsReadFromTheBytesNotTheName) {
 
 TEST(ImageLoad, TruncatedJpegIsRefusedWhateverItsName) {
   const std::string dir = test::TempDir("image-jpeg-cut-named");
-  cv::Mat img(64, 80, CV_8UC3);
-  cv::randu(img, 0, 255);
-  std::vector<uchar> jpeg;
-  cv::imencode(".jpg", img, jpeg);
+  const std::string jpeg = NoiseJpeg();
   for (const std::string name : {"cut.jpg", "cut.png", "cut.tif"}) {
     const std::string path = dir + "/" + name;
-    WriteBytes(path, std::string(jpeg.begin(), jpeg.begin() + jpeg.size() / 2));
+    WriteBytes(path, jpeg.substr(0, jpeg.size() / 2));
     const std::string msg = ExpectLoadError(path);  // names the file
     EXPECT_NE(msg.find(path), std::string::npos) << msg;
     EXPECT_NE(msg.find("truncated or corrupt JPEG"), std::string::npos) << msg;

@@ -49,6 +49,26 @@ MatcherInput StoredInput(const SafeTensors* f) {
   return in;
 }
 
+// A network of `config` drawn from torch's generator seeded with `seed`, in eval mode.
+MapGlueNet SeededNet(const MatcherConfig& config, uint64_t seed) {
+  torch::manual_seed(seed);
+  MapGlueNet net(config);
+  net->eval();
+  return net;
+}
+
+// m and n random keypoints in a side x side image, with random 256-d descriptors (drawn in this
+// order from torch's generator).
+MatcherInput RandomInput(int64_t m, int64_t n, float side) {
+  MatcherInput in;
+  in.keypoints0 = torch::rand({1, m, 2}) * side;
+  in.keypoints1 = torch::rand({1, n, 2}) * side;
+  in.descriptors0 = torch::randn({1, m, 256});
+  in.descriptors1 = torch::randn({1, n, 256});
+  in.image_size0 = in.image_size1 = torch::tensor({side, side}).view({1, 2});
+  return in;
+}
+
 TEST(LightGlueParity, EncodingLayersAssignmentAndMatches) {
   REQUIRE_FIXTURE(f);
   torch::NoGradGuard no_grad;
@@ -252,9 +272,7 @@ TEST(Init, TrainingInitIsTheDualSoftmaxOfTheDescriptors) {
   // <d0, d1> / T, whatever the keypoints (the graphs and the encoding have nothing to act on).
   MatcherConfig c;
   c.n_layers = 3, c.descriptor_dim = c.input_dim = 64, c.num_heads = 4;
-  torch::manual_seed(3);
-  MapGlueNet net(c);
-  net->eval();
+  MapGlueNet net = SeededNet(c, 3);
   MatcherInput in;
   in.keypoints0 = torch::rand({1, 40, 2}) * 300, in.keypoints1 = torch::rand({1, 30, 2}) * 300;
   in.descriptors0 = torch::nn::functional::normalize(torch::randn({1, 40, 64}),
@@ -276,18 +294,11 @@ TEST(Init, TrainingInitIsTheDualSoftmaxOfTheDescriptors) {
 }
 
 TEST(Adaptive, EarlyStoppingAndPruningKeepIndicesOfTheFullSets) {
-  torch::manual_seed(7);
   MatcherConfig c;
   c.filter_threshold = 0.0;
-  MapGlueNet net(c);
-  net->eval();
+  MapGlueNet net = SeededNet(c, 7);
   torch::NoGradGuard no_grad;
-  MatcherInput in;
-  in.keypoints0 = torch::rand({1, 200, 2}) * 400;
-  in.keypoints1 = torch::rand({1, 150, 2}) * 400;
-  in.descriptors0 = torch::randn({1, 200, 256});
-  in.descriptors1 = torch::randn({1, 150, 256});
-  in.image_size0 = in.image_size1 = torch::tensor({400.f, 400.f}).view({1, 2});
+  const MatcherInput in = RandomInput(200, 150, 400);
   EXPECT_EQ(net->forward(in).layers_run, 9);
   // Stop as soon as any token is confident: fewer layers run.
   MatcherConfig stop = c;
@@ -337,21 +348,14 @@ TEST(Adaptive, EmptySetsGiveNoMatches) {
 }
 
 TEST(Batching, PaddedBatchEqualsSeparateRuns) {
-  torch::manual_seed(5);
   MatcherConfig c;
   c.n_layers = 3;
-  MapGlueNet net(c);
-  net->eval();
+  MapGlueNet net = SeededNet(c, 5);
   torch::NoGradGuard no_grad;
   auto pair = [](int m, int n) {
-    MatcherInput in;
-    in.keypoints0 = torch::rand({1, m, 2}) * 300;
-    in.keypoints1 = torch::rand({1, n, 2}) * 300;
-    in.descriptors0 = torch::randn({1, m, 256});
-    in.descriptors1 = torch::randn({1, n, 256});
+    MatcherInput in = RandomInput(m, n, 300);
     in.semantic0 = torch::randn({1, m, 16});
     in.semantic1 = torch::randn({1, n, 16});
-    in.image_size0 = in.image_size1 = torch::tensor({300.f, 300.f}).view({1, 2});
     return in;
   };
   const MatcherInput a = pair(20, 25), b = pair(30, 18);

@@ -101,14 +101,20 @@ TEST(RegistrationOptions, RejectsBadRotationCounts) {
   EXPECT_THROW(o.Check(), Error);
 }
 
+// The shipped model at 1024 keypoints, with or without its fine matching head.
+std::unique_ptr<Method> ShippedModel(bool fine_matching = true) {
+  MethodOptions mo;
+  mo.max_keypoints = 1024;
+  mo.fine_matching = fine_matching;
+  return MakeMethod("fastmapglue", mo);
+}
+
 // The demo's kind of scene: the aerial render turned by 180 degrees (plus a small rotation)
 // against the map. The learned model is not rotation invariant: N = 1 misses it, N = 4 finds it.
 TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
   const auto [image0, image1, truth] = MapAerialPair(3, SimilarityAboutCentre({640, 480}, 183, 1.0, 4, -3));
-  MethodOptions mo;
-  mo.max_keypoints = 1024;
-  auto method = MakeMethod("fastmapglue", mo);
+  auto method = ShippedModel();
   RegistrationOptions one;
   const PairResult plain = RegisterPair(*method, image0, image1, one);
   const double plain_error = plain.homography.success ? MeanCornerError(plain.homography.H, truth, image0.size()) : 1e9;
@@ -186,11 +192,8 @@ TEST(RefinePoints, MoreMatchesLandWithin3PxOnRealNirVisiblePairs) {
   MAPGLUE_REQUIRE_SHARED(nirvis, "nir-vis-rs");
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
   Dataset ds = SelectPairs(OpenDataset("nirvis:" + nirvis), "10,20,25,30");
-  MethodOptions mo;
-  mo.max_keypoints = 1024;
-  auto method = MakeMethod("fastmapglue", mo);
-  mo.fine_matching = false;
-  auto coarse = MakeMethod("fastmapglue", mo);
+  auto method = ShippedModel();
+  auto coarse = ShippedModel(/*fine_matching=*/false);
   int plain = 0, peak = 0, fine = 0, both = 0;
   for (const ImagePair& pair : ds.pairs) {
     const auto [image0, target, truth] = TurnPair(pair, 12, 0.95, 10, -8);
@@ -234,9 +237,7 @@ TEST(Rematch, AlignedSecondPassLandsCloserOnTurnedRealPairs) {
   MAPGLUE_REQUIRE_SHARED(srif, "srif/Optical-Map");
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
   Dataset ds = SelectPairs(OpenDataset("srif:" + srif), "10,20,30");
-  MethodOptions mo;
-  mo.max_keypoints = 1024;
-  auto method = MakeMethod("fastmapglue", mo);
+  auto method = ShippedModel();
   RegistrationOptions plain;
   plain.ransac = RegistrationRansac();
   plain.refine = true;

@@ -75,20 +75,13 @@ void StoreLE(U v, uint8_t* p) {
   for (size_t i = 0; i < sizeof(U); ++i) p[i] = static_cast<uint8_t>(v >> (8 * i));
 }
 
+// The bits of `from` read as a T of the same size (float <-> uint32_t, double <-> uint64_t).
 template <typename T, typename U>
-T BitsTo(U bits) {
+T BitsTo(U from) {
   static_assert(sizeof(T) == sizeof(U));
   T v;
-  std::memcpy(&v, &bits, sizeof(T));
+  std::memcpy(&v, &from, sizeof(T));
   return v;
-}
-
-template <typename U, typename T>
-U ToBits(T v) {
-  static_assert(sizeof(T) == sizeof(U));
-  U bits;
-  std::memcpy(&bits, &v, sizeof(T));
-  return bits;
 }
 
 int64_t NumelOrFail(const std::vector<int64_t>& shape, const char* what) {
@@ -147,7 +140,7 @@ TensorData Pack(const char* who, DType dtype, const std::vector<T>& values, std:
 
 TensorData TensorData::FromFloat(const std::vector<float>& values, std::vector<int64_t> shape) {
   return Pack("TensorData::FromFloat", DType::F32, values, std::move(shape),
-              [](float v, uint8_t* p) { StoreLE(ToBits<uint32_t>(v), p); });
+              [](float v, uint8_t* p) { StoreLE(BitsTo<uint32_t>(v), p); });
 }
 
 TensorData TensorData::FromFloatAsF16(const std::vector<float>& values, std::vector<int64_t> shape) {
@@ -345,7 +338,7 @@ float HalfToFloat(uint16_t h) {
 }
 
 uint16_t FloatToHalf(float f) {
-  const uint32_t bits = ToBits<uint32_t>(f);
+  const uint32_t bits = BitsTo<uint32_t>(f);
   const uint16_t sign = static_cast<uint16_t>((bits >> 16) & 0x8000u);
   const uint32_t abs = bits & 0x7fffffffu;
   if (abs >= 0x7f800000u) {
