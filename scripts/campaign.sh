@@ -6,9 +6,9 @@
 # loss): the encoder, the descriptor head and the matcher learn the matching, raw-descriptor and
 # dense losses around the shipped keypoints, so the ground-truth correspondences per pair stay
 # where the shipped lattice puts them (docs/training.md, the recipe's stage 3).
-# Runs at the lowest priority, so builds and tests come first: nice 19 in a session of its own
-# whose scheduler autogroup is niced too (with autogroups on, a plain nice only ranks a process
-# against its own session's). To keep it off one core: taskset -c 1 scripts/campaign.sh ...
+# Runs at the lowest priority, so builds and tests come first: nice 19, started by setsid
+# with its scheduler autogroup niced too (with autogroups on, a plain nice only ranks a process
+# against the others of its autogroup). To keep it off one core: taskset -c 1 scripts/campaign.sh ...
 # Usage: scripts/campaign.sh [RUN_DIR [CONFIG]]   (default ../campaign/ft-sim, scripts/campaign.json;
 #   CONFIG starts RUN_DIR when it holds no checkpoint yet: scripts/fine-stage.json for the fine
 #   matching head, in ../campaign/fine; scripts/fine-centred-stage.json for its centred
@@ -32,7 +32,7 @@ export MAPGLUE_THREADS=${MAPGLUE_THREADS:-2} OMP_WAIT_POLICY=PASSIVE
 deadline=
 [ -n "${MAPGLUE_CAMPAIGN_SECONDS:-}" ] && deadline=$((SECONDS + MAPGLUE_CAMPAIGN_SECONDS))
 
-# lowest COMMAND...: runs COMMAND at nice 19 in a new session whose autogroup is niced as well.
+# lowest COMMAND...: runs COMMAND at nice 19 under setsid, its new autogroup niced as well.
 lowest() {
   setsid --wait bash -c 'echo 19 > /proc/self/autogroup 2>/dev/null || true; exec nice -n 19 "$@"' lowest "$@"
 }
