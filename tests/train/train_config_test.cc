@@ -192,9 +192,8 @@ TEST(ConfigJson, TheProjectsConfigFilesLoadUnchanged) {
     contained(meta, model, "weights: ");
     EXPECT_EQ(ModelConfig::FromJson(model).ToJson(), model);
     for (const char* file :
-         {"scripts/campaign.json", "scripts/detector-stage.json", "scripts/confidence-stage.json",
-          "scripts/fine-stage.json", "scripts/fine-centred-stage.json", "scripts/joint-stage.json",
-          "weights/fastmapglue.train.json"}) {
+         {"scripts/campaign.json", "scripts/repeatable-stage.json", "scripts/fine-stage.json",
+          "scripts/fine-centred-stage.json", "scripts/joint-stage.json", "weights/fastmapglue.train.json"}) {
       if (!fs::exists(file)) continue;
       const nlohmann::json j = ReadJson(file);
       // Skipped when a file it names (its teacher, its initial weights) is absent.
