@@ -256,7 +256,9 @@ TEST(Rematch, AlignedSecondPassLandsCloserOnTurnedRealPairs) {
               << b.rematch.kept << " of " << b.rematch.tried << " kept, log10 NFA " << b.rematch.log10_nfa_before
               << " -> " << b.rematch.log10_nfa_after << ")\n";
     EXPECT_EQ(b.rematch.tried, 1);
-    if (b.rematch.kept) EXPECT_LT(b.rematch.log10_nfa_after, 1.5 * b.rematch.log10_nfa_before) << pair.name;
+    if (b.rematch.kept) {
+      EXPECT_LT(b.rematch.log10_nfa_after, 1.5 * b.rematch.log10_nfa_before) << pair.name;
+    }
     EXPECT_LT(eb, ea + 0.5) << pair.name << ": the re-match made it worse";
     kept += b.rematch.kept;
     sum_plain += std::min(ea, 100.0), sum_again += eb, ++n;
