@@ -91,10 +91,11 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     c.inliers = r.homography.num_inliers;
     c.rotation_deg = r.rotation_deg;
     c.H = r.homography.H;
-    c.score = members.size() > 1 ? VerificationScore(r, image0, image1) : (c.success ? 0.0 : -1.0);
+    const bool verify = c.success && m.options.verify;
+    c.score = members.size() > 1 || verify ? VerificationScore(r, image0, image1) : (c.success ? 0.0 : -1.0);
     // A registration the verification would refuse is not a candidate: it cannot be chosen, stop
     // the others, or win over one that verifies.
-    if (c.success && m.options.verify && !PassesVerification(r, image0, image1, m.options.verify_options)) {
+    if (verify && !VerificationFailure(r.homography, c.score, m.options.verify_options).empty()) {
       c.success = false;
       c.refused = true;
     }

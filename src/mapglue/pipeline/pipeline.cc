@@ -198,31 +198,31 @@ void VerifyOptions::Check() const {
   Require(min_score > -1 && min_score < 1, "min verification score must be in (-1, 1), got ", min_score);
 }
 
+std::string VerificationFailure(const HomographyResult& h, double score, const VerifyOptions& options) {
+  if (!h.success) return h.failure.empty() ? "no homography" : h.failure;
+  if (h.num_inliers < options.min_inliers)
+    return "not verified: " + std::to_string(h.num_inliers) + " inliers (need " + std::to_string(options.min_inliers) +
+           ")";
+  if (score < options.min_score)
+    return "not verified: the images do not agree under H (structure NCC " + std::to_string(score) + ", need " +
+           std::to_string(options.min_score) + ")";
+  return "";
+}
+
 double VerifyRegistration(PairResult* result, const Image& image0, const Image& image1, const VerifyOptions& options) {
   options.Check();
   HomographyResult& h = result->homography;
   if (!h.success) return -1;
   const double score = VerificationScore(*result, image0, image1);
-  if (h.num_inliers < options.min_inliers) {
-    h.success = false;
-    h.failure = "not verified: " + std::to_string(h.num_inliers) + " inliers (need " +
-                std::to_string(options.min_inliers) + ")";
-  } else if (score < options.min_score) {
-    h.success = false;
-    h.failure = "not verified: the images do not agree under H (structure NCC " + std::to_string(score) + ", need " +
-                std::to_string(options.min_score) + ")";
-  }
+  const std::string failure = VerificationFailure(h, score, options);
+  if (!failure.empty()) h.success = false, h.failure = failure;
   return score;
 }
 
 bool PassesVerification(const PairResult& result, const Image& image0, const Image& image1,
                         const VerifyOptions& options) {
-  PairResult copy;
-  copy.homography = result.homography;
-  copy.refined = result.refined;
-  copy.refinement = result.refinement;
-  VerifyRegistration(&copy, image0, image1, options);
-  return copy.homography.success;
+  return result.homography.success &&
+         VerificationFailure(result.homography, VerificationScore(result, image0, image1), options).empty();
 }
 
 }  // namespace mapglue

@@ -139,6 +139,10 @@ void MatchAgreement(const Homography& H, const std::vector<cv::Point2f>& points0
 std::vector<size_t> RankByEvidence(const std::vector<double>& log10_nfa, const std::vector<bool>& usable,
                                    double upright_share);
 
+// Why a registration with H `h` and VerificationScore `score` fails `options` (VerifyRegistration's
+// message), or "" when it passes.
+std::string VerificationFailure(const HomographyResult& h, double score, const VerifyOptions& options);
+
 // Whether `result` would pass VerifyRegistration (nothing is changed).
 bool PassesVerification(const PairResult& result, const Image& image0, const Image& image1,
                         const VerifyOptions& options);
