@@ -176,12 +176,9 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     if (verified[k] && options.stop_nfa < 0 && final_nfa[k] <= options.stop_nfa) break;
   }
   // The chosen one: the strongest verified finalist after its re-match, upright within the share.
-  size_t chosen = finalists.empty() ? 0 : finalists.front();
-  std::vector<double> verified_nfa(candidates.size(), 0.0);
-  std::vector<bool> verified_ok(candidates.size(), false);
-  for (const size_t k : finalists) verified_nfa[k] = final_nfa[k], verified_ok[k] = verified[k];
-  const std::vector<size_t> final_ranking = RankByEvidence(verified_nfa, verified_ok, options.upright_share);
-  if (!final_ranking.empty()) chosen = final_ranking.front();
+  // (`verified` is false for the candidates that were not finalists.)
+  const std::vector<size_t> final_ranking = RankByEvidence(final_nfa, verified, options.upright_share);
+  const size_t chosen = !final_ranking.empty() ? final_ranking.front() : !finalists.empty() ? finalists.front() : 0;
 
   // Every candidate's and finalist's work counts in the times.
   StageTimes times = extra;
