@@ -34,7 +34,7 @@ mapglue_fuzzer(dataset
                LIBS ${OpenCV_LIBS})
 mapglue_fuzzer(points
                SOURCES ${src}/annotate/coarse.cc ${src}/geometry/estimator.cc ${src}/geometry/homography.cc
-                       ${src}/io/raster.cc ${src}/io/image.cc ${src}/core/files.cc
+                       ${src}/io/raster.cc ${src}/io/image.cc ${src}/io/pixel_conversion.cc ${src}/core/files.cc
                LIBS ${OpenCV_LIBS} GDAL::GDAL)
 mapglue_fuzzer(config SOURCES ${src}/pipeline/model_config.cc ${src}/matcher/matcher_config.cc LIBS ${OpenCV_LIBS})
 add_custom_target(fuzzers DEPENDS ${MAPGLUE_FUZZERS})
