@@ -22,18 +22,12 @@
 #include "mapglue/data/dataset.h"
 #include "mapglue/eval/benchmark.h"
 #include "mapglue/mapglue.h"
+#include "module_util.h"
 
 namespace py = pybind11;
 
 namespace mapglue::python {
 namespace {
-
-// Python's json module turns the library's JSON into dicts and lists.
-py::object FromJson(const nlohmann::json& j) { return py::module_::import("json").attr("loads")(j.dump()); }
-
-bool IsPath(const py::handle& o) { return py::isinstance<py::str>(o) || py::hasattr(o, "__fspath__"); }
-
-std::string PathOf(const py::handle& o) { return py::str(py::module_::import("os").attr("fspath")(o)); }
 
 // A NumPy image as an Image (8-bit RGB), copied with its strides (any memory layout).
 Image ImageFromArray(const py::handle& object, const char* name) {
@@ -228,7 +222,7 @@ void AddInstalledWeights() {
 }  // namespace
 }  // namespace mapglue::python
 
-PYBIND11_MODULE(mapglue, m) {
+PYBIND11_MODULE(_core, m) {
   using namespace mapglue;
   using namespace mapglue::python;
   m.doc() = "MapGlue: multimodal image matching (C++ library bindings)";
@@ -375,6 +369,18 @@ PYBIND11_MODULE(mapglue, m) {
       "Loads an image file as the library does (8/16-bit, 1-4 bands, GeoTIFF): H x W x 3 uint8, RGB; "
       "max_side > 0 scales it down to that longer side");
 
+  m.def(
+      "save_image",
+      [](const py::object& path, const py::object& image) {
+        const std::string p = PathOf(path);
+        const Image i = ImageFromArray(image, "image");
+        py::gil_scoped_release release;
+        SaveImage(p, i.rgb);
+      },
+      py::arg("path"), py::arg("image"),
+      "Writes an image array (as Matcher.match takes them) to a file whose extension names the format "
+      "(.png, .jpg, .tif), atomically");
+
   const EvalOptions e;
   m.def("evaluate", &Evaluate, py::arg("dataset"), py::arg("method") = "sift",
         py::arg("difficulties") = "easy,normal,hard", py::arg("repeats") = e.repeats, py::arg("seed") = e.seed,
@@ -385,4 +391,5 @@ PYBIND11_MODULE(mapglue, m) {
         "The paper's benchmark of one method (or an ensemble 'a+b') on a dataset ('srif:DIR', 'nirvis:DIR', "
         "'mapdata:DIR', ...): a dict shaped as `mapglue eval --out` writes it");
   m.def("methods", &MethodNames, "The method names Matcher() knows");
+  AddRegister(m);
 }

@@ -27,6 +27,10 @@ struct RegistrationFlags {
                     "The rotation search's candidates are matched with both images scaled by this, and only the "
                     "best at full resolution (1: every candidate at full resolution)")
         ->capture_default_str();
+    sub->add_option("--orientation-keypoints", options->orientation_keypoints,
+                    "At most this many keypoints per image (the strongest) in the rotation search's "
+                    "orientation pass (0: all)")
+        ->capture_default_str();
     sub->add_option("--rematch", options->rematch,
                     "Re-match passes: image0 warped onto image1 by the H found and matched again, kept when its "
                     "matches agree more strongly (0: off)")

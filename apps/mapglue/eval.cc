@@ -82,6 +82,10 @@ class EvalCommand : public Command {
                         "The rotation search's candidates matched with both images scaled by this, the best at "
                         "full resolution (1: all at full)")
             ->capture_default_str();
+    given_["orientation_keypoints"] =
+        sub->add_option("--orientation-keypoints", options_.orientation_keypoints,
+                        "At most this many keypoints per image in the rotation search's orientation pass (0: all)")
+            ->capture_default_str();
     sub->add_option("--weights,--model", method_options_.weights, "Weights / model file of a learned method");
     sub->add_option("--semantic", method_options_.semantic_weights, "MobileSAM image encoder (semantic models)");
     sub->add_option("--device", method_options_.device, "cpu or cuda (learned methods)")->capture_default_str();
@@ -167,6 +171,7 @@ class EvalCommand : public Command {
     if (!Given("rotations")) options_.rotations = p.rotations;
     if (!Given("stop_nfa")) options_.stop_nfa = p.stop_nfa;
     if (!Given("orientation_scale")) options_.orientation_scale = p.orientation_scale;
+    if (!Given("orientation_keypoints")) options_.orientation_keypoints = p.orientation_keypoints;
     if (!Given("verify")) verify_ = p.verify ? "on" : "off";
     options_.verify_options = p.verify_options;
     options_.preset = p.preset;

@@ -11,49 +11,25 @@
 
 #include "cli_util.h"
 #include "commands.h"
-#include "mapglue/annotate/coarse.h"
 #include "mapglue/core/error.h"
 #include "mapglue/core/files.h"
 #include "mapglue/core/progress.h"
 #include "mapglue/core/text.h"
 #include "mapglue/core/timer.h"
 #include "mapglue/io/raster.h"
-#include "mapglue/register/georef_output.h"
+#include "mapglue/register/batch.h"
 #include "mapglue/register/register.h"
-#include "mapglue/viz/draw.h"
 
 namespace mapglue::cli {
 namespace {
 
 namespace fs = std::filesystem;
 
-const std::vector<std::string> kOutputs = {"georef.tif", "gcps.vrt", "gcps.points", "overlay.png", "matches.png"};
-const std::set<std::string> kGeorefOutputs = {"georef.tif", "gcps.vrt"};
-
-// True when DIR/report.json says an earlier run registered `src` against `ref` successfully.
-bool AlreadyDone(const fs::path& dir, const std::string& src, const std::string& ref) {
-  std::ifstream in(dir / "report.json");
-  if (!in) return false;
-  try {
-    const nlohmann::json j = nlohmann::json::parse(in);
-    return j.value("success", false) && j.value("src", "") == src && j.value("ref", "") == ref;
-  } catch (const nlohmann::json::exception&) {
-    return false;
-  }
-}
-
 // "1,2,0.5": the scales as --scales takes them.
 std::string ScalesText(const std::vector<double>& scales) {
   std::ostringstream s;
   for (size_t i = 0; i < scales.size(); ++i) s << (i ? "," : "") << scales[i];
   return scales.empty() ? "none" : s.str();
-}
-
-std::string CsvField(const std::string& s) {
-  if (s.find_first_of(",\"\n") == std::string::npos) return s;
-  std::string q = "\"";
-  for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c == '\n' ? ' ' : c);
-  return q + "\"";
 }
 
 class RegisterCommand : public Command {
@@ -143,36 +119,31 @@ class RegisterCommand : public Command {
     Require(fs::exists(ref_), ref_, ": no such file");
     RasterSize(ref_);  // throws naming REF when GDAL cannot read it
     const Georeference ref_geo = ReadGeoreference(ref_);
-    const std::set<std::string> wanted = Wanted(ref_geo.valid());
+    SourceOutputs outputs;
+    outputs.files = ResolveRegisterOutputs(outputs_, ref_geo.valid(), ref_);
+    outputs.draw_outliers = flags_.draw_outliers;
     if (!ref_geo.valid())
       std::cout << "register: " << ref_ << " has no georeferencing: working in REF pixels"
                 << " (georef.tif and gcps.vrt are not written; gcps.points holds REF pixel coordinates)\n";
 
     Registrar registrar(match_, options_);
-    const std::vector<fs::path> dirs = OutputDirs();
-    std::ostringstream summary;
-    summary << "src,out,success,inliers,rms_px,rms_map,seconds,reason\n";
+    const std::vector<std::string> dirs = RegisterOutputDirs(out_, sources_);
+    std::string summary = RegisterSummaryHeader();
     int failed = 0, skipped = 0;
     Progress bar("register", static_cast<int64_t>(sources_.size()));
     for (size_t i = 0; i < sources_.size(); ++i) {
       const std::string& src = sources_[i];
-      const fs::path& dir = dirs[i];
-      nlohmann::json report;
-      if (!force_ && AlreadyDone(dir, src, ref_)) {
-        std::ifstream in(dir / "report.json");
-        report = nlohmann::json::parse(in);
+      const std::string& dir = dirs[i];
+      nlohmann::json report = force_ ? nullptr : PreviousRegistration(dir, src, ref_);
+      if (!report.is_null()) {
         ++skipped;
-        std::cout << "register: " << src << ": done before (" << (dir / "report.json").string() << "), skipped\n";
+        std::cout << "register: " << src << ": done before (" << (fs::path(dir) / "report.json").string()
+                  << "), skipped\n";
       } else {
-        report = RegisterOne(registrar, src, dir, wanted);
+        report = RegisterOne(registrar, src, dir, outputs);
       }
-      const bool ok = report.value("success", false);
-      failed += !ok;
-      summary << CsvField(src) << "," << CsvField(dir.string()) << "," << (ok ? 1 : 0) << ","
-              << report.value("num_inliers", 0) << "," << report.value("rms_px", 0.0) << ","
-              << (report.contains("rms_map") ? std::to_string(report["rms_map"].get<double>()) : "") << ","
-              << (report.contains("seconds") ? report["seconds"].value("total", 0.0) : 0.0) << ","
-              << CsvField(report.value("failure", "")) << "\n";
+      failed += !report.value("success", false);
+      summary += RegisterSummaryRow(src, dir, report);
       bar.Advance(1, fs::path(src).filename().string());
     }
     bar.Finish();
@@ -183,7 +154,7 @@ class RegisterCommand : public Command {
                       ? std::string()
                       : ", " + std::to_string(cached.disk_hits) + " read from " + options_.cache_dir)
               << "\n";
-    if (sources_.size() > 1) WriteTextAtomically((fs::path(out_) / "summary.csv").string(), summary.str());
+    if (sources_.size() > 1) WriteTextAtomically((fs::path(out_) / "summary.csv").string(), summary);
     std::cout << "register: " << sources_.size() - failed << " of " << sources_.size() << " registered"
               << (skipped ? " (" + std::to_string(skipped) + " done before)" : "") << ", " << total.seconds()
               << " s; wrote " << out_ << "\n";
@@ -213,100 +184,31 @@ class RegisterCommand : public Command {
     }
   }
 
-  std::set<std::string> Wanted(bool georeferenced) const {
-    std::set<std::string> wanted;
-    if (outputs_ == "auto") {
-      for (const auto& o : kOutputs)
-        if (georeferenced || !kGeorefOutputs.count(o)) wanted.insert(o);
-      return wanted;
-    }
-    std::stringstream list(outputs_);
-    std::string o;
-    while (std::getline(list, o, ',')) {
-      o = Trim(o);
-      if (o.empty() || o == "report.json") continue;  // always written
-      Require(std::find(kOutputs.begin(), kOutputs.end(), o) != kOutputs.end(), "--outputs: unknown output '", o,
-              "' (expected georef.tif, gcps.vrt, gcps.points, overlay.png, matches.png or auto)");
-      Require(georeferenced || !kGeorefOutputs.count(o), "--outputs: ", o, " needs a georeferenced REF, but ", ref_,
-              " has no geotransform (no GeoTIFF tags or world file); register still works in REF pixels without ",
-              o);
-      wanted.insert(o);
-    }
-    return wanted;
-  }
-
-  // DIR, or DIR/<stem> per source when there are several (a repeated stem gets _2, _3, ...).
-  std::vector<fs::path> OutputDirs() const {
-    std::vector<fs::path> dirs;
-    if (sources_.size() == 1) return {fs::path(out_)};
-    std::map<std::string, int> seen;
-    for (const auto& s : sources_) {
-      std::string stem = fs::path(s).stem().string();
-      if (stem.empty()) stem = "src";
-      const int k = ++seen[stem];
-      dirs.push_back(fs::path(out_) / (k == 1 ? stem : stem + "_" + std::to_string(k)));
-    }
-    return dirs;
-  }
-
-  // Registers one source and writes its outputs (report.json last); returns the report.
-  nlohmann::json RegisterOne(Registrar& registrar, const std::string& src, const fs::path& dir,
-                             const std::set<std::string>& wanted) {
-    fs::create_directories(dir);
-    fs::remove(dir / "report.json");
-    nlohmann::json report;
-    try {
-      std::unique_ptr<Progress> tiles;
-      RegisterResult r = registrar.Register(src, ref_, [&](const std::string& stage, int done, int count) {
-        if (stage != "tiles") return;
-        if (!tiles) tiles = std::make_unique<Progress>("tiles", count);
-        if (done > 0) tiles->Advance(1);
-      });
-      if (tiles) tiles->Finish();
-      for (const auto& w : r.warnings) std::cerr << "mapglue: warning: " << w << "\n";
-      WriteOutputs(r, dir, wanted);
-      report = RegisterReportJson(r);
-      if (r.success)
-        std::cout << "register: " << src << ": " << r.fit.num_inliers << " of " << r.points.size()
-                  << " control points, RMS " << report["rms_px"].get<double>() << " REF px"
-                  << (report.contains("rms_map") ? ", " + std::to_string(report["rms_map"].get<double>()) + " map units"
-                                                 : std::string())
-                  << ", " << r.seconds.total << " s\n";
-      else
-        std::cerr << "mapglue: error: " << src << ": registration failed: " << r.failure << "\n";
-    } catch (const std::exception& e) {  // Error, and anything else: one source does not stop the batch
-      std::cerr << "mapglue: error: " << e.what() << "\n";
-      report = {{"src", src}, {"ref", ref_}, {"success", false}, {"failure", e.what()}};
-    }
-    WriteTextAtomically((dir / "report.json").string(), report.dump(2) + "\n");
+  // Registers one source and writes its files (RegisterSource), telling how it went; returns the report.
+  nlohmann::json RegisterOne(Registrar& registrar, const std::string& src, const std::string& dir,
+                             const SourceOutputs& outputs) {
+    std::unique_ptr<Progress> tiles;
+    const SourceRegistration r = RegisterSource(registrar, src, ref_, dir, outputs,
+                                                [&](const std::string& stage, int done, int count) {
+                                                  if (stage != "tiles") return;
+                                                  if (!tiles) tiles = std::make_unique<Progress>("tiles", count);
+                                                  if (done > 0) tiles->Advance(1);
+                                                });
+    if (tiles) tiles->Finish();
+    for (const auto& w : r.warnings) std::cerr << "mapglue: warning: " << w << "\n";
+    const nlohmann::json& report = r.report;
+    if (r.raised)
+      std::cerr << "mapglue: error: " << report.value("failure", "") << "\n";
+    else if (!report.value("success", false))
+      std::cerr << "mapglue: error: " << src << ": registration failed: " << report.value("failure", "") << "\n";
+    else
+      std::cout << "register: " << src << ": " << report.value("num_inliers", 0) << " of "
+                << report.value("num_points", 0) << " control points, RMS " << report.value("rms_px", 0.0)
+                << " REF px"
+                << (report.contains("rms_map") ? ", " + std::to_string(report["rms_map"].get<double>()) + " map units"
+                                               : std::string())
+                << ", " << report["seconds"].value("total", 0.0) << " s\n";
     return report;
-  }
-
-  void WriteOutputs(const RegisterResult& r, const fs::path& dir, const std::set<std::string>& wanted) const {
-    const MatchResult& c = r.coarse;
-    if (wanted.count("matches.png") && !c.matched0.rgb.empty())
-      SaveImage((dir / "matches.png").string(),
-                DrawMatches(c.matched0.rgb, c.matched1.rgb, c.registration.points0, c.registration.points1,
-                            c.registration.homography.inliers, flags_.draw_outliers));
-    if (!r.success) return;
-    std::vector<cv::Point2d> src_points, ref_points, residuals;
-    std::vector<ControlPoint> control;
-    for (const auto& p : r.points) {
-      if (!p.inlier) continue;
-      src_points.push_back(p.src);
-      ref_points.push_back(p.ref);
-      residuals.push_back(p.residual);
-      control.push_back({p.src, p.ref, 0});
-    }
-    if (wanted.count("overlay.png")) {
-      const Homography h = c.matched1.from_original * r.fit.model.Approximation() * Invert(c.matched0.from_original);
-      SaveImage((dir / "overlay.png").string(), CheckerboardOverlay(c.matched0.rgb, c.matched1.rgb, h));
-    }
-    if (wanted.count("gcps.points"))
-      WriteTextAtomically((dir / "gcps.points").string(),
-                          QgisPointsText(control, r.ref_georef.geotransform, r.ref_georef.wkt, residuals));
-    if (wanted.count("gcps.vrt")) WriteGcpVrt(r.src, src_points, ref_points, r.ref_georef, (dir / "gcps.vrt").string());
-    if (wanted.count("georef.tif")) WriteGeorefTiff(r.src, r.fit.model, r.ref_georef, (dir / "georef.tif").string());
   }
 
   std::vector<std::string> sources_;

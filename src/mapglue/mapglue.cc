@@ -29,6 +29,7 @@ template <typename To>
 void SetMatchSettings(const MatchOptions& o, To* to) {
   to->stop_nfa = o.stop_nfa;
   to->orientation_scale = o.orientation_scale;
+  to->orientation_keypoints = o.orientation_keypoints;
   to->rematch = o.rematch;
   to->ransac = o.ransac;
   to->refine = o.refine;
@@ -114,6 +115,7 @@ nlohmann::json ToJson(const MatchResult& r) {
         {"rotations", r.rotations},
         {"stop_nfa", o.stop_nfa},
         {"orientation_scale", o.orientation_scale},
+        {"orientation_keypoints", o.orientation_keypoints},
         {"rematch", o.rematch},
         {"refine", o.refine},
         {"refine_points", o.refine_points},

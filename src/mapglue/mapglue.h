@@ -73,6 +73,10 @@ struct MatchOptions {
   // The rotation search's orientation pass at this scale of both images, its best candidates
   // then re-matched at full resolution (RegistrationOptions::orientation_scale); 1: all at full.
   double orientation_scale = 0.5;
+  // At most this many keypoints per image, the strongest, in the rotation search's orientation pass
+  // (RegistrationOptions::orientation_keypoints; 0: all). The matcher's cost grows about threefold
+  // per doubling of the keypoints (2,048 take 1.6 s of one core, 1,024 0.5 s).
+  int orientation_keypoints = 1024;
   // Re-match passes under the estimate (RegistrationOptions::rematch): image0 warped onto image1
   // by the H found and matched again, kept only when its matches agree more strongly.
   int rematch = 1;

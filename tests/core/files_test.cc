@@ -43,6 +43,22 @@ TEST(Files, WriteAtomicallyWritesContentAndLeavesNoTemp) {
   EXPECT_EQ(CountEntries(dir + "/sub"), 1u);
 }
 
+TEST(Files, StaleTemporariesOfAKilledWriterAreRemovedAndNothingElse) {
+  const std::string dir = test::TempDir("files-stale");
+  const std::string path = dir + "/georef.tif";
+  WriteTextAtomically(path, "whole");
+  for (const char* name : {".georef.tmp18614-4.tif", ".georef.tmp7-0.tif", ".georef.tmpX.tif", ".georef.tmp1-2.png",
+                           ".other.tmp5-1.tif", "georef.tif.aux.xml"})
+    std::ofstream(dir + "/" + name) << "x";
+  RemoveStaleTemporaries(path);
+  EXPECT_EQ(ReadText(path), "whole");
+  EXPECT_FALSE(fs::exists(dir + "/.georef.tmp18614-4.tif"));
+  EXPECT_FALSE(fs::exists(dir + "/.georef.tmp7-0.tif"));
+  for (const char* kept : {".georef.tmpX.tif", ".georef.tmp1-2.png", ".other.tmp5-1.tif", "georef.tif.aux.xml"})
+    EXPECT_TRUE(fs::exists(dir + "/" + kept)) << kept;
+  RemoveStaleTemporaries(dir + "/missing/georef.tif");  // no folder: nothing to do, no error
+}
+
 TEST(Files, FailedWriteKeepsOldContent) {
   const std::string dir = test::TempDir("files-fail");
   const std::string path = dir + "/out.txt";

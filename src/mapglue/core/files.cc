@@ -51,6 +51,24 @@ void WriteAtomically(const std::string& path, const std::function<void(const std
   }
 }
 
+void RemoveStaleTemporaries(const std::string& path) {
+  const fs::path target(path);
+  const fs::path folder = target.has_parent_path() ? target.parent_path() : fs::path(".");
+  const std::string prefix = "." + target.stem().string() + ".tmp", ext = target.extension().string();
+  std::error_code ec;
+  for (fs::directory_iterator it(folder, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.size() <= prefix.size() + ext.size() || name.compare(0, prefix.size(), prefix) != 0 ||
+        name.compare(name.size() - ext.size(), ext.size(), ext) != 0)
+      continue;
+    const std::string tag = name.substr(prefix.size(), name.size() - prefix.size() - ext.size());  // <pid>-<n>
+    if (tag.find_first_not_of("0123456789-") == std::string::npos) {
+      std::error_code remove_ec;
+      fs::remove(it->path(), remove_ec);
+    }
+  }
+}
+
 void WriteTextAtomically(const std::string& path, const std::string& text) {
   WriteAtomically(path, [&](const std::string& tmp) {
     std::ofstream out(tmp, std::ios::binary);

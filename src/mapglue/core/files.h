@@ -16,6 +16,10 @@ std::vector<char> ReadFileBytes(const std::string& path);
 // untouched. Creates missing parent folders.
 void WriteAtomically(const std::string& path, const std::function<void(const std::string& tmp)>& write);
 
+// Removes the temporary files WriteAtomically(path, ...) of any process left beside `path` when it
+// was killed while writing (".<stem>.tmp<pid>-<n><ext>"); `path` itself is untouched.
+void RemoveStaleTemporaries(const std::string& path);
+
 // Writes `text` to `path` atomically.
 void WriteTextAtomically(const std::string& path, const std::string& text);
 

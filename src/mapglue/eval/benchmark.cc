@@ -40,6 +40,7 @@ RegistrationOptions EvalOptions::Registration(bool learned) const {
   r.verify_options = verify_options;
   r.stop_nfa = stop_nfa;
   r.orientation_scale = orientation_scale;
+  r.orientation_keypoints = orientation_keypoints;
   r.rematch = rematch;
   r.ransac = ransac;
   r.refine = refine;
@@ -327,6 +328,7 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"rotations", o.rotations},
                   {"stop_nfa", o.stop_nfa},
                   {"orientation_scale", o.orientation_scale},
+                  {"orientation_keypoints", o.orientation_keypoints},
                   {"refine", o.refine},
                   {"refine_points", o.refine_points},
                   {"rematch", o.rematch},

@@ -29,6 +29,7 @@ struct EvalOptions {
   int rotations = 1;
   double stop_nfa = 0;  // its early stop (RegistrationOptions); 0 tries every rotation
   double orientation_scale = 1;  // its orientation pass's scale (RegistrationOptions); 1: full
+  int orientation_keypoints = 1024;  // its keypoints per image (RegistrationOptions; 0: all)
   bool refine = false;      // structure refinement of each estimate (off: the paper's protocol)
   bool refine_points = false;  // sub-cell refinement of the matched points (RegistrationOptions)
   int rematch = 0;          // re-match passes under the estimate (RegistrationOptions); 0: the paper's

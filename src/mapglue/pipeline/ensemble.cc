@@ -78,14 +78,8 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     }
     Stopwatch watch;
     PairResult& r = results[i];
-    if (m.features1) {
-      Features f1;
-      const double t1 = TimeSeconds([&] { f1 = m.features1(); });
-      r = RegisterFeatures(*m.method, image0, image1, f1, m.options);
-      r.times.extract1 = t1;
-    } else {
-      r = RegisterPair(*m.method, image0, image1, m.options);
-    }
+    r = m.features1 ? RegisterFeatures(*m.method, image0, image1, m.features1, m.options)
+                    : RegisterPair(*m.method, image0, image1, m.options);
     c.success = r.homography.success;
     c.matches = static_cast<int>(r.matches.size());
     c.inliers = r.homography.num_inliers;

@@ -2,7 +2,9 @@
 // the candidates ranked, the finalists re-matched, refined and verified, one chosen.
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <numeric>
+#include <optional>
 #include <opencv2/imgproc.hpp>
 #include <utility>
 
@@ -32,10 +34,32 @@ void IntoImage1Frame(const Homography& S, PairResult* r) {
   if (r->homography.success) r->homography.H = Normalize(S * r->homography.H);
 }
 
+// f with only its `count` highest-scoring keypoints (all when fewer; count <= 0: all), in their
+// order; the dense and fine maps are kept.
+Features KeepStrongest(Features f, int count) {
+  if (count <= 0 || f.size() <= static_cast<size_t>(count)) return f;
+  std::vector<int> order(f.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::nth_element(order.begin(), order.begin() + count, order.end(),
+                   [&](int a, int b) { return f.scores[a] > f.scores[b]; });
+  order.resize(count);
+  std::sort(order.begin(), order.end());
+  Features kept = f;
+  kept.keypoints.clear(), kept.scores.clear();
+  kept.descriptors = cv::Mat(count, f.descriptors.cols, f.descriptors.type());
+  if (!f.semantic.empty()) kept.semantic = cv::Mat(count, f.semantic.cols, f.semantic.type());
+  for (int i = 0; i < count; ++i) {
+    kept.keypoints.push_back(f.keypoints[order[i]]);
+    kept.scores.push_back(f.scores[order[i]]);
+    f.descriptors.row(order[i]).copyTo(kept.descriptors.row(i));
+    if (!f.semantic.empty()) f.semantic.row(order[i]).copyTo(kept.semantic.row(i));
+  }
+  return kept;
+}
+
 // RegistrationOptions::rematch on `best` (a registration in image0's own pixels, H found).
-void Rematch(Method& method, const Image& image0, const Features& features1, const RegistrationOptions& options,
-             PairResult* best) {
-  const cv::Size size1 = features1.image_size;
+void Rematch(Method& method, const Image& image0, const cv::Size& size1,
+             const std::function<const Features&()>& features1, const RegistrationOptions& options, PairResult* best) {
   int agreeing = 0;
   double nfa = 0;
   MatchAgreement(best->homography.H, best->points0, best->points1, options.ransac.threshold, size1, &agreeing, &nfa);
@@ -49,7 +73,7 @@ void Rematch(Method& method, const Image& image0, const Features& features1, con
     cv::warpPerspective(image0.Valid(), onto1.valid, cv::Mat(H), size1, cv::INTER_NEAREST, cv::BORDER_CONSTANT);
     Features f0;
     const double extract = TimeSeconds([&] { f0 = method.extractor().Extract(onto1); });
-    PairResult r = MatchFeatures(method, std::move(f0), features1, options.ransac, options.refine_points);
+    PairResult r = MatchFeatures(method, std::move(f0), features1(), options.ransac, options.refine_points);
     best->times.extract0 += extract, best->times.match += r.times.match, best->times.estimate += r.times.estimate;
     ++best->rematch.tried;
     best->rematch.matches = static_cast<int>(r.matches.size());
@@ -59,6 +83,7 @@ void Rematch(Method& method, const Image& image0, const Features& features1, con
     nfa = c.log10_nfa;
     IntoImagePixels(H, image0.size(), &r);
     best->features0 = std::move(r.features0);
+    best->features1 = std::move(r.features1);
     best->matches = std::move(r.matches);
     best->points0 = std::move(r.points0);
     best->points1 = std::move(r.points1);
@@ -70,8 +95,8 @@ void Rematch(Method& method, const Image& image0, const Features& features1, con
 
 // Image0 turned by `angle` (RotateImage) and scaled by `scale`, matched against image1's features
 // `f1` (of image1 resized by S1), the result in the given images' own pixels.
-PairResult MatchTurned(Method& method, const Image& image0, double angle, double scale, const Features& f1,
-                       const Homography& S1, const RegistrationOptions& options) {
+PairResult MatchTurned(Method& method, const Image& image0, double angle, double scale, int max_keypoints,
+                       const Features& f1, const Homography& S1, const RegistrationOptions& options) {
   Homography R = Homography::eye();
   Image turned = angle != 0 ? RotateImage(image0, angle, &R) : image0;
   if (scale < 1) {
@@ -82,7 +107,8 @@ PairResult MatchTurned(Method& method, const Image& image0, double angle, double
   }
   Features f0;
   const double extract = TimeSeconds([&] { f0 = method.extractor().Extract(turned); });
-  PairResult r = MatchFeatures(method, std::move(f0), f1, options.ransac, options.refine_points);
+  PairResult r = MatchFeatures(method, KeepStrongest(std::move(f0), max_keypoints), f1, options.ransac,
+                               options.refine_points);
   r.times.extract0 = extract;
   IntoImagePixels(R, image0.size(), &r);
   if (scale < 1) IntoImage1Frame(Invert(S1), &r);  // image1's side back to its own pixels
@@ -95,6 +121,24 @@ PairResult MatchTurned(Method& method, const Image& image0, double angle, double
 }
 
 }  // namespace
+
+std::vector<double> SearchAngles(int rotations) {
+  std::vector<double> angles;
+  for (const double a : {0.0, 180.0, 90.0, 270.0, 45.0, 135.0, 225.0, 315.0})
+    if (std::fmod(a, 360.0 / rotations) == 0) angles.push_back(a);
+  return angles;
+}
+
+bool ClearLead(const std::vector<RotationCandidate>& candidates, double lead) {
+  if (lead <= 0) return false;
+  double best = 0, second = 0;
+  for (const auto& c : candidates) {
+    if (!c.success) continue;
+    if (c.log10_nfa < best) second = best, best = c.log10_nfa;
+    else if (c.log10_nfa < second) second = c.log10_nfa;
+  }
+  return best <= kClearLeadMinNfa && best <= lead * second;
+}
 
 std::vector<size_t> RankByEvidence(const std::vector<double>& log10_nfa, const std::vector<bool>& usable,
                                    double upright_share) {
@@ -111,15 +155,25 @@ std::vector<size_t> RankByEvidence(const std::vector<double>& log10_nfa, const s
   return order;
 }
 
-PairResult RegisterFeatures(Method& method, const Image& image0, const Image& image1, const Features& features1,
-                            const RegistrationOptions& options) {
+PairResult RegisterFeatures(Method& method, const Image& image0, const Image& image1,
+                            const std::function<Features()>& features1, const RegistrationOptions& options) {
   options.Check();
   RequireMatchable(image0, "image0");
+  RequireMatchable(image1, "image1");
+  // Image1's features at full resolution, extracted the first time something needs them: every
+  // candidate without the orientation pass, only a re-match with it.
+  StageTimes extra;  // work outside the candidates' own times: image1's extractions
+  std::optional<Features> full1;
+  const std::function<const Features&()> get1 = [&]() -> const Features& {
+    if (!full1) extra.extract1 += TimeSeconds([&] { full1 = features1(); });
+    return *full1;
+  };
   // The orientation pass: every rotation (the image as given first, and a strong candidate ends
-  // it), at orientation_scale when the finalists are re-matched at full resolution anyway.
+  // it), at orientation_scale when the finalists are re-matched at full resolution anyway. Its early stop's bar is stop_nfa scaled
+  // alike (fewer matches at the pass's size give proportionally weaker evidence).
   const bool cheap = options.rotations > 1 && options.orientation_scale < 1 && options.rematch > 0;
   const double scale = cheap ? options.orientation_scale : 1.0;
-  StageTimes extra;  // work outside the candidates' own times: image1 at the pass's scale
+  const double pass_stop_nfa = options.stop_nfa * scale;
   Homography S0 = Homography::eye(), S1 = Homography::eye();
   Features small_features1;
   Image small0, small1;
@@ -129,26 +183,41 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     };
     small0 = ResizeToMaxSide(image0, side(image0), &S0);
     small1 = ResizeToMaxSide(image1, side(image1), &S1);
-    extra.extract1 = TimeSeconds([&] { small_features1 = method.extractor().Extract(small1); });
+    extra.extract1 += TimeSeconds([&] {
+      small_features1 = KeepStrongest(method.extractor().Extract(small1), options.orientation_keypoints);
+    });
   }
   std::vector<RotationCandidate> candidates;
   std::vector<PairResult> results;
-  for (int k = 0; k < options.rotations; ++k) {
-    PairResult r = MatchTurned(method, image0, 360.0 * k / options.rotations, scale,
-                               cheap ? small_features1 : features1, S1, options);
-    r.features1 = features1;
+  std::vector<double> angles = SearchAngles(options.rotations);
+  for (size_t i = 0; i < angles.size(); ++i) {
+    if (i == 4 && ClearLead(candidates, options.coarse_lead)) {
+      // Of the odd multiples of 45 degrees, only the leader's two neighbours can do better than it.
+      const double leader = std::min_element(candidates.begin(), candidates.end(), [](const auto& a, const auto& b) {
+                              return (a.success ? a.log10_nfa : 0) < (b.success ? b.log10_nfa : 0);
+                            })->angle_deg;
+      angles.erase(std::remove_if(angles.begin() + 4, angles.end(),
+                                  [leader](double a) { return std::abs(std::remainder(a - leader, 360.0)) > 45; }),
+                   angles.end());
+      if (i == angles.size()) break;
+    }
+    PairResult r = MatchTurned(method, image0, angles[i], scale, cheap ? options.orientation_keypoints : 0,
+                               cheap ? small_features1 : get1(), S1, options);
     candidates.push_back(r.rotations.front());
     results.push_back(std::move(r));
     const RotationCandidate& c = candidates.back();
-    if (options.stop_nfa < 0 && c.success && c.log10_nfa <= options.stop_nfa) break;  // strong enough
+    if (options.stop_nfa < 0 && c.success && c.log10_nfa <= pass_stop_nfa) break;  // strong enough
   }
 
   std::vector<double> nfa;
   std::vector<bool> success;
   for (const auto& c : candidates) nfa.push_back(c.log10_nfa), success.push_back(c.success);
   const std::vector<size_t> ranking = RankByEvidence(nfa, success, options.upright_share);
-  // The finalists, in ranking order: re-matched, refined, verified. One that verifies at the
-  // early stop's bar ends the list (nothing after it could be stronger by enough to matter).
+  // The finalists, in ranking order: re-matched, refined, verified. A candidate whose H is the
+  // same as an earlier finalist's (a neighbouring rotation of the same answer) is passed over. A
+  // finalist that verifies ends the list when it is at the early stop's bar, or when the next
+  // candidate's pass evidence is less than finalist_share of its own.
+  const double same_px = 2 * options.ransac.threshold / scale;  // in image0's pixels
   std::vector<size_t> finalists;
   std::vector<double> final_nfa(candidates.size(), 0.0);
   std::vector<bool> verified(candidates.size(), false);
@@ -156,7 +225,11 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     const size_t k = ranking[i];
     PairResult& r = results[k];
     RotationCandidate& c = candidates[k];
-    if (options.rematch > 0) Rematch(method, image0, features1, options, &r);
+    if (std::any_of(finalists.begin(), finalists.end(), [&](size_t f) {
+          return MeanCornerError(candidates[f].H, c.H, image0.size()) < same_px;
+        }))
+      continue;
+    if (options.rematch > 0) Rematch(method, image0, image1.size(), get1, options, &r);
     if (options.refine && cheap) {
       // First at the orientation pass's scale, where the refinement's reach (max_update_px) is
       // that many more of the full images' pixels: a candidate found there and not improved by its
@@ -168,12 +241,14 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     }
     if (options.refine) RefineRegistration(&r, image0, image1, options.Refinement());
     int agreeing = 0;
-    MatchAgreement(r.homography.H, r.points0, r.points1, options.ransac.threshold, features1.image_size, &agreeing,
+    MatchAgreement(r.homography.H, r.points0, r.points1, options.ransac.threshold, image1.size(), &agreeing,
                    &final_nfa[k]);
     verified[k] = !options.verify || PassesVerification(r, image0, image1, options.verify_options);
     c.finalist = true, c.verified = verified[k], c.final_log10_nfa = final_nfa[k];
     finalists.push_back(k);
-    if (verified[k] && options.stop_nfa < 0 && final_nfa[k] <= options.stop_nfa) break;
+    if (!verified[k]) continue;
+    if (options.stop_nfa < 0 && final_nfa[k] <= options.stop_nfa) break;
+    if (i + 1 < ranking.size() && nfa[ranking[i + 1]] > options.finalist_share * nfa[k]) break;
   }
   // The chosen one: the strongest verified finalist after its re-match, upright within the share.
   // (`verified` is false for the candidates that were not finalists.)
@@ -188,10 +263,22 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     refine_seconds += r.refine_seconds;
   }
   PairResult best = std::move(results[chosen]);
+  if (cheap && best.features1.image_size != image1.size()) {
+    // Not re-matched: its image1 features are the pass's, moved into image1's own pixels.
+    const Homography back = Invert(S1);
+    for (auto& p : best.features1.keypoints) p = cv::Point2f(Project(back, cv::Point2d(p)));
+    best.features1.image_size = image1.size();
+  }
   best.rotations = std::move(candidates);
   best.times = times;
   best.refine_seconds = refine_seconds;
   return best;
+}
+
+PairResult RegisterFeatures(Method& method, const Image& image0, const Image& image1, const Features& features1,
+                            const RegistrationOptions& options) {
+  return RegisterFeatures(method, image0, image1, std::function<Features()>([&features1] { return features1; }),
+                          options);
 }
 
 void RefineRegistration(PairResult* result, const Image& image0, const Image& image1,
@@ -204,12 +291,8 @@ void RefineRegistration(PairResult* result, const Image& image0, const Image& im
 }
 
 PairResult RegisterPair(Method& method, const Image& image0, const Image& image1, const RegistrationOptions& options) {
-  RequireMatchable(image1, "image1");
-  Features f1;
-  const double t1 = TimeSeconds([&] { f1 = method.extractor().Extract(image1); });
-  PairResult r = RegisterFeatures(method, image0, image1, f1, options);
-  r.times.extract1 = t1;
-  return r;
+  return RegisterFeatures(method, image0, image1,
+                          std::function<Features()>([&] { return method.extractor().Extract(image1); }), options);
 }
 
 }  // namespace mapglue
