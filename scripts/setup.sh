@@ -16,7 +16,7 @@ packages=(
   libopencv-dev libgdal-dev
   libcli11-dev nlohmann-json3-dev libspdlog-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  python3-dev pybind11-dev python3-numpy
+  python3-dev pybind11-dev python3-numpy python3-distributed python3-pandas
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -19,6 +19,7 @@ list(GET MAPGLUE_INSTALL_TEST_PAIR 1 image1)
 add_test(NAME install.find_package
          COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${CMAKE_BINARY_DIR} -DSOURCE_DIR=${CMAKE_SOURCE_DIR}
                  -DWORK_DIR=${CMAKE_BINARY_DIR}/install-test -DIMAGE0=${image0} -DIMAGE1=${image1}
+                 "-DPYTHON=$<$<TARGET_EXISTS:mapglue_python>:/usr/bin/python3>"
                  -P ${CMAKE_CURRENT_SOURCE_DIR}/install_test.cmake)
 set_tests_properties(install.find_package PROPERTIES TIMEOUT 900 ENVIRONMENT "OMP_NUM_THREADS=1")
 if(NOT EXISTS ${image0})

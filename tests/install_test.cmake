@@ -42,5 +42,22 @@ if(NOT success OR NOT method STREQUAL "fastmapglue+sift" OR NOT winner STREQUAL 
 endif()
 # The installed CLI finds the same weights.
 run(${prefix}/bin/mapglue match ${IMAGE0} ${IMAGE1} --method fastmapglue --rotations 1 --out ${WORK_DIR}/cli)
+# The installed Python package (when it was built): importable from its packages folder alone,
+# away from the checkout, and finding the installed weights.
+if(PYTHON)
+  file(GLOB_RECURSE init ${prefix}/lib/__init__.py)
+  list(FILTER init INCLUDE REGEX "/mapglue/__init__.py$")
+  if(NOT init)
+    message(FATAL_ERROR "the Python package was built but not installed under ${prefix}/lib")
+  endif()
+  get_filename_component(package ${init} DIRECTORY)
+  get_filename_component(packages ${package} DIRECTORY)
+  execute_process(COMMAND ${CMAKE_COMMAND} -E env PYTHONPATH=${packages} ${PYTHON} -c
+                          "import json, mapglue, mapglue.distributed; print(mapglue.__file__); r = mapglue.Matcher(rotations=1).match('${IMAGE0}', '${IMAGE1}'); print(json.loads(r.to_json())['options']['model'])"
+                  WORKING_DIRECTORY ${WORK_DIR} RESULT_VARIABLE rc OUTPUT_VARIABLE out ERROR_VARIABLE err)
+  if(NOT rc EQUAL 0 OR NOT out MATCHES "^${package}/__init__.py\n${prefix}/share/mapglue/weights/fastmapglue.safetensors")
+    message(FATAL_ERROR "the installed Python package did not import or find its weights (${rc}):\n${out}\n${err}")
+  endif()
+endif()
 message(STATUS "installed, built examples/cpp against ${prefix}, matched ${IMAGE0}")
 file(REMOVE_RECURSE ${WORK_DIR})

@@ -165,32 +165,6 @@ TEST(RotationSearch, CandidatesCarryTheirEstimateAndTheSearchStopsAtAStrongOne) 
   EXPECT_THROW(early.Check(), Error);
 }
 
-TEST(RotationSearch, TriesTheRightAnglesFirst) {
-  EXPECT_EQ(SearchAngles(8), (std::vector<double>{0, 180, 90, 270, 45, 135, 225, 315}));
-  EXPECT_EQ(SearchAngles(4), (std::vector<double>{0, 180, 90, 270}));
-  EXPECT_EQ(SearchAngles(2), (std::vector<double>{0, 180}));
-  EXPECT_EQ(SearchAngles(1), (std::vector<double>{0}));
-}
-
-TEST(RotationSearch, AClearLeadIsMeaningfulAndWellAheadOfTheRunnerUp) {
-  const auto candidates = [](std::vector<double> nfa, std::vector<bool> success = {}) {
-    std::vector<RotationCandidate> out(nfa.size());
-    for (size_t i = 0; i < nfa.size(); ++i) {
-      out[i].log10_nfa = nfa[i];
-      out[i].success = success.empty() || success[i];
-    }
-    return out;
-  };
-  EXPECT_TRUE(ClearLead(candidates({-30, -78, -40, -27}), 1.5));   // 78 against 40
-  EXPECT_FALSE(ClearLead(candidates({-37, -41, -37, -33}), 1.5));  // no lead
-  EXPECT_FALSE(ClearLead(candidates({-30, -12, -10, -5}), 1.5));   // ahead, but not meaningful
-  EXPECT_TRUE(ClearLead(candidates({-45}), 1.5));                   // the only one
-  EXPECT_FALSE(ClearLead(candidates({-30, -78, -40, -27}), 0));     // off
-  // A failed candidate is not a runner-up.
-  EXPECT_TRUE(ClearLead(candidates({-300, -78, -40, -27}, {false, true, true, true}), 1.5));
-  EXPECT_FALSE(ClearLead(candidates({-300, -78, -60, -27}, {false, true, true, true}), 1.5));
-}
-
 TEST(RotationSearch, ImageOnesFullFeaturesAreExtractedOnlyForARematch) {
   const auto [image0, image1, truth] = AerialPair(11, SimilarityAboutCentre(SceneOptions{}.size, 20, 0.95, 6, -4));
   auto sift = MakeMethod("sift", MethodOptions{});
@@ -217,8 +191,8 @@ TEST(RotationSearch, ImageOnesFullFeaturesAreExtractedOnlyForARematch) {
   EXPECT_EQ(r.rematch.tried, 1);
   EXPECT_EQ(calls, 1);
   EXPECT_LT(MeanCornerError(r.homography.H, truth, image0.size()), 2.0);
-  // SIFT finds the same H at every right angle: the first finalist verifies, the others are the
-  // same answer and are passed over.
+  // SIFT finds the same H at every angle: the first finalist verifies, the others are the same
+  // answer and are passed over.
   int finalists = 0;
   for (const RotationCandidate& c : r.rotations) finalists += c.finalist;
   EXPECT_EQ(r.rotations.size(), 4u);

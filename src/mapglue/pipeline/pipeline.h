@@ -92,19 +92,15 @@ struct RegistrationOptions {
   // Candidates whose H is an earlier finalist's (within twice the RANSAC threshold at image0's
   // corners, at the pass's resolution) are passed over; a finalist that verifies ends the list
   // when it reaches stop_nfa or the next candidate's pass log10 NFA is above finalist_share of its
-  // own (a clear lead).
-  // With 8 rotations the right angles go first (0, 180, 90, 270 degrees); when one of those four
-  // leads clearly (ClearLead with coarse_lead; 0: never), of the odd multiples of 45 only its two
-  // neighbours are tried (the answer lies within 45 degrees of it).
+  // own (at 1: unless the next one is stronger, which happens when the upright one was put first).
   int rotations = 1;
-  double coarse_lead = 1.5;
   int finalists = 2;
   double upright_share = 0.8;
   double finalist_share = 1;
   // With rotations > 1 and a re-match, the orientation pass matches both images scaled by this
   // (a quarter of the pixels at 0.5) and only the finalists at full resolution, through their
-  // re-match. Its early stop is at stop_nfa * orientation_scale. 1: every rotation at full
-  // resolution.
+  // re-match. There the image as given ends the search at stop_nfa * orientation_scale. 1: every
+  // rotation at full resolution.
   double orientation_scale = 0.5;
   // The orientation pass's candidates use at most this many keypoints of each image, the
   // strongest (0: all the extractor gives); the re-match uses all of them (at 1,024 it lost 2-3
@@ -146,17 +142,6 @@ struct RegistrationOptions {
 void MatchAgreement(const Homography& H, const std::vector<cv::Point2f>& points0,
                     const std::vector<cv::Point2f>& points1, double threshold, const cv::Size& size, int* agreeing,
                     double* log10_nfa);
-
-// The rotation search's angles in the order it tries them (RegistrationOptions::rotations): the
-// right angles first (0, 180, 90, 270), then the odd multiples of 45 degrees.
-std::vector<double> SearchAngles(int rotations);
-
-// Whether the strongest successful candidate has log10 NFA at or below kClearLeadMinNfa and at
-// least `lead` times the runner-up's (any when it is the only one); false when lead <= 0. In the
-// orientation pass on the asset pairs, wrong orientations reach -30 to -56, right ones -45 to
-// -1,400.
-constexpr double kClearLeadMinNfa = -40;
-bool ClearLead(const std::vector<RotationCandidate>& candidates, double lead);
 
 // The rotation search's order of preference (RegistrationOptions): the usable candidates by
 // log10 NFA, strongest (lowest) first, except that candidate 0 (the image as given) goes first

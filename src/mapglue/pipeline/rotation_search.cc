@@ -122,24 +122,6 @@ PairResult MatchTurned(Method& method, const Image& image0, double angle, double
 
 }  // namespace
 
-std::vector<double> SearchAngles(int rotations) {
-  std::vector<double> angles;
-  for (const double a : {0.0, 180.0, 90.0, 270.0, 45.0, 135.0, 225.0, 315.0})
-    if (std::fmod(a, 360.0 / rotations) == 0) angles.push_back(a);
-  return angles;
-}
-
-bool ClearLead(const std::vector<RotationCandidate>& candidates, double lead) {
-  if (lead <= 0) return false;
-  double best = 0, second = 0;
-  for (const auto& c : candidates) {
-    if (!c.success) continue;
-    if (c.log10_nfa < best) second = best, best = c.log10_nfa;
-    else if (c.log10_nfa < second) second = c.log10_nfa;
-  }
-  return best <= kClearLeadMinNfa && best <= lead * second;
-}
-
 std::vector<size_t> RankByEvidence(const std::vector<double>& log10_nfa, const std::vector<bool>& usable,
                                    double upright_share) {
   Require(log10_nfa.size() == usable.size(), "RankByEvidence: ", log10_nfa.size(), " NFAs for ", usable.size(),
@@ -169,11 +151,13 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     return *full1;
   };
   // The orientation pass: every rotation (the image as given first, and a strong candidate ends
-  // it), at orientation_scale when the finalists are re-matched at full resolution anyway. Its early stop's bar is stop_nfa scaled
-  // alike (fewer matches at the pass's size give proportionally weaker evidence).
+  // it), at orientation_scale when the finalists are re-matched at full resolution anyway. The
+  // image as given ends it at stop_nfa scaled alike (fewer matches at the pass's size give
+  // proportionally weaker evidence, and the ranking would put it first anyway); the others at
+  // stop_nfa itself.
   const bool cheap = options.rotations > 1 && options.orientation_scale < 1 && options.rematch > 0;
   const double scale = cheap ? options.orientation_scale : 1.0;
-  const double pass_stop_nfa = options.stop_nfa * scale;
+  const double upright_stop_nfa = options.stop_nfa * scale;
   Homography S0 = Homography::eye(), S1 = Homography::eye();
   Features small_features1;
   Image small0, small1;
@@ -189,24 +173,13 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
   }
   std::vector<RotationCandidate> candidates;
   std::vector<PairResult> results;
-  std::vector<double> angles = SearchAngles(options.rotations);
-  for (size_t i = 0; i < angles.size(); ++i) {
-    if (i == 4 && ClearLead(candidates, options.coarse_lead)) {
-      // Of the odd multiples of 45 degrees, only the leader's two neighbours can do better than it.
-      const double leader = std::min_element(candidates.begin(), candidates.end(), [](const auto& a, const auto& b) {
-                              return (a.success ? a.log10_nfa : 0) < (b.success ? b.log10_nfa : 0);
-                            })->angle_deg;
-      angles.erase(std::remove_if(angles.begin() + 4, angles.end(),
-                                  [leader](double a) { return std::abs(std::remainder(a - leader, 360.0)) > 45; }),
-                   angles.end());
-      if (i == angles.size()) break;
-    }
-    PairResult r = MatchTurned(method, image0, angles[i], scale, cheap ? options.orientation_keypoints : 0,
-                               cheap ? small_features1 : get1(), S1, options);
+  for (int k = 0; k < options.rotations; ++k) {
+    PairResult r = MatchTurned(method, image0, 360.0 * k / options.rotations, scale,
+                               cheap ? options.orientation_keypoints : 0, cheap ? small_features1 : get1(), S1, options);
     candidates.push_back(r.rotations.front());
     results.push_back(std::move(r));
     const RotationCandidate& c = candidates.back();
-    if (options.stop_nfa < 0 && c.success && c.log10_nfa <= pass_stop_nfa) break;  // strong enough
+    if (options.stop_nfa < 0 && c.success && c.log10_nfa <= (k == 0 ? upright_stop_nfa : options.stop_nfa)) break;
   }
 
   std::vector<double> nfa;
