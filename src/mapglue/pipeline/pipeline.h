@@ -89,14 +89,13 @@ struct RegistrationOptions {
   // say), and the chosen one is the strongest after its re-match among those that verify (the
   // upright one within the same share); a finalist that fails verification hands over to the
   // next. When none verifies the first is returned (and fails the caller's verification).
-  // Candidates whose H is an earlier finalist's (within twice the RANSAC threshold at image0's
-  // corners, at the pass's resolution) are passed over; a finalist that verifies ends the list
-  // when it reaches stop_nfa or the next candidate's pass log10 NFA is above finalist_share of its
-  // own (at 1: unless the next one is stronger, which happens when the upright one was put first).
+  // A finalist whose H is an earlier one's (within twice the RANSAC threshold at image0's corners,
+  // at the pass's resolution) is not re-matched again; one that verifies at stop_nfa ends the list.
+  // Re-matching two matters: on the Optical-Infrared validation cells a wrong orientation ranked
+  // first verifies, and only the second's re-match shows the right one stronger.
   int rotations = 1;
   int finalists = 2;
   double upright_share = 0.8;
-  double finalist_share = 1;
   // With rotations > 1 and a re-match, the orientation pass matches both images scaled by this
   // (a quarter of the pixels at 0.5) and only the finalists at full resolution, through their
   // re-match. There the image as given ends the search at stop_nfa * orientation_scale. 1: every

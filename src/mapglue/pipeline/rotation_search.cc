@@ -186,15 +186,15 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
   std::vector<bool> success;
   for (const auto& c : candidates) nfa.push_back(c.log10_nfa), success.push_back(c.success);
   const std::vector<size_t> ranking = RankByEvidence(nfa, success, options.upright_share);
-  // The finalists, in ranking order: re-matched, refined, verified. A candidate whose H is the
-  // same as an earlier finalist's (a neighbouring rotation of the same answer) is passed over. A
-  // finalist that verifies ends the list when it is at the early stop's bar, or when the next
-  // candidate's pass evidence is less than finalist_share of its own.
+  // The finalists, the first of the ranking: re-matched, refined, verified. One whose H is the
+  // same as an earlier finalist's (a neighbouring rotation of the same answer) is passed over, and
+  // one that verifies at the early stop's bar ends the list (nothing after it could be stronger by
+  // enough to matter).
   const double same_px = 2 * options.ransac.threshold / scale;  // in image0's pixels
   std::vector<size_t> finalists;
   std::vector<double> final_nfa(candidates.size(), 0.0);
   std::vector<bool> verified(candidates.size(), false);
-  for (size_t i = 0; i < ranking.size() && static_cast<int>(finalists.size()) < options.finalists; ++i) {
+  for (size_t i = 0; i < ranking.size() && static_cast<int>(i) < options.finalists; ++i) {
     const size_t k = ranking[i];
     PairResult& r = results[k];
     RotationCandidate& c = candidates[k];
@@ -219,9 +219,7 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     verified[k] = !options.verify || PassesVerification(r, image0, image1, options.verify_options);
     c.finalist = true, c.verified = verified[k], c.final_log10_nfa = final_nfa[k];
     finalists.push_back(k);
-    if (!verified[k]) continue;
-    if (options.stop_nfa < 0 && final_nfa[k] <= options.stop_nfa) break;
-    if (i + 1 < ranking.size() && nfa[ranking[i + 1]] > options.finalist_share * nfa[k]) break;
+    if (verified[k] && options.stop_nfa < 0 && final_nfa[k] <= options.stop_nfa) break;
   }
   // The chosen one: the strongest verified finalist after its re-match, upright within the share.
   // (`verified` is false for the candidates that were not finalists.)
