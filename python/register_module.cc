@@ -11,7 +11,6 @@
 #include <string>
 
 #include "mapglue/core/error.h"
-#include "mapglue/io/raster.h"
 #include "mapglue/register/batch.h"
 #include "module_util.h"
 
@@ -96,8 +95,12 @@ class PyRegistrar {
       if (!report.is_null()) {
         report["skipped"] = true;
       } else {
+        if (r != checked_ref_) {  // REF is read once per reference, not once per source
+          ref_georeferenced_ = CheckRegisterReference(r).valid();
+          checked_ref_ = r;
+        }
         SourceOutputs o;
-        o.files = ResolveRegisterOutputs(outputs, CheckReference(r).valid(), r);
+        o.files = ResolveRegisterOutputs(outputs, ref_georeferenced_, r);
         o.draw_outliers = settings_.draw_outliers;
         report = RegisterSource(*registrar_, s, r, d, o).report;
       }
@@ -112,16 +115,11 @@ class PyRegistrar {
     return d;
   }
 
-  // REF as `mapglue register` checks it first: it exists and GDAL reads it.
-  static Georeference CheckReference(const std::string& ref) {
-    Require(std::filesystem::exists(ref), ref, ": no such file");
-    RasterSize(ref);  // throws naming REF when GDAL cannot read it
-    return ReadGeoreference(ref);
-  }
-
  private:
   RegistrarOptions settings_;
   std::unique_ptr<Registrar> registrar_;
+  std::string checked_ref_;  // the last REF CheckRegisterReference accepted, and its georeferencing
+  bool ref_georeferenced_ = false;
 };
 
 }  // namespace
@@ -148,7 +146,7 @@ void AddRegister(py::module_& m) {
       [](const py::object& ref) {
         const std::string r = PathOf(ref);
         py::gil_scoped_release release;
-        return PyRegistrar::CheckReference(r).valid();
+        return CheckRegisterReference(r).valid();
       },
       py::arg("ref"), "Raises mapglue.Error naming REF when it cannot be read; returns whether it is georeferenced");
   m.def(
@@ -160,15 +158,22 @@ void AddRegister(py::module_& m) {
       },
       py::arg("out"), py::arg("sources"),
       "The output folder of each source, as `mapglue register` names them: `out` for one, out/<stem> for several");
-  m.def("summary_header", &RegisterSummaryHeader, "summary.csv's header line, as `mapglue register` writes it");
   m.def(
-      "summary_row",
-      [](const py::object& src, const py::object& out, const py::dict& report) {
-        return RegisterSummaryRow(PathOf(src), PathOf(out),
-                                  nlohmann::json::parse(py::str(py::module_::import("json").attr("dumps")(report))
-                                                            .cast<std::string>()));
+      "write_summary",
+      [](const py::object& out, const std::vector<py::tuple>& rows) {
+        std::vector<SummaryRow> summary;
+        const py::object dumps = py::module_::import("json").attr("dumps");
+        for (const py::tuple& row : rows) {
+          if (row.size() != 3) throw py::value_error("write_summary: each row is (src, out, report)");
+          summary.push_back(
+              {PathOf(row[0]), PathOf(row[1]), nlohmann::json::parse(py::str(dumps(row[2])).cast<std::string>())});
+        }
+        const std::string o = PathOf(out);
+        py::gil_scoped_release release;
+        WriteRegisterSummary(o, summary);
       },
-      py::arg("src"), py::arg("out"), py::arg("report"), "summary.csv's line for one source's report");
+      py::arg("out"), py::arg("rows"),
+      "Writes OUT/summary.csv as `mapglue register` does, atomically, from (src, folder, report dict) rows");
 }
 
 }  // namespace mapglue::python

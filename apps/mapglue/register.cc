@@ -1,22 +1,17 @@
 // `mapglue register`: register images (SRC) to a georeferenced reference raster (REF) of any size;
 // writes georef.tif, gcps.vrt, gcps.points, overlay.png, matches.png and report.json per source.
-#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
-#include <map>
 #include <memory>
-#include <set>
 #include <sstream>
 
 #include "cli_util.h"
 #include "commands.h"
 #include "mapglue/core/error.h"
-#include "mapglue/core/files.h"
 #include "mapglue/core/progress.h"
 #include "mapglue/core/text.h"
 #include "mapglue/core/timer.h"
-#include "mapglue/io/raster.h"
 #include "mapglue/register/batch.h"
 #include "mapglue/register/register.h"
 
@@ -116,9 +111,7 @@ class RegisterCommand : public Command {
     options_.Check();
     flags_.Apply(&match_);
     // REF first: every source needs it.
-    Require(fs::exists(ref_), ref_, ": no such file");
-    RasterSize(ref_);  // throws naming REF when GDAL cannot read it
-    const Georeference ref_geo = ReadGeoreference(ref_);
+    const Georeference ref_geo = CheckRegisterReference(ref_);
     SourceOutputs outputs;
     outputs.files = ResolveRegisterOutputs(outputs_, ref_geo.valid(), ref_);
     outputs.draw_outliers = flags_.draw_outliers;
@@ -128,7 +121,7 @@ class RegisterCommand : public Command {
 
     Registrar registrar(match_, options_);
     const std::vector<std::string> dirs = RegisterOutputDirs(out_, sources_);
-    std::string summary = RegisterSummaryHeader();
+    std::vector<SummaryRow> summary;
     int failed = 0, skipped = 0;
     Progress bar("register", static_cast<int64_t>(sources_.size()));
     for (size_t i = 0; i < sources_.size(); ++i) {
@@ -143,7 +136,7 @@ class RegisterCommand : public Command {
         report = RegisterOne(registrar, src, dir, outputs);
       }
       failed += !report.value("success", false);
-      summary += RegisterSummaryRow(src, dir, report);
+      summary.push_back({src, dir, report});
       bar.Advance(1, fs::path(src).filename().string());
     }
     bar.Finish();
@@ -154,7 +147,7 @@ class RegisterCommand : public Command {
                       ? std::string()
                       : ", " + std::to_string(cached.disk_hits) + " read from " + options_.cache_dir)
               << "\n";
-    if (sources_.size() > 1) WriteTextAtomically((fs::path(out_) / "summary.csv").string(), summary);
+    if (sources_.size() > 1) WriteRegisterSummary(out_, summary);
     std::cout << "register: " << sources_.size() - failed << " of " << sources_.size() << " registered"
               << (skipped ? " (" + std::to_string(skipped) + " done before)" : "") << ", " << total.seconds()
               << " s; wrote " << out_ << "\n";

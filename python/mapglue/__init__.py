@@ -8,7 +8,7 @@ import json
 import os
 
 from ._core import *  # noqa: F401,F403  (Matcher, MatchResult, Error, extract, evaluate, ...)
-from ._core import __version__, Error, Registrar, check_reference, output_dirs, summary_header, summary_row
+from ._core import __version__, Error, Registrar, check_reference, output_dirs, write_summary
 
 
 class Report:
@@ -43,17 +43,6 @@ class Report:
     def __repr__(self):
         state = "registered" if self.success else "failed: " + str(self._report.get("failure", ""))
         return f"<mapglue.Report {self._report.get('src', '?')} {state}>"
-
-
-def write_summary(out, rows):
-    """Writes out/summary.csv (as `mapglue register` does) from (src, folder, report dict) rows, atomically."""
-    text = summary_header() + "".join(summary_row(src, folder, report) for src, folder, report in rows)
-    path = os.path.join(os.fspath(out), "summary.csv")
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-    return path
 
 
 def register(sources, ref, out, *, outputs="auto", force=False, registrar=None, **options):

@@ -59,6 +59,12 @@ void WriteFiles(const RegisterResult& r, const fs::path& dir, const SourceOutput
 
 }  // namespace
 
+Georeference CheckRegisterReference(const std::string& ref) {
+  Require(fs::exists(ref), ref, ": no such file");
+  RasterSize(ref);  // throws naming REF when GDAL cannot read it
+  return ReadGeoreference(ref);
+}
+
 const std::vector<std::string>& RegisterOutputNames() {
   static const std::vector<std::string> names = {"georef.tif", "gcps.vrt", "gcps.points", "overlay.png",
                                                  "matches.png"};
@@ -130,17 +136,18 @@ SourceRegistration RegisterSource(Registrar& registrar, const std::string& src, 
   return out;
 }
 
-std::string RegisterSummaryHeader() { return "src,out,success,inliers,rms_px,rms_map,seconds,reason\n"; }
-
-std::string RegisterSummaryRow(const std::string& src, const std::string& dir, const nlohmann::json& report) {
-  std::ostringstream row;
-  const bool ok = report.value("success", false);
-  row << CsvField(src) << "," << CsvField(dir) << "," << (ok ? 1 : 0) << "," << report.value("num_inliers", 0) << ","
-      << report.value("rms_px", 0.0) << ","
-      << (report.contains("rms_map") ? std::to_string(report["rms_map"].get<double>()) : "") << ","
-      << (report.contains("seconds") ? report["seconds"].value("total", 0.0) : 0.0) << ","
-      << CsvField(report.value("failure", "")) << "\n";
-  return row.str();
+void WriteRegisterSummary(const std::string& out, const std::vector<SummaryRow>& rows) {
+  std::ostringstream csv;
+  csv << "src,out,success,inliers,rms_px,rms_map,seconds,reason\n";
+  for (const SummaryRow& r : rows) {
+    const nlohmann::json& j = r.report;
+    csv << CsvField(r.src) << "," << CsvField(r.dir) << "," << (j.value("success", false) ? 1 : 0) << ","
+        << j.value("num_inliers", 0) << "," << j.value("rms_px", 0.0) << ","
+        << (j.contains("rms_map") ? std::to_string(j["rms_map"].get<double>()) : "") << ","
+        << (j.contains("seconds") ? j["seconds"].value("total", 0.0) : 0.0) << ","
+        << CsvField(j.value("failure", "")) << "\n";
+  }
+  WriteTextAtomically((fs::path(out) / "summary.csv").string(), csv.str());
 }
 
 }  // namespace mapglue

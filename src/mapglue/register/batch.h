@@ -7,9 +7,14 @@
 #include <string>
 #include <vector>
 
+#include "mapglue/io/raster.h"
 #include "mapglue/register/register.h"
 
 namespace mapglue {
+
+// REF as a registration reads it: the file exists and GDAL opens it. Returns its georeferencing
+// (invalid when it has none); throws Error naming REF otherwise.
+Georeference CheckRegisterReference(const std::string& ref);
 
 // The files a registration can write besides report.json (always written): georef.tif, gcps.vrt,
 // gcps.points, overlay.png, matches.png.
@@ -47,8 +52,13 @@ SourceRegistration RegisterSource(Registrar& registrar, const std::string& src, 
                                   const std::string& dir, const SourceOutputs& outputs,
                                   const RegisterProgress& progress = {});
 
-// summary.csv: its header line and the line of one source's report (both end in a newline).
-std::string RegisterSummaryHeader();
-std::string RegisterSummaryRow(const std::string& src, const std::string& dir, const nlohmann::json& report);
+// One line of summary.csv: a source, its output folder and its report.
+struct SummaryRow {
+  std::string src, dir;
+  nlohmann::json report;
+};
+
+// Writes OUT/summary.csv, atomically: src,out,success,inliers,rms_px,rms_map,seconds,reason.
+void WriteRegisterSummary(const std::string& out, const std::vector<SummaryRow>& rows);
 
 }  // namespace mapglue
