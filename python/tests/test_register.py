@@ -64,18 +64,33 @@ def gcp_numbers(path):
         return [[round(float(v), 3) for v in line.split(",")[:4]] for line in f if line[:1].isdigit() or line[:1] == "-"]
 
 
-@unittest.skipUnless(CLI, "MAPGLUE_CLI (the mapglue program) not set")
-class RegisterTest(unittest.TestCase):
-    @classmethod
-    def setUpClass(cls):
-        cls.dir = pathlib.Path(tempfile.mkdtemp(prefix="mapglue-py-register-"))
-        cls.ref, cls.sources = make_scene(cls.dir)
-        cls.serial = cls.dir / "serial"
-        cls.cli = cli_register(cls.sources, cls.ref, cls.serial)  # exit 1: the broken source
+class Scene:
+    """The scene and the CLI's serial batch over it, made once for every test here."""
+    dir = ref = sources = serial = cli = None
 
-    @classmethod
-    def tearDownClass(cls):
-        shutil.rmtree(cls.dir, ignore_errors=True)
+
+def setUpModule():
+    if not CLI:
+        return
+    Scene.dir = pathlib.Path(tempfile.mkdtemp(prefix="mapglue-py-register-"))
+    Scene.ref, Scene.sources = make_scene(Scene.dir)
+    Scene.serial = Scene.dir / "serial"
+    Scene.cli = cli_register(Scene.sources, Scene.ref, Scene.serial)  # exit 1: the broken source
+
+
+def tearDownModule():
+    if Scene.dir:
+        shutil.rmtree(Scene.dir, ignore_errors=True)
+
+
+class SceneTest(unittest.TestCase):
+    def setUp(self):
+        self.dir, self.ref, self.sources, self.serial, self.cli = (Scene.dir, Scene.ref, Scene.sources, Scene.serial,
+                                                                   Scene.cli)
+
+
+@unittest.skipUnless(CLI, "MAPGLUE_CLI (the mapglue program) not set")
+class RegisterTest(SceneTest):
 
     def test_one_source_gives_the_clis_control_points_and_raster(self):
         self.assertEqual(self.cli.returncode, 1, self.cli.stderr)
@@ -122,17 +137,7 @@ def have_distributed():
 
 @unittest.skipUnless(CLI, "MAPGLUE_CLI (the mapglue program) not set")
 @unittest.skipUnless(have_distributed(), "dask.distributed not installed (Debian: python3-distributed)")
-class RegisterManyTest(unittest.TestCase):
-    @classmethod
-    def setUpClass(cls):
-        cls.dir = pathlib.Path(tempfile.mkdtemp(prefix="mapglue-py-dask-"))
-        cls.ref, cls.sources = make_scene(cls.dir)
-        cls.serial = cls.dir / "serial"
-        cls.cli = cli_register(cls.sources, cls.ref, cls.serial)
-
-    @classmethod
-    def tearDownClass(cls):
-        shutil.rmtree(cls.dir, ignore_errors=True)
+class RegisterManyTest(SceneTest):
 
     def cluster(self):
         import distributed
