@@ -22,6 +22,7 @@
 #include "mapglue/data/dataset.h"
 #include "mapglue/eval/benchmark.h"
 #include "mapglue/mapglue.h"
+#include "mapglue_build_info.h"
 #include "module_util.h"
 
 namespace py = pybind11;
@@ -210,13 +211,19 @@ py::object Evaluate(const std::string& dataset_spec, const std::string& method, 
   return FromJson(j);
 }
 
-// An installed module finds the installation's weights from its own file's folder.
+// An installed module finds the installation's weights from its own file's folder; the build
+// tree's (which has none there) its checkout's, as the CLI in build/ does, ahead of any installed
+// copy elsewhere.
 void AddInstalledWeights() {
   Dl_info info;
   if (dladdr(reinterpret_cast<void*>(&AddInstalledWeights), &info) == 0 || info.dli_fname == nullptr) return;
   const std::filesystem::path dir = std::filesystem::path(info.dli_fname).parent_path() / MAPGLUE_PYTHON_TO_WEIGHTS;
+  const std::filesystem::path checkout = std::filesystem::path(MAPGLUE_SOURCE_DIR) / "weights";
   std::error_code ec;
-  if (std::filesystem::is_directory(dir, ec)) AddModelSearchDir(dir.lexically_normal().string());
+  if (std::filesystem::is_directory(dir, ec))
+    AddModelSearchDir(dir.lexically_normal().string());
+  else if (std::filesystem::is_directory(checkout, ec))
+    AddModelSearchDir(checkout.string());
 }
 
 }  // namespace
