@@ -32,6 +32,9 @@ std::string DefaultModelPath(const std::string& name) {
   if (!ec) {
     dirs.push_back(exe.parent_path() / "weights"), dirs.push_back(exe.parent_path().parent_path() / "weights");
     dirs.push_back(exe.parent_path().parent_path() / MAPGLUE_WEIGHTS_SUBDIR);  // an installed CLI: PREFIX/bin
+    // A program one folder down the build tree (build/tests, build/bench): its checkout's, as the
+    // CLI in build/ finds them, ahead of an installed copy.
+    dirs.push_back(exe.parent_path().parent_path().parent_path() / "weights");
   }
   dirs.emplace_back(MAPGLUE_INSTALL_WEIGHTS_DIR);
   dirs.emplace_back(fs::path(MAPGLUE_SOURCE_DIR) / "weights");
