@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "mapglue/core/error.h"
+#include "mapglue/core/tensor_cache.h"
 #include "mapglue_build_info.h"
 
 
@@ -22,6 +23,7 @@ namespace mapglue {
 std::string Version() { return MAPGLUE_VERSION; }
 
 void InitRuntime(int threads) {
+  InstallTensorCache();
   if (threads <= 0) {
     const char* env = std::getenv("MAPGLUE_THREADS");
     threads = 0;

@@ -8,7 +8,8 @@ namespace mapglue {
 
 std::string Version();
 
-// Sets the thread counts of libtorch (intra- and inter-op), OpenMP/BLAS and OpenCV. `threads` <= 0
+// Installs the tensor cache (tensor_cache.h) and sets the thread counts of libtorch (intra- and
+// inter-op), OpenMP/BLAS and OpenCV. `threads` <= 0
 // means: $MAPGLUE_THREADS when set (Error unless a whole number from 1 to 4096), else every core.
 // Safe to call more than once.
 void InitRuntime(int threads = 0);
