@@ -18,7 +18,8 @@ struct RegistrationFlags {
                     "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); "
                     "default 8 for learned methods, 1 for classical ones. The best two orientations (the image "
                     "as given first when its evidence is within 80 % of the best) are re-matched, refined and "
-                    "verified; the strongest that verifies is kept");
+                    "verified (the second only if its evidence reaches 60 % of a first that verified); the "
+                    "strongest that verifies is kept");
     sub->add_option("--stop-nfa", options->stop_nfa,
                     "Early stop: a rotation or ensemble member whose matches reach this log10 NFA ends the "
                     "search (0: try all)")

@@ -14,7 +14,9 @@
 #include "mapglue/geometry/metrics.h"
 #include "mapglue/geometry/transforms.h"
 #include "mapglue/mapglue.h"
+#include "mapglue/pipeline/method.h"
 #include "mapglue/pipeline/model.h"
+#include "mapglue/pipeline/pipeline.h"
 #include "test_util.h"
 
 namespace mapglue {
@@ -104,6 +106,47 @@ TEST(TurnedRegistration, AssetPairsRegisterWithTheDefault) {
     EXPECT_TRUE(r.success) << name << ": " << r.failure;
     EXPECT_LT(error, 8.0) << name;
   }
+}
+
+// Asset pair day-night L1/R1: every orientation is weak at the pass (log10 NFA -58 for the image
+// as given, the next about -34), so no candidate stops it. The upright finalist verifies after
+// its re-match; the second one, under finalist_share of its evidence, is not re-matched, and the
+// answer is the one that re-matching both gives.
+TEST(TurnedRegistration, AWeakerFinalistIsNotRematchedOnceOneVerifies) {
+  if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
+  MAPGLUE_REQUIRE_SHARED(dir, "demo/mapglue-assets");
+  LoadOptions load;
+  load.max_side = MatchOptions{}.max_side;
+  const Image image0 = LoadImage(dir + "/day-night/L1.png", load), image1 = LoadImage(dir + "/day-night/R1.png", load);
+  const auto method = MakeMethod("fastmapglue");
+  const MatchOptions defaults;
+  RegistrationOptions o;  // match's settings for the learned member
+  o.rotations = 8;
+  o.stop_nfa = defaults.stop_nfa;
+  o.orientation_scale = defaults.orientation_scale;
+  o.orientation_keypoints = defaults.orientation_keypoints;
+  o.rematch = defaults.rematch;
+  o.ransac = defaults.ransac;
+  o.refine = defaults.refine;
+  o.refine_points = defaults.refine_points;
+  o.verify = true;
+  o.verify_options = defaults.verify;
+  const auto finalists = [](const PairResult& r) {
+    int n = 0;
+    for (const RotationCandidate& c : r.rotations) n += c.finalist;
+    return n;
+  };
+  o.finalist_share = 0;
+  const PairResult both = RegisterPair(*method, image0, image1, o);
+  o.finalist_share = RegistrationOptions{}.finalist_share;
+  const PairResult one = RegisterPair(*method, image0, image1, o);
+  ASSERT_TRUE(both.homography.success);
+  ASSERT_TRUE(one.homography.success);
+  EXPECT_EQ(both.rotations.size(), 8u);
+  EXPECT_EQ(finalists(both), 2);
+  EXPECT_EQ(finalists(one), 1);
+  EXPECT_EQ(one.rotation_deg, both.rotation_deg);
+  EXPECT_LT(MeanCornerError(one.homography.H, both.homography.H, image0.size()), 1.0);
 }
 
 }  // namespace

@@ -117,7 +117,7 @@ class TensorCache final : public c10::Allocator {
 TensorCache* TensorCache::instance = nullptr;
 
 // MAPGLUE_TENSOR_CACHE_MB: the cap in MiB (0 turns the cache off); unset: the default.
-size_t CapFromEnvironment() {
+[[maybe_unused]] size_t CapFromEnvironment() {
   const char* env = std::getenv("MAPGLUE_TENSOR_CACHE_MB");
   if (!env || !*env) return kDefaultTensorCacheMiB * kMiB;
   char* end = nullptr;

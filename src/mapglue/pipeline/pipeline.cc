@@ -116,6 +116,7 @@ void RegistrationOptions::Check() const {
           rotations);
   Require(finalists >= 1 && finalists <= 8, "finalists must be in 1-8, got ", finalists);
   Require(upright_share > 0 && upright_share <= 1, "the upright share must be in (0, 1], got ", upright_share);
+  Require(finalist_share >= 0 && finalist_share <= 1, "the finalist share must be in [0, 1], got ", finalist_share);
   Require(orientation_keypoints >= 0, "the orientation pass's keypoints must be >= 0 (0: all), got ",
           orientation_keypoints);
   Require(orientation_scale >= 0.125 && orientation_scale <= 1, "the orientation scale must be in [0.125, 1], got ",

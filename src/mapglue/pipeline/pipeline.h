@@ -90,12 +90,17 @@ struct RegistrationOptions {
   // upright one within the same share); a finalist that fails verification hands over to the
   // next. When none verifies the first is returned (and fails the caller's verification).
   // A finalist whose H is an earlier one's (within twice the RANSAC threshold at image0's corners,
-  // at the pass's resolution) is not re-matched again; one that verifies at stop_nfa ends the list.
+  // at the pass's resolution) is not re-matched again; one that verifies at stop_nfa ends the list,
+  // and so does one that verifies with evidence far ahead of the next (finalist_share).
   // Re-matching two matters: on the Optical-Infrared validation cells a wrong orientation ranked
   // first verifies, and only the second's re-match shows the right one stronger.
   int rotations = 1;
   int finalists = 2;
   double upright_share = 0.8;
+  // Once a finalist verifies, a later one is re-matched only if its orientation-pass log10 NFA
+  // reaches this share of the verified one's (0: every finalist is tried). On the validation
+  // cells 0.6 left every AUC unchanged and cut the Optical-Infrared group's time by 24 %.
+  double finalist_share = 0.6;
   // With rotations > 1 and a re-match, the orientation pass matches both images scaled by this
   // (a quarter of the pixels at 0.5) and only the finalists at full resolution, through their
   // re-match. There the image as given ends the search at stop_nfa * orientation_scale. 1: every

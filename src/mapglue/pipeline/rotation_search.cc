@@ -187,9 +187,9 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
   for (const auto& c : candidates) nfa.push_back(c.log10_nfa), success.push_back(c.success);
   const std::vector<size_t> ranking = RankByEvidence(nfa, success, options.upright_share);
   // The finalists, the first of the ranking: re-matched, refined, verified. One whose H is the
-  // same as an earlier finalist's (a neighbouring rotation of the same answer) is passed over, and
-  // one that verifies at the early stop's bar ends the list (nothing after it could be stronger by
-  // enough to matter).
+  // same as an earlier finalist's (a neighbouring rotation of the same answer) is passed over; one
+  // that verifies at the early stop's bar ends the list (nothing after it could be stronger by
+  // enough to matter), and so does one that verifies far ahead of the next (finalist_share).
   const double same_px = 2 * options.ransac.threshold / scale;  // in image0's pixels
   std::vector<size_t> finalists;
   std::vector<double> final_nfa(candidates.size(), 0.0);
@@ -202,6 +202,10 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
           return MeanCornerError(candidates[f].H, c.H, image0.size()) < same_px;
         }))
       continue;
+    // Weaker in the pass than a finalist that verified, beyond the share: so are the rest.
+    if (std::any_of(finalists.begin(), finalists.end(),
+                    [&](size_t f) { return verified[f] && nfa[k] > options.finalist_share * nfa[f]; }))
+      break;
     if (options.rematch > 0) Rematch(method, image0, image1.size(), get1, options, &r);
     if (options.refine && cheap) {
       // First at the orientation pass's scale, where the refinement's reach (max_update_px) is
