@@ -38,14 +38,6 @@ void SetMatchSettings(const MatchOptions& o, To* to) {
   to->verify_options = o.verify;
 }
 
-// The registration options of one method of the ensemble.
-RegistrationOptions ResolveRegistration(const MatchOptions& o, const std::string& method) {
-  RegistrationOptions r;
-  r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 8 : 1);
-  SetMatchSettings(o, &r);
-  r.Check();
-  return r;
-}
 
 nlohmann::json RefinementJson(const PairResult& r) {
   if (!r.refined) return nullptr;
@@ -71,6 +63,14 @@ nlohmann::json RotationJson(const PairResult& r) {
 }
 
 }  // namespace
+
+RegistrationOptions MatchRegistration(const MatchOptions& o, const std::string& method) {
+  RegistrationOptions r;
+  r.rotations = o.rotations != -1 ? o.rotations : (IsLearnedMethod(method) ? 8 : 1);
+  SetMatchSettings(o, &r);
+  r.Check();
+  return r;
+}
 
 nlohmann::json ToJson(const MatchResult& r) {
   const MatchOptions& o = r.options;
@@ -138,7 +138,7 @@ ImageMatcher::ImageMatcher(MatchOptions options) : options_(std::move(options)) 
   if (options_.threads >= 0) InitRuntime(options_.threads);
   methods_ = MakeMethods(options_.method, options_.model);
   for (const auto& m : methods_) {
-    members_.push_back({m.get(), ResolveRegistration(options_, m->name()), nullptr});
+    members_.push_back({m.get(), MatchRegistration(options_, m->name()), nullptr});
     if (!m->model_file().empty()) model_files_.push_back(m->model_file());
   }
 }

@@ -97,6 +97,11 @@ struct MatchOptions {
   void Check() const;
 };
 
+// The registration settings ImageMatcher gives the ensemble member `method` (a name of
+// MethodNames()): its rotations (-1: 8 for a learned method, 1 for a classical one), and the
+// search, refinement and verification settings of `options`.
+RegistrationOptions MatchRegistration(const MatchOptions& options, const std::string& method);
+
 struct MatchSeconds {
   double load = 0, extract0 = 0, extract1 = 0, match = 0, estimate = 0, refine = 0, total = 0;
 };

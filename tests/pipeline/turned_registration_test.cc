@@ -119,18 +119,7 @@ TEST(TurnedRegistration, AWeakerFinalistIsNotRematchedOnceOneVerifies) {
   load.max_side = MatchOptions{}.max_side;
   const Image image0 = LoadImage(dir + "/day-night/L1.png", load), image1 = LoadImage(dir + "/day-night/R1.png", load);
   const auto method = MakeMethod("fastmapglue");
-  const MatchOptions defaults;
-  RegistrationOptions o;  // match's settings for the learned member
-  o.rotations = 8;
-  o.stop_nfa = defaults.stop_nfa;
-  o.orientation_scale = defaults.orientation_scale;
-  o.orientation_keypoints = defaults.orientation_keypoints;
-  o.rematch = defaults.rematch;
-  o.ransac = defaults.ransac;
-  o.refine = defaults.refine;
-  o.refine_points = defaults.refine_points;
-  o.verify = true;
-  o.verify_options = defaults.verify;
+  RegistrationOptions o = MatchRegistration(MatchOptions{}, "fastmapglue");
   const auto finalists = [](const PairResult& r) {
     int n = 0;
     for (const RotationCandidate& c : r.rotations) n += c.finalist;
