@@ -549,6 +549,10 @@ TEST(Cli, ResultsSayWhatRanAndRefuseWhatCannotRun) {
   EXPECT_EQ(test::RunCommand("MAPGLUE_THREADS=abc " + Cli("info"), &out), 1) << out;
   EXPECT_NE(out.find("MAPGLUE_THREADS"), std::string::npos) << out;
   EXPECT_EQ(test::RunCommand("MAPGLUE_THREADS=0 " + Cli("info"), &out), 1) << out;
+  // So must MAPGLUE_TENSOR_CACHE_MB; 0 turns the cache off and is accepted.
+  EXPECT_EQ(test::RunCommand("MAPGLUE_TENSOR_CACHE_MB=lots " + Cli("info"), &out), 1) << out;
+  EXPECT_NE(out.find("MAPGLUE_TENSOR_CACHE_MB"), std::string::npos) << out;
+  EXPECT_EQ(test::RunCommand("MAPGLUE_TENSOR_CACHE_MB=0 " + Cli("info"), &out), 0) << out;
 
   // A csv: row without the 9 numbers is an aligned pair, evaluated like the others.
   std::ofstream(dir + "/list.csv") << "a.png,a.png\nb.png,b.png,1,0,0,0,1,0,0,0,1\n";

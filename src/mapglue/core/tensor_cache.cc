@@ -117,7 +117,7 @@ class TensorCache final : public c10::Allocator {
 TensorCache* TensorCache::instance = nullptr;
 
 // MAPGLUE_TENSOR_CACHE_MB: the cap in MiB (0 turns the cache off); unset: the default.
-[[maybe_unused]] size_t CapFromEnvironment() {
+size_t CapFromEnvironment() {
   const char* env = std::getenv("MAPGLUE_TENSOR_CACHE_MB");
   if (!env || !*env) return kDefaultTensorCacheMiB * kMiB;
   char* end = nullptr;
@@ -133,10 +133,11 @@ TensorCache* TensorCache::instance = nullptr;
 void InstallTensorCache() {
   static std::once_flag once;
   std::call_once(once, [] {
+    const size_t cap = CapFromEnvironment();  // checked in every build
 #if defined(__SANITIZE_ADDRESS__)
+    (void)cap;
     return;  // ASan must see every allocation and free to find misuse of tensor memory
 #else
-    const size_t cap = CapFromEnvironment();
     c10::Allocator* fallback = c10::GetCPUAllocator();
     if (cap == 0 || fallback->raw_deleter() == nullptr) return;
     // Never destroyed: tensors still alive at exit hand their blocks back to it.
