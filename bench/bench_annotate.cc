@@ -8,7 +8,6 @@
 #include <sys/resource.h>
 
 #include <chrono>
-#include <cmath>
 #include <fstream>
 #include <iomanip>
 #include <iostream>
@@ -20,6 +19,7 @@
 #include "mapglue/core/error.h"
 #include "mapglue/data/synthetic.h"
 #include "mapglue/geometry/metrics.h"
+#include "mapglue/geometry/transforms.h"
 #include "mapglue/io/image.h"
 
 namespace {
@@ -27,13 +27,7 @@ namespace {
 using namespace mapglue;
 
 Homography TrueHomography(const cv::Size& size) {
-  const double a = 3.0 * CV_PI / 180.0, s = 1.02;
-  const double cx = size.width / 2.0, cy = size.height / 2.0;
-  Homography rs(s * std::cos(a), -s * std::sin(a), 0, s * std::sin(a), s * std::cos(a), 0, 0, 0, 1);
-  Homography p = Homography::eye();
-  p(2, 0) = 2e-6;
-  p(2, 1) = -1.5e-6;
-  return Normalize(Translation(cx + 40.0, cy - 25.0) * p * rs * Translation(-cx, -cy));
+  return Normalize(PerspectiveAboutCentre(size, 2e-6, -1.5e-6) * SimilarityAboutCentre(size, 3, 1.02, 40, -25));
 }
 
 int Make(const std::string& dir, int side) {

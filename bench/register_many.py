@@ -7,7 +7,6 @@ run, as a ratio. The scene: a generated aerial image as REF (world file) and cro
 """
 import os
 import pathlib
-import subprocess
 import sys
 import tempfile
 import time
@@ -15,24 +14,17 @@ import time
 import mapglue
 import mapglue.distributed
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "python" / "tests"))
+from scenes import crops_scene  # noqa: E402
+
 CLI = os.environ.get("MAPGLUE_CLI", str(pathlib.Path(__file__).resolve().parents[1] / "build" / "mapglue"))
 OPTIONS = {"rotations": 1, "max_keypoints": 1024, "transform": "affine"}
 
 
 def scene(folder, count):
-    subprocess.run([CLI, "synth", "--out", str(folder / "synth"), "--count", "1", "--first-seed", "12",
-                    "--width", "640", "--height", "560"], check=True, capture_output=True)
-    aerial = mapglue.load_image(next((folder / "synth" / "aerial").iterdir()))
-    themap = mapglue.load_image(next((folder / "synth" / "map").iterdir()))
-    ref = folder / "ref.png"
-    mapglue.save_image(ref, aerial)
-    ref.with_suffix(".pgw").write_text("0.5\n0\n0\n-0.5\n300000.25\n4499999.75\n")
-    sources = []
-    for k in range(count):
-        x, y = 16 * k, 12 * (k % 5)
-        sources.append(str(folder / f"map{k}.png"))
-        mapglue.save_image(sources[-1], themap[y:y + 440, x:x + 480].copy())
-    return ref, sources
+    """REF, a 640 x 560 generated aerial image, and `count` 480 x 440 crops of its map."""
+    ref, sources = crops_scene(folder, CLI, (640, 560), [(16 * k, 12 * (k % 5)) for k in range(count)], (480, 440))
+    return ref, [str(s) for s in sources]
 
 
 def main():

@@ -7,7 +7,6 @@
 #include "commands.h"
 #include "mapglue/core/error.h"
 #include "mapglue/data/synthetic.h"
-#include "mapglue/io/image.h"
 
 namespace mapglue::cli {
 namespace {
@@ -22,24 +21,16 @@ class SynthCommand : public Command {
                     "Seed of the first scene; the next ones count up (the demo uses seeds 1, 2, ...: start "
                     "elsewhere to keep its scenes out of a training set)")
         ->capture_default_str();
-    sub->add_option("--width", scene_.size.width, "Scene width")->capture_default_str();
-    sub->add_option("--height", scene_.size.height, "Scene height")->capture_default_str();
+    sub->add_option("--width", size_.width, "Scene width")->capture_default_str();
+    sub->add_option("--height", size_.height, "Scene height")->capture_default_str();
     return sub;
   }
 
   int Run() override {
     Require(count_ >= 1, "synth: --count must be >= 1, got ", count_);
-    scene_.Check();
+    SceneOptions{size_, first_seed_}.Check();
+    WriteSceneSet(out_, count_, first_seed_, size_);
     const std::filesystem::path dir(out_);
-    std::filesystem::create_directories(dir / "map");
-    std::filesystem::create_directories(dir / "aerial");
-    for (int i = 0; i < count_; ++i) {
-      scene_.seed = first_seed_ + static_cast<uint64_t>(i);
-      const SyntheticScene s = GenerateScene(scene_);
-      const std::string name = "s" + std::to_string(scene_.seed) + ".png";
-      SaveImage((dir / "map" / name).string(), s.map);
-      SaveImage((dir / "aerial" / name).string(), s.aerial);
-    }
     std::cout << "synth: wrote " << count_ << " pairs to " << (dir / "map").string() << " and "
               << (dir / "aerial").string() << "\n";
     return 0;
@@ -49,7 +40,7 @@ class SynthCommand : public Command {
   std::string out_;
   int count_ = 100;
   uint64_t first_seed_ = 1000;
-  SceneOptions scene_;
+  cv::Size size_ = SceneOptions().size;
 };
 
 }  // namespace

@@ -15,6 +15,7 @@ import unittest
 
 import mapglue
 import mapglue.distributed
+from scenes import crops_scene
 
 CLI = os.environ.get("MAPGLUE_CLI", "")
 # Fewer keypoints and no rotation search, as the CLI's register tests (the crops are upright).
@@ -25,17 +26,7 @@ CROPS = [(0, 0), (40, 30), (72, 80), (20, 60)]
 
 def make_scene(folder):
     """REF (ref.png + ref.pgw, 0.5 m pixels) and the sources: three crops of the map and a broken file."""
-    subprocess.run([CLI, "synth", "--out", str(folder / "synth"), "--count", "1", "--first-seed", "12",
-                    "--width", "512", "--height", "480"], check=True, capture_output=True)
-    aerial = mapglue.load_image(next((folder / "synth" / "aerial").iterdir()))
-    themap = mapglue.load_image(next((folder / "synth" / "map").iterdir()))
-    ref = folder / "ref.png"
-    mapglue.save_image(ref, aerial)
-    ref.with_suffix(".pgw").write_text("0.5\n0\n0\n-0.5\n300000.25\n4499999.75\n")
-    sources = []
-    for k, (x, y) in enumerate(CROPS[:3]):
-        sources.append(folder / f"map{k}.png")
-        mapglue.save_image(sources[-1], themap[y:y + 400, x:x + 440].copy())
+    ref, sources = crops_scene(folder, CLI, (512, 480), CROPS[:3], (440, 400))
     broken = folder / "broken.png"
     broken.write_bytes(b"this is not an image\n")
     sources.insert(2, broken)

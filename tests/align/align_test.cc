@@ -47,11 +47,7 @@ struct SyntheticPair {
 };
 
 Homography TestTransform(const cv::Size& size) {
-  Homography p = Homography::eye();
-  p(2, 0) = 4e-5;
-  p(2, 1) = -3e-5;
-  const double cx = (size.width - 1) / 2.0, cy = (size.height - 1) / 2.0;
-  return Normalize(Translation(cx, cy) * p * Translation(-cx, -cy) * SimilarityAboutCentre(size, 20, 1.05, 12, -8));
+  return Normalize(PerspectiveAboutCentre(size, 4e-5, -3e-5) * SimilarityAboutCentre(size, 20, 1.05, 12, -8));
 }
 
 const SyntheticPair& Pair(uint64_t seed) {

@@ -19,6 +19,7 @@
 #include "mapglue/data/dataset.h"
 #include "mapglue/data/synthetic.h"
 #include "mapglue/geometry/metrics.h"
+#include "mapglue/geometry/transforms.h"
 #include "mapglue/io/image.h"
 #include "mapglue_build_info.h"
 #include "test_util.h"
@@ -30,13 +31,7 @@ namespace fs = std::filesystem;
 
 // Mild perspective + rotation (4 deg) + scale (1.04) + translation, about the image centre.
 Homography TrueHomography(const cv::Size& size) {
-  const double a = 4.0 * CV_PI / 180.0, s = 1.04;
-  const double cx = size.width / 2.0, cy = size.height / 2.0;
-  Homography rs(s * std::cos(a), -s * std::sin(a), 0, s * std::sin(a), s * std::cos(a), 0, 0, 0, 1);
-  Homography p = Homography::eye();
-  p(2, 0) = 1.5e-5;
-  p(2, 1) = -1.0e-5;
-  return Normalize(Translation(cx + 23.0, cy - 17.0) * p * rs * Translation(-cx, -cy));
+  return Normalize(PerspectiveAboutCentre(size, 1.5e-5, -1.0e-5) * SimilarityAboutCentre(size, 4, 1.04, 23, -17));
 }
 
 struct Fixture {

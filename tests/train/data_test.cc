@@ -25,21 +25,14 @@ namespace {
 // left), as a source spec.
 std::string ShiftedSource() {
   const std::string dir = test::TempDir("shifted_source");
-  fs::create_directories(fs::path(dir) / "a");
-  fs::create_directories(fs::path(dir) / "b");
-  for (int i = 0; i < 3; ++i) {
-    SceneOptions o;
-    o.size = cv::Size(256, 224);
-    o.seed = 40 + i;
-    const SyntheticScene scene = GenerateScene(o);
+  WriteSceneSet(dir, 3, 40, cv::Size(256, 224));
+  for (const auto& entry : fs::directory_iterator(fs::path(dir) / "map")) {
+    const cv::Mat map = LoadImage(entry.path().string()).rgb;
     cv::Mat moved;
-    cv::warpAffine(scene.map, moved, cv::Matx23d(1, 0, -1, 0, 1, 3), scene.map.size(), cv::INTER_LINEAR,
-                   cv::BORDER_REPLICATE);
-    const std::string name = "p" + std::to_string(i) + ".png";
-    SaveImage((fs::path(dir) / "a" / name).string(), scene.aerial);
-    SaveImage((fs::path(dir) / "b" / name).string(), moved);
+    cv::warpAffine(map, moved, cv::Matx23d(1, 0, -1, 0, 1, 3), map.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    SaveImage(entry.path().string(), moved);
   }
-  return "aligned:" + dir + "/a," + dir + "/b";
+  return "aligned:" + dir + "/aerial," + dir + "/map";
 }
 
 TEST(TrainData, CorrectShiftMovesEachGroundTruthToTheImagesAlignment) {

@@ -27,17 +27,7 @@ namespace {
 // Four aligned synthetic map/aerial pairs in folders map/ and aerial/.
 std::string SyntheticSet() {
   const std::string dir = test::TempDir("train_synthetic");
-  if (fs::exists(fs::path(dir) / "aerial" / "s3.png")) return dir;
-  fs::create_directories(fs::path(dir) / "map");
-  fs::create_directories(fs::path(dir) / "aerial");
-  for (int i = 0; i < 4; ++i) {
-    SceneOptions o;
-    o.size = cv::Size(160, 128);
-    o.seed = 10 + i;
-    const SyntheticScene s = GenerateScene(o);
-    SaveImage((fs::path(dir) / "map" / ("s" + std::to_string(i) + ".png")).string(), s.map);
-    SaveImage((fs::path(dir) / "aerial" / ("s" + std::to_string(i) + ".png")).string(), s.aerial);
-  }
+  if (!fs::exists(fs::path(dir) / "aerial" / "s13.png")) WriteSceneSet(dir, 4, 10, cv::Size(160, 128));
   return dir;
 }
 
@@ -486,7 +476,7 @@ TEST(Trainer, FineLossTrainsTheFineHeadAloneAndItsModelCarriesIt) {
   std::getline(log, header);
   EXPECT_NE(header.find(",fine,fine_px"), std::string::npos) << header;
 
-  const cv::Mat aerial = LoadImage(SyntheticSet() + "/aerial/s0.png").rgb;
+  const cv::Mat aerial = LoadImage(SyntheticSet() + "/aerial/s10.png").rgb;
   for (const bool on : {true, false}) {
     MethodOptions mo;
     mo.weights = dir + "/weights.safetensors";

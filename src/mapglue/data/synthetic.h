@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <opencv2/core.hpp>
+#include <string>
 
 namespace mapglue {
 
@@ -20,5 +21,10 @@ struct SyntheticScene {
 
 // Same options, same pixels.
 SyntheticScene GenerateScene(const SceneOptions& options);
+
+// Writes `count` scenes of `size`, seeds first_seed, first_seed + 1, ..., as pixel-aligned pairs
+// DIR/map/sSEED.png and DIR/aerial/sSEED.png (folders created as needed), and returns the
+// dataset spec that reads them, "aligned:DIR/map,DIR/aerial".
+std::string WriteSceneSet(const std::string& dir, int count, uint64_t first_seed, const cv::Size& size);
 
 }  // namespace mapglue

@@ -51,6 +51,12 @@ Homography SimilarityAboutCentre(const cv::Size& size, double rotation_deg, doub
   return Translation(cx + tx, cy + ty) * about_centre * Translation(-cx, -cy);
 }
 
+Homography PerspectiveAboutCentre(const cv::Size& size, double p20, double p21) {
+  const double cx = 0.5 * (size.width - 1), cy = 0.5 * (size.height - 1);
+  const Homography p{1, 0, 0, 0, 1, 0, p20, p21, 1};
+  return Translation(cx, cy) * p * Translation(-cx, -cy);
+}
+
 SampledTransform SampleTransform(const TransformRanges& ranges, const cv::Size& size, std::mt19937_64& rng) {
   ranges.Check();
   // Explicit formulas rather than std::uniform_real_distribution, whose output is not specified

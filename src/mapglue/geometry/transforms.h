@@ -40,6 +40,9 @@ SampledTransform SampleTransform(const TransformRanges& ranges, const cv::Size& 
 
 // The transform with given parameters (rotation about the centre, then scale, then translation).
 Homography SimilarityAboutCentre(const cv::Size& size, double rotation_deg, double scale, double tx, double ty);
+// The perspective terms (p20, p21) of a homography's last row, about the centre of an image of
+// `size` (the centre is kept): a mild oblique view, composed with SimilarityAboutCentre.
+Homography PerspectiveAboutCentre(const cv::Size& size, double p20, double p21);
 
 // A seed for one (base seed, pair, difficulty, repeat) cell, independent of which pairs are run.
 uint64_t CellSeed(uint64_t base_seed, const std::string& pair_name, Difficulty difficulty, int repeat);
