@@ -2,7 +2,12 @@
 // library's default registration, as `mapglue match` runs it (one ImageMatcher with default
 // MatchOptions, reused for all pairs), and writes what a visitor needs to judge it at a glance.
 //
-//   bench_real_pairs DIR... [--reference FILE] [--out DIR]      (bench/real_pairs.sh runs it)
+//   bench_real_pairs DIR... [--reference FILE] [--out DIR] [--set NAME=VALUE]...
+//                                                              (bench/real_pairs.sh runs it)
+//
+// --set changes one of match's defaults for the default's run (SIFT's baseline keeps its own):
+// max_side, max_keypoints, rotations, stop_nfa, orientation_scale, orientation_keypoints,
+// rematch, refine (0/1), refine_points (0/1); the table's setup line names what was changed.
 //
 // A pair is L{k}.* (image0) with R{k}.* (image1) in one folder; it is named FOLDER-L{k}
 // (map-visible-L1). Per pair: success or the failure reason, the winning method, inliers and the
@@ -394,16 +399,47 @@ std::string Csv(const std::vector<Outcome>& outcomes) {
 
 // ---- main ----
 
+// Applies "NAME=VALUE" (the --set option) to `o`; an unknown name or a bad value is an error.
+void SetOption(const std::string& assignment, MatchOptions* o, std::string* changed) {
+  const size_t eq = assignment.find('=');
+  Require(eq != std::string::npos, "--set ", assignment, ": expected NAME=VALUE");
+  const std::string name = assignment.substr(0, eq), value = assignment.substr(eq + 1);
+  double v = 0;
+  try {
+    size_t used = 0;
+    v = std::stod(value, &used);
+    Require(used == value.size(), "");
+  } catch (const std::exception&) {
+    Fail("--set ", assignment, ": the value is not a number");
+  }
+  const int n = static_cast<int>(v);
+  if (name == "max_side") o->max_side = n;
+  else if (name == "max_keypoints") o->model.max_keypoints = n;
+  else if (name == "rotations") o->rotations = n;
+  else if (name == "stop_nfa") o->stop_nfa = v;
+  else if (name == "orientation_scale") o->orientation_scale = v;
+  else if (name == "orientation_keypoints") o->orientation_keypoints = n;
+  else if (name == "rematch") o->rematch = n;
+  else if (name == "refine") o->refine = n != 0;
+  else if (name == "refine_points") o->refine_points = n != 0;
+  else Fail("--set ", name, ": not a setting this benchmark changes (see its header)");
+  *changed += ", " + assignment;
+}
+
 int Run(int argc, char** argv) {
   std::vector<std::string> dirs;
-  std::string reference_path, out = "real-pairs-out";
+  std::string reference_path, out = "real-pairs-out", changed;
+  MatchOptions options;  // `mapglue match`'s defaults, less what --set changes
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--reference" || a == "--out") {
+    if (a == "--set") {
+      Require(i + 1 < argc, a, ": a value is required");
+      SetOption(argv[++i], &options, &changed);
+    } else if (a == "--reference" || a == "--out") {
       Require(i + 1 < argc, a, ": a value is required");
       (a == "--reference" ? reference_path : out) = argv[++i];
     } else if (a == "-h" || a == "--help") {
-      std::cout << "usage: " << argv[0] << " DIR... [--reference FILE] [--out DIR]\n";
+      std::cout << "usage: " << argv[0] << " DIR... [--reference FILE] [--out DIR] [--set NAME=VALUE]...\n";
       return 0;
     } else {
       Require(a.rfind("--", 0) != 0, a, ": unknown option (usage: DIR... [--reference FILE] [--out DIR])");
@@ -424,7 +460,7 @@ int Run(int argc, char** argv) {
   const std::map<std::string, Reference> references =
       reference_path.empty() ? std::map<std::string, Reference>{} : ReadReferences(reference_path, pairs);
 
-  const MatchOptions options;  // `mapglue match`'s defaults
+  options.Check();
   ImageMatcher matcher(options);  // its models load once, for all pairs
   MatchOptions sift_options;      // the baseline, timed on each pair right after the default
   sift_options.method = "sift";
@@ -468,8 +504,8 @@ int Run(int argc, char** argv) {
   }
 
   const Totals totals = Count(outcomes);
-  const std::string setup = "Method " + options.method + ", max side " + std::to_string(options.max_side) + ", threads " +
-                            std::to_string(threads) + ", " + CpuName() +
+  const std::string setup = "Method " + options.method + ", max side " + std::to_string(options.max_side) + changed +
+                            ", threads " + std::to_string(threads) + ", " + CpuName() +
                             "; seconds: wall time of ImageMatcher::Match (loading included, models loaded before).";
   const std::string header = "mapglue match defaults: " + std::to_string(totals.right) + " of " +
                              std::to_string(totals.pairs) + " within " + Fixed(kTolerancePx, 0) + " px of the reference, " +
