@@ -311,6 +311,24 @@ TEST(Trainer, ConfidenceStageTrainsTheConfidenceHeadsAlone) {
   EXPECT_THROW(c.Check(), Error);
 }
 
+TEST(Trainer, TheMatcherSeesOnlyRealKeypointsWhateverTheCap) {
+  // 96 px views hold at most 144 keypoints (one per 8 x 8 cell): caps of 200 and 800 select the
+  // same keypoints, and the views of a micro-batch, padded to the most of them with the rest
+  // masked, give the same loss (the matcher's work follows the real counts, not the cap).
+  TrainConfig c = TinyConfig();
+  c.optimizer.micro_batch = 2;
+  double loss[2] = {0, 0};
+  for (int k = 0; k < 2; ++k) {
+    c.keypoints = k == 0 ? 200 : 800;
+    const std::string dir = test::TempDir("train_cap" + std::to_string(k));
+    fs::remove_all(dir);
+    Trainer t(c, dir, false);
+    loss[k] = t.LossOn(0);
+  }
+  EXPECT_GT(loss[0], 0);
+  EXPECT_NEAR(loss[1], loss[0], 1e-5 * std::abs(loss[0]));
+}
+
 TEST(Trainer, Bf16ConvolutionsGiveTheFp32LossWithinRounding) {
   // The same weights (seed) and batch: SuperPoint's convolutions in bfloat16 (8 mantissa bits)
   // change the loss by rounding only, and a bad precision is a clear error.

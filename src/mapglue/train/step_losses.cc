@@ -24,11 +24,15 @@ torch::Tensor ToImageTensor(const cv::Mat& gray) {
   return torch::from_blob(c.data, {1, 1, c.rows, c.cols}, torch::kFloat32).clone();
 }
 
-// The matcher's input for views [0, b) against views [b, 2b) of `views`, each padded to
-// `max_keypoints` (valid marks the real ones); image sizes width x height.
-MatcherInput PaddedMatcherInput(const ViewKeypoints& views, int64_t b, int64_t max_keypoints, int64_t width,
-                                int64_t height, const torch::Device& device) {
+// The matcher's input for views [0, b) against views [b, 2b) of `views`, each side padded to
+// the most keypoints of its views (valid marks the real ones; the matcher masks the rest, so the
+// padding changes no result, only the work); image sizes width x height. Padding to the
+// configured cap instead made a step of the repeatable stage 1.9x slower (docs/training.md).
+MatcherInput PaddedMatcherInput(const ViewKeypoints& views, int64_t b, int64_t width, int64_t height,
+                                const torch::Device& device) {
   auto pad = [&](int64_t from) {
+    int64_t max_keypoints = 1;
+    for (int64_t k = from; k < from + b; ++k) max_keypoints = std::max(max_keypoints, views.keypoints[k].size(0));
     std::vector<torch::Tensor> kp, de, va;
     for (int64_t k = from; k < from + b; ++k) {
       const torch::Tensor& kps = views.keypoints[k];
@@ -56,7 +60,7 @@ MatcherInput PaddedMatcherInput(const ViewKeypoints& views, int64_t b, int64_t m
 Trainer::Impl::MatcherRun Trainer::Impl::MatcherLayers(const ViewKeypoints& views, int64_t b, int64_t width,
                                                        int64_t height) {
   const TrainConfig& c = config;
-  MatcherInput in = PaddedMatcherInput(views, b, c.keypoints, width, height, device);
+  MatcherInput in = PaddedMatcherInput(views, b, width, height, device);
   if (!c.loss.matcher_trains_backbone)
     in.descriptors0 = in.descriptors0.detach(), in.descriptors1 = in.descriptors1.detach();
   MatcherOutput out = matcher->forward(in, c.loss.deep_supervision);
