@@ -162,7 +162,9 @@ TEST(Modality, EveryRenderingKeepsTheEdgesInPlace) {
     // off (measured: 1.5 and 2.5). The mean over the edges on both sides of every rectangle cancels
     // that and reads a shift of the whole rendering: within 0.35 px (measured: 0.18, the edge-only
     // rendering's Canny lines, which lie on one side of a boundary; a half-pixel shift fails).
-    const double tolerance = kind == Modality::kSpeckle || kind == Modality::kBlurred ? 3 : 1.5;
+    // The web map's labels and pins, drawn at random, can fall beside an edge and pull its profile.
+    const double tolerance =
+        kind == Modality::kSpeckle || kind == Modality::kBlurred || kind == Modality::kWebMap ? 3 : 1.5;
     for (int seed = 0; seed < 12; ++seed) {
       std::mt19937_64 rng(seed);
       const std::vector<EdgeOffset> e = EdgeOffsets(plain, SimulateModality(img, kind, rng));
@@ -264,6 +266,31 @@ TEST(Modality, SpeckleMapEdgesAndBlurHaveTheirOwnLook) {
     cv::Mat dx = blurred.colRange(1, 256) - blurred.colRange(0, 255),
             dy = blurred.rowRange(1, 256) - blurred.rowRange(0, 255);
     EXPECT_LT(std::max(cv::norm(dx, cv::NORM_INF), cv::norm(dy, cv::NORM_INF)), 0.21) << "blurred seed " << seed;
+  }
+}
+
+TEST(Modality, TheWebMapFillsEachLandCoverFlatAndPale) {
+  // The test image's navy rectangle reads as water, the white and the dark red ones as buildings,
+  // the yellow one as bare ground, the greenish ground as vegetation: inside each rectangle (away
+  // from its edges) one flat fill holds nearly every pixel (labels and pins may cover a few),
+  // water below bare ground, every fill pale, and the classes differ from each other.
+  const cv::Mat img = TestImage();
+  for (int seed = 0; seed < 12; ++seed) {
+    std::mt19937_64 rng(seed);
+    const cv::Mat web = SimulateModality(img, Modality::kWebMap, rng);
+    std::vector<float> fills;
+    for (const cv::Rect& r : Rectangles()) {
+      const cv::Mat inside = web(cv::Rect(r.x + 8, r.y + 8, r.width - 16, r.height - 16)).clone();
+      std::vector<float> v(inside.begin<float>(), inside.end<float>());
+      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+      const float median = v[v.size() / 2];
+      const double share = cv::countNonZero(cv::abs(inside - median) < 1e-6) / static_cast<double>(inside.total());
+      EXPECT_GT(share, 0.7) << "seed " << seed << " rectangle " << fills.size();
+      EXPECT_GT(median, 0.6) << "seed " << seed << " rectangle " << fills.size();
+      fills.push_back(median);
+    }
+    EXPECT_LT(fills[2], fills[1]) << "seed " << seed << ": water (navy) below bare ground (yellow)";
+    EXPECT_NE(fills[0], fills[1]) << "seed " << seed;
   }
 }
 

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <string>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -19,6 +20,7 @@ const char* ModalityName(Modality kind) {
     case Modality::kMap: return "map";
     case Modality::kEdges: return "edges";
     case Modality::kBlurred: return "blurred";
+    case Modality::kWebMap: return "web_map";
   }
   return "unknown";
 }
@@ -280,6 +282,118 @@ cv::Mat EdgesOnly(const cv::Mat& rgb, std::mt19937_64& rng) {
   return out;
 }
 
+// Web-map style, as online maps draw the ground (MapGlue's electronic maps): every pixel gets a
+// land-cover class from its colour (water: blue over red or very dark; vegetation: green excess;
+// buildings: bright and unsaturated, or red roofs; bare ground: the rest), cleaned to flat areas,
+// and each class a pale fill, close in gray as map palettes are. Thin structures brighter (or,
+// drawn at random, darker) than their surroundings become roads: a light line with a dark casing.
+// Buildings get a thin outline. Labels (random letters with a white halo) and pins are drawn over
+// it as clutter that the other view does not have. The classes and roads follow the input's
+// boundaries pixel for pixel; only the clutter is placed at random.
+cv::Mat WebMap(const cv::Mat& rgb, std::mt19937_64& rng) {
+  enum : uint8_t { kGround = 0, kWater = 1, kVegetation = 2, kBuilding = 3 };
+  cv::Mat smooth;
+  cv::medianBlur(rgb, smooth, 5);
+  cv::Mat cls(rgb.size(), CV_8U);
+  for (int r = 0; r < smooth.rows; ++r) {
+    const cv::Vec3b* p = smooth.ptr<cv::Vec3b>(r);
+    uint8_t* c = cls.ptr<uint8_t>(r);
+    for (int x = 0; x < smooth.cols; ++x) {
+      const float R = p[x][0] / 255.f, G = p[x][1] / 255.f, B = p[x][2] / 255.f;
+      const float hi = std::max({R, G, B}), lo = std::min({R, G, B});
+      const float saturation = hi > 0 ? (hi - lo) / hi : 0;
+      if ((B > R + 0.06f && B >= G - 0.02f) || hi < 0.16f) c[x] = kWater;
+      else if (2 * G - R - B > 0.08f && G > R) c[x] = kVegetation;
+      else if ((hi > 0.62f && saturation < 0.25f) || (R > G + 0.12f && R > B + 0.12f)) c[x] = kBuilding;
+      else c[x] = kGround;
+    }
+  }
+  cv::medianBlur(cls, cls, 5);
+  // Pale fills: ground the lightest, water the darkest, each jittered (map providers differ).
+  const double base[4] = {0.93, 0.76, 0.84, 0.80};
+  float fill[4];
+  for (int k = 0; k < 4; ++k) fill[k] = static_cast<float>(std::clamp(base[k] + Uniform(rng, -0.06, 0.06), 0.0, 1.0));
+  cv::Mat out(rgb.size(), CV_32F);
+  for (int r = 0; r < cls.rows; ++r) {
+    const uint8_t* c = cls.ptr<uint8_t>(r);
+    float* o = out.ptr<float>(r);
+    for (int x = 0; x < cls.cols; ++x) o[x] = fill[c[x]];
+  }
+  const cv::Mat cross = cv::getStructuringElement(cv::MORPH_CROSS, cv::Size(3, 3));
+  if (Chance(rng, 0.7)) {  // building outlines, on the inner side of the boundary
+    cv::Mat inner, buildings = cls == kBuilding;
+    cv::erode(buildings, inner, cross);
+    out.setTo(std::max(0.0f, fill[kBuilding] - static_cast<float>(Uniform(rng, 0.12, 0.25))), buildings & ~inner);
+  }
+  // Roads: the strongest thin structures of the gray image (a top-hat at the width of a street).
+  cv::Mat gray = Gray8(smooth), thin;
+  const int width = 2 * UniformInt(rng, 3, 5) + 1;
+  const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(width, width));
+  cv::morphologyEx(gray, thin, Chance(rng, 0.7) ? cv::MORPH_TOPHAT : cv::MORPH_BLACKHAT, kernel);
+  std::vector<int> sample(1024);
+  std::uniform_int_distribution<int> px(0, thin.cols - 1), py(0, thin.rows - 1);
+  for (int& v : sample) {
+    const int y = py(rng), x = px(rng);
+    v = thin.at<uint8_t>(y, x);
+  }
+  const auto nth = sample.begin() + static_cast<long>(sample.size() * (1 - Uniform(rng, 0.04, 0.10)));
+  std::nth_element(sample.begin(), nth, sample.end());
+  cv::Mat roads = thin > std::max(24, *nth), casing;
+  // Wider streets: unsaturated mid-dark pixels (asphalt), as a road when the piece is long.
+  cv::Mat asphalt(rgb.size(), CV_8U);
+  for (int r = 0; r < smooth.rows; ++r) {
+    const cv::Vec3b* p = smooth.ptr<cv::Vec3b>(r);
+    uint8_t* a = asphalt.ptr<uint8_t>(r);
+    for (int x = 0; x < smooth.cols; ++x) {
+      const int hi = std::max({p[x][0], p[x][1], p[x][2]}), lo = std::min({p[x][0], p[x][1], p[x][2]});
+      a[x] = hi > 45 && hi < 150 && hi - lo < 0.18 * hi ? 255 : 0;
+    }
+  }
+  cv::morphologyEx(asphalt, asphalt, cv::MORPH_OPEN, kernel);  // narrower than a street: not one
+  roads |= asphalt;
+  cv::morphologyEx(roads, roads, cv::MORPH_OPEN, cross);  // specks are not roads
+  // Only long, thin pieces are roads: at least 24 px along their longer side, filling under half
+  // of their bounding box (a line, a bend, a junction, a street grid), not blobs (a roof, a car).
+  cv::Mat piece_of, stats, centroids;
+  const int pieces = cv::connectedComponentsWithStats(roads, piece_of, stats, centroids, 8, CV_32S);
+  std::vector<uint8_t> keep(pieces, 0);
+  for (int i = 1; i < pieces; ++i) {
+    const int w = stats.at<int>(i, cv::CC_STAT_WIDTH), h = stats.at<int>(i, cv::CC_STAT_HEIGHT);
+    keep[i] = std::max(w, h) >= 24 && stats.at<int>(i, cv::CC_STAT_AREA) < 0.5 * w * h;
+  }
+  for (int r = 0; r < roads.rows; ++r) {
+    const int* l = piece_of.ptr<int>(r);
+    uint8_t* m = roads.ptr<uint8_t>(r);
+    for (int x = 0; x < roads.cols; ++x) m[x] = keep[l[x]] ? 255 : 0;
+  }
+  cv::dilate(roads, casing, cross);
+  out.setTo(static_cast<float>(Uniform(rng, 0.45, 0.65)), casing);
+  out.setTo(static_cast<float>(Uniform(rng, 0.95, 1.0)), roads);
+  // Clutter: labels with a halo, and pins.
+  const int labels = UniformInt(rng, 0, 3 + out.rows * out.cols / 40000);
+  for (int i = 0; i < labels; ++i) {
+    std::string text(UniformInt(rng, 3, 10), 'a');
+    for (char& ch : text) ch = static_cast<char>((Chance(rng, 0.2) ? 'A' : 'a') + UniformInt(rng, 0, 25));
+    const double scale = Uniform(rng, 0.3, 0.6);
+    const cv::Point at(UniformInt(rng, 0, out.cols - 1), UniformInt(rng, 0, out.rows - 1));
+    const double ink = Uniform(rng, 0.15, 0.4);
+    cv::putText(out, text, at, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(1.0), 3, cv::LINE_AA);
+    cv::putText(out, text, at, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(ink), 1, cv::LINE_AA);
+  }
+  const int pins = UniformInt(rng, 0, 2);
+  for (int i = 0; i < pins; ++i) {
+    const int radius = UniformInt(rng, 4, 8);
+    const cv::Point c(UniformInt(rng, 0, out.cols - 1), UniformInt(rng, 0, out.rows - 1));
+    const double ink = Uniform(rng, 0.2, 0.5);
+    const std::vector<cv::Point> tip{{c.x - radius, c.y}, {c.x + radius, c.y}, {c.x, c.y + 2 * radius}};
+    cv::fillConvexPoly(out, tip, cv::Scalar(ink), cv::LINE_AA);
+    cv::circle(out, c, radius, cv::Scalar(ink), cv::FILLED, cv::LINE_AA);
+    cv::circle(out, c, std::max(1, radius / 3), cv::Scalar(1.0), cv::FILLED, cv::LINE_AA);
+  }
+  Clip01(out);
+  return out;
+}
+
 }  // namespace
 
 cv::Mat SimulateModality(const cv::Mat& image, Modality kind, std::mt19937_64& rng) {
@@ -292,6 +406,7 @@ cv::Mat SimulateModality(const cv::Mat& image, Modality kind, std::mt19937_64& r
     case Modality::kSpeckle: return Speckle(rgb, rng);
     case Modality::kMap: return MapLike(rgb, rng);
     case Modality::kEdges: return EdgesOnly(rgb, rng);
+    case Modality::kWebMap: return WebMap(rgb, rng);
     case Modality::kBlurred: {
       const auto inner = static_cast<Modality>(UniformInt(rng, 0, static_cast<int>(Modality::kBlurred) - 1));
       cv::Mat out = SimulateModality(rgb, inner, rng);

@@ -18,8 +18,10 @@ enum class Modality {
   kMap,         // map-like: colour clusters as flat random grays, segment boundaries drawn as dark lines
   kEdges,       // edge-only: gradient magnitude or dilated Canny edges, maybe dark on white
   kBlurred,     // one of the renderings above, then a strong Gaussian blur (a coarse sensor)
+  kWebMap,      // web-map style: flat pale fills for water, vegetation, buildings and bare ground,
+                // bright roads with dark casings, building outlines, labels and pins as clutter
 };
-constexpr int kModalityCount = 6;
+constexpr int kModalityCount = 7;
 const char* ModalityName(Modality kind);  // "curve", "channel_mix", ...
 
 // `image`: CV_8UC3 (LoadImage's RGB order; the channel mix does not care about the order) or
@@ -27,7 +29,7 @@ const char* ModalityName(Modality kind);  // "curve", "channel_mix", ...
 // random choice is drawn from `rng`, so the output is a pure function of (image, rng state). Throws
 // Error on an empty image or another type.
 cv::Mat SimulateModality(const cv::Mat& image, Modality kind, std::mt19937_64& rng);
-// The kind drawn uniformly from the six.
+// The kind drawn uniformly from the seven.
 cv::Mat SimulateModality(const cv::Mat& image, std::mt19937_64& rng);
 
 }  // namespace mapglue
