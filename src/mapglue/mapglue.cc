@@ -27,13 +27,7 @@ namespace {
 // RegistrationOptions or an EvalOptions, which name them alike; rotations are left to the caller.
 template <typename To>
 void SetMatchSettings(const MatchOptions& o, To* to) {
-  to->stop_nfa = o.stop_nfa;
-  to->orientation_scale = o.orientation_scale;
-  to->orientation_keypoints = o.orientation_keypoints;
-  to->rematch = o.rematch;
-  to->ransac = o.ransac;
-  to->refine = o.refine;
-  to->refine_points = o.refine_points;
+  CopySearchSettings(o, to);
   to->verify = true;
   to->verify_options = o.verify;
 }

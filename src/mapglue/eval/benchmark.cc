@@ -36,15 +36,9 @@ void EvalOptions::Check() const {
 RegistrationOptions EvalOptions::Registration(bool learned) const {
   RegistrationOptions r;
   r.rotations = rotations != -1 ? rotations : (learned ? 8 : 1);
+  CopySearchSettings(*this, &r);
   r.verify = verify;
   r.verify_options = verify_options;
-  r.stop_nfa = stop_nfa;
-  r.orientation_scale = orientation_scale;
-  r.orientation_keypoints = orientation_keypoints;
-  r.rematch = rematch;
-  r.ransac = ransac;
-  r.refine = refine;
-  r.refine_points = refine_points;
   return r;
 }
 

@@ -141,6 +141,20 @@ struct RegistrationOptions {
   RefineHomographyOptions Refinement() const;
 };
 
+// Sets the search, estimation and refinement settings that RegistrationOptions, EvalOptions and
+// MatchOptions name alike (early stop, orientation pass, re-match, RANSAC, refinements) from
+// `from` on `to`; the rotations and the verification are each caller's.
+template <typename From, typename To>
+void CopySearchSettings(const From& from, To* to) {
+  to->stop_nfa = from.stop_nfa;
+  to->orientation_scale = from.orientation_scale;
+  to->orientation_keypoints = from.orientation_keypoints;
+  to->rematch = from.rematch;
+  to->ransac = from.ransac;
+  to->refine = from.refine;
+  to->refine_points = from.refine_points;
+}
+
 // How many of the matches lie within `threshold` of H, and the log10 NFA of that count
 // (Log10MatchNfa over `size`, image1's): what the rotation search and the ensemble rank by.
 void MatchAgreement(const Homography& H, const std::vector<cv::Point2f>& points0,
