@@ -2,7 +2,7 @@
 # A gallery of real pairs (not run by ctest): registers every pair L{k}.* / R{k}.* of the folders
 # given with `mapglue match`'s defaults and writes table.md, table.csv and gallery.png into --out
 # (default real-pairs-out). See bench/bench_real_pairs.cc.
-#   bench/real_pairs.sh DIR... [--reference FILE] [--out DIR]
+#   bench/real_pairs.sh DIR... [--reference FILE] [--out DIR] [--set NAME=VALUE]...
 # The 12 MapGlue asset pairs with their references:
 #   a=../shared/data/demo/mapglue-assets
 #   bench/real_pairs.sh $a/{map,sar,infrared,depth}-visible $a/day-night --reference $a/reference.json
