@@ -28,7 +28,6 @@ class SynthCommand : public Command {
 
   int Run() override {
     Require(count_ >= 1, "synth: --count must be >= 1, got ", count_);
-    SceneOptions{size_, first_seed_}.Check();
     WriteSceneSet(out_, count_, first_seed_, size_);
     const std::filesystem::path dir(out_);
     std::cout << "synth: wrote " << count_ << " pairs to " << (dir / "map").string() << " and "

@@ -23,6 +23,7 @@ SyntheticScene GenerateScene(const SceneOptions& options) {
 
 std::string WriteSceneSet(const std::string& dir, int count, uint64_t first_seed, const cv::Size& size) {
   Require(count >= 1, "scene set: count must be >= 1, got ", count);
+  SceneOptions{size, first_seed}.Check();  // before any folder is made
   const std::filesystem::path root(dir);
   std::filesystem::create_directories(root / "map");
   std::filesystem::create_directories(root / "aerial");

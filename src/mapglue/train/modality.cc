@@ -294,11 +294,16 @@ cv::Mat WebMap(const cv::Mat& rgb, std::mt19937_64& rng) {
   enum : uint8_t { kGround = 0, kWater = 1, kVegetation = 2, kBuilding = 3 };
   cv::Mat smooth;
   cv::medianBlur(rgb, smooth, 5);
-  cv::Mat cls(rgb.size(), CV_8U);
+  // Per pixel: the land-cover class, and whether it looks like asphalt (unsaturated, mid-dark),
+  // the wider streets' candidates below.
+  cv::Mat cls(rgb.size(), CV_8U), asphalt(rgb.size(), CV_8U);
   for (int r = 0; r < smooth.rows; ++r) {
     const cv::Vec3b* p = smooth.ptr<cv::Vec3b>(r);
     uint8_t* c = cls.ptr<uint8_t>(r);
+    uint8_t* a = asphalt.ptr<uint8_t>(r);
     for (int x = 0; x < smooth.cols; ++x) {
+      const int hi8 = std::max({p[x][0], p[x][1], p[x][2]}), lo8 = std::min({p[x][0], p[x][1], p[x][2]});
+      a[x] = hi8 > 45 && hi8 < 150 && hi8 - lo8 < 0.18 * hi8 ? 255 : 0;
       const float R = p[x][0] / 255.f, G = p[x][1] / 255.f, B = p[x][2] / 255.f;
       const float hi = std::max({R, G, B}), lo = std::min({R, G, B});
       const float saturation = hi > 0 ? (hi - lo) / hi : 0;
@@ -339,16 +344,7 @@ cv::Mat WebMap(const cv::Mat& rgb, std::mt19937_64& rng) {
   const auto nth = sample.begin() + static_cast<long>(sample.size() * (1 - Uniform(rng, 0.04, 0.10)));
   std::nth_element(sample.begin(), nth, sample.end());
   cv::Mat roads = thin > std::max(24, *nth), casing;
-  // Wider streets: unsaturated mid-dark pixels (asphalt), as a road when the piece is long.
-  cv::Mat asphalt(rgb.size(), CV_8U);
-  for (int r = 0; r < smooth.rows; ++r) {
-    const cv::Vec3b* p = smooth.ptr<cv::Vec3b>(r);
-    uint8_t* a = asphalt.ptr<uint8_t>(r);
-    for (int x = 0; x < smooth.cols; ++x) {
-      const int hi = std::max({p[x][0], p[x][1], p[x][2]}), lo = std::min({p[x][0], p[x][1], p[x][2]});
-      a[x] = hi > 45 && hi < 150 && hi - lo < 0.18 * hi ? 255 : 0;
-    }
-  }
+  // Wider streets: the asphalt pixels, as a road when the piece is long.
   cv::morphologyEx(asphalt, asphalt, cv::MORPH_OPEN, kernel);  // narrower than a street: not one
   roads |= asphalt;
   cv::morphologyEx(roads, roads, cv::MORPH_OPEN, cross);  // specks are not roads
