@@ -2,12 +2,14 @@
 // library's default registration, as `mapglue match` runs it (one ImageMatcher with default
 // MatchOptions, reused for all pairs), and writes what a visitor needs to judge it at a glance.
 //
-//   bench_real_pairs DIR... [--reference FILE] [--out DIR] [--set NAME=VALUE]...
+//   bench_real_pairs DIR... [--reference FILE] [--out DIR] [--repeats N] [--set NAME=VALUE]...
 //                                                              (bench/real_pairs.sh runs it)
 //
 // --set changes one of match's defaults for the default's run (SIFT's baseline keeps its own):
-// max_side, max_keypoints, rotations, stop_nfa, orientation_scale, orientation_keypoints,
-// rematch, refine (0/1), refine_points (0/1); the table's setup line names what was changed.
+// method (fastmapglue, sift, fastmapglue+sift, ...), max_side, max_keypoints, rotations,
+// stop_nfa, orientation_scale, orientation_keypoints, rematch, refine (0/1), refine_points (0/1);
+// the table's setup line names what was changed. --repeats N (default 2): each pair's default runs
+// N times and keeps its fastest time; so does SIFT's baseline, timed on every pair after them.
 //
 // A pair is L{k}.* (image0) with R{k}.* (image1) in one folder; it is named FOLDER-L{k}
 // (map-visible-L1). Per pair: success or the failure reason, the winning method, inliers and the
@@ -32,6 +34,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -404,6 +407,11 @@ void SetOption(const std::string& assignment, MatchOptions* o, std::string* chan
   const size_t eq = assignment.find('=');
   Require(eq != std::string::npos, "--set ", assignment, ": expected NAME=VALUE");
   const std::string name = assignment.substr(0, eq), value = assignment.substr(eq + 1);
+  *changed += ", " + assignment;
+  if (name == "method") {
+    o->method = value;
+    return;
+  }
   double v = 0;
   try {
     size_t used = 0;
@@ -423,30 +431,34 @@ void SetOption(const std::string& assignment, MatchOptions* o, std::string* chan
   else if (name == "refine") o->refine = n != 0;
   else if (name == "refine_points") o->refine_points = n != 0;
   else Fail("--set ", name, ": not a setting this benchmark changes (see its header)");
-  *changed += ", " + assignment;
 }
 
 int Run(int argc, char** argv) {
   std::vector<std::string> dirs;
   std::string reference_path, out = "real-pairs-out", changed;
+  int repeats = 2;
   MatchOptions options;  // `mapglue match`'s defaults, less what --set changes
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--set") {
       Require(i + 1 < argc, a, ": a value is required");
       SetOption(argv[++i], &options, &changed);
+    } else if (a == "--repeats") {
+      Require(i + 1 < argc, a, ": a value is required");
+      repeats = std::atoi(argv[++i]);
+      Require(repeats >= 1, "--repeats ", argv[i], ": expected a whole number of runs, 1 or more");
     } else if (a == "--reference" || a == "--out") {
       Require(i + 1 < argc, a, ": a value is required");
       (a == "--reference" ? reference_path : out) = argv[++i];
     } else if (a == "-h" || a == "--help") {
-      std::cout << "usage: " << argv[0] << " DIR... [--reference FILE] [--out DIR] [--set NAME=VALUE]...\n";
+      std::cout << "usage: " << argv[0] << " DIR... [--reference FILE] [--out DIR] [--repeats N] [--set NAME=VALUE]...\n";
       return 0;
     } else {
       Require(a.rfind("--", 0) != 0, a, ": unknown option (usage: DIR... [--reference FILE] [--out DIR])");
       dirs.push_back(a);
     }
   }
-  Require(!dirs.empty(), "usage: ", argv[0], " DIR... [--reference FILE] [--out DIR]");
+  Require(!dirs.empty(), "usage: ", argv[0], " DIR... [--reference FILE] [--out DIR] [--repeats N] [--set NAME=VALUE]...");
   Require(!out.empty(), "--out: an output folder is required");
   Require(!fs::exists(out) || fs::is_directory(out), out, ": exists and is not a folder");
 
@@ -476,9 +488,11 @@ int Run(int argc, char** argv) {
     try {
       const MatchResult r = matcher.Match(o.pair.path0, o.pair.path1);
       o.seconds = watch.seconds();
-      Stopwatch sift_watch;
-      sift.Match(o.pair.path0, o.pair.path1);
-      o.sift_seconds = sift_watch.seconds();
+      for (int k = 1; k < repeats; ++k) {  // the fastest of `repeats` runs
+        watch.reset();
+        matcher.Match(o.pair.path0, o.pair.path1);
+        o.seconds = std::min(o.seconds, watch.seconds());
+      }
       threads = r.threads;
       o.success = r.success;
       o.failure = r.failure;
@@ -503,10 +517,28 @@ int Run(int argc, char** argv) {
     outcomes.push_back(std::move(o));
   }
 
+  // SIFT's baseline after the default's runs, each pair its fastest of `repeats`: timed right after
+  // a learned call, SIFT's whole match took up to 2x longer, depending on what that call left
+  // behind (its heap, its threads), so it runs after SIFT only.
+  for (Outcome& o : outcomes) {
+    if (o.error) continue;
+    try {
+      for (int k = 0; k < repeats; ++k) {
+        Stopwatch watch;
+        sift.Match(o.pair.path0, o.pair.path1);
+        o.sift_seconds = k == 0 ? watch.seconds() : std::min(o.sift_seconds, watch.seconds());
+      }
+    } catch (const Error& e) {  // no baseline for this pair: it stays out of the ratios
+      std::cerr << "bench_real_pairs: " << o.pair.name << ": SIFT's baseline failed (" << e.what() << ")\n";
+      o.sift_seconds = 0;
+    }
+  }
+
   const Totals totals = Count(outcomes);
   const std::string setup = "Method " + options.method + ", max side " + std::to_string(options.max_side) + changed +
                             ", threads " + std::to_string(threads) + ", " + CpuName() +
-                            "; seconds: wall time of ImageMatcher::Match (loading included, models loaded before).";
+                            "; seconds: the fastest of " + std::to_string(repeats) +
+                            " wall times of ImageMatcher::Match (loading included, models loaded before).";
   const std::string header = "mapglue match defaults: " + std::to_string(totals.right) + " of " +
                              std::to_string(totals.pairs) + " within " + Fixed(kTolerancePx, 0) + " px of the reference, " +
                              std::to_string(totals.false_successes) + " false, " + std::to_string(totals.failures) +

@@ -2,7 +2,7 @@
 # A gallery of real pairs (not run by ctest): registers every pair L{k}.* / R{k}.* of the folders
 # given with `mapglue match`'s defaults and writes table.md, table.csv and gallery.png into --out
 # (default real-pairs-out). See bench/bench_real_pairs.cc.
-#   bench/real_pairs.sh DIR... [--reference FILE] [--out DIR] [--set NAME=VALUE]...
+#   bench/real_pairs.sh DIR... [--reference FILE] [--out DIR] [--repeats N] [--set NAME=VALUE]...
 # The 12 MapGlue asset pairs with their references:
 #   a=../shared/data/demo/mapglue-assets
 #   bench/real_pairs.sh $a/{map,sar,infrared,depth}-visible $a/day-night --reference $a/reference.json
@@ -17,7 +17,7 @@ if [[ ! -x $program ]]; then
   exit 1
 fi
 if [[ $# -eq 0 ]]; then
-  echo "usage: bench/real_pairs.sh DIR... [--reference FILE] [--out DIR]" >&2
+  echo "usage: bench/real_pairs.sh DIR... [--reference FILE] [--out DIR] [--repeats N] [--set NAME=VALUE]..." >&2
   exit 2
 fi
 export MAPGLUE_THREADS=${MAPGLUE_THREADS:-$(nproc)}
