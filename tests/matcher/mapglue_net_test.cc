@@ -176,6 +176,27 @@ TEST(Masks, ChunkedAttentionEqualsOnePass) {
   EXPECT_LT((ChunkedAttention(q, k, v, mask, scale) - masked).abs().max().item<double>(), 1e-5);
   EXPECT_LT((ChunkedAttention(q, k, v, MaskToBias(mask, torch::kFloat32), scale) - masked).abs().max().item<double>(),
             1e-5);
+  // The scale folded into q and k (as the cross blocks do), attention at scale 1.
+  EXPECT_LT((ChunkedAttention(q * 0.5, k * 0.5, v, {}, 1.0) - dense).abs().max().item<double>(), 1e-5);
+}
+
+TEST(Ffn, RunFfnIsTheModuleAndItsBf16LayerNormRunsInFp32) {
+  torch::NoGradGuard no_grad;
+  torch::manual_seed(5);
+  torch::nn::Sequential ffn = MakeFfn(64);
+  auto* norm = ffn[1]->as<torch::nn::LayerNormImpl>();
+  norm->weight.uniform_(0.5, 1.5), norm->bias.uniform_(-0.5, 0.5);  // not the identity
+  const torch::Tensor x = torch::randn({1, 300, 128}) * 3;
+  const torch::Tensor reference = ffn->forward(x);
+  EXPECT_EQ((RunFfn(ffn, x) - reference).abs().max().item<double>(), 0.0);
+  // In bf16 it follows the fp32 network as closely as the module's own bf16 pass does.
+  ffn->to(torch::kBFloat16);
+  const torch::Tensor xb = x.to(torch::kBFloat16);
+  const double own = (ffn->forward(xb).to(torch::kFloat32) - reference).abs().max().item<double>();
+  const double run = (RunFfn(ffn, xb).to(torch::kFloat32) - reference).abs().max().item<double>();
+  EXPECT_EQ(RunFfn(ffn, xb).scalar_type(), torch::kBFloat16);
+  EXPECT_LE(run, 1.1 * own + 1e-3) << "bf16 module " << own;
+  EXPECT_LT(run, 0.05 * reference.abs().max().item<double>());
 }
 
 TEST(Masks, MaskedPairsHaveZeroWeightAndFullyMaskedRowsStayFinite) {

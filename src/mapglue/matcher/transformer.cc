@@ -51,13 +51,18 @@ torch::Tensor ChunkedAttention(const torch::Tensor& q, const torch::Tensor& k, c
   const int64_t per_row = q.numel() / std::max<int64_t>(1, q.size(-2) * q.size(-1)) * k.size(-2) * q.element_size();
   const int64_t rows = std::max<int64_t>(32, (int64_t{4} << 20) / std::max<int64_t>(1, per_row));
   const torch::Tensor kt = k.transpose(-2, -1);
+  // The scores scaled in place, and not at all at scale 1 (the cross blocks fold it into q and k).
+  const auto scores = [&](const torch::Tensor& rows_of_q) {
+    torch::Tensor sim = torch::matmul(rows_of_q, kt);
+    return scale == 1.0 ? sim : sim.mul_(scale);
+  };
   const int64_t n = q.size(-2);
-  if (n <= rows) return Weighted(torch::matmul(q, kt) * scale, mask, v);
+  if (n <= rows) return Weighted(scores(q), mask, v);
   std::vector<torch::Tensor> parts;
   for (int64_t start = 0; start < n; start += rows) {
     const int64_t len = std::min(rows, n - start);
     const torch::Tensor m = !mask.defined() || mask.size(-2) == 1 ? mask : mask.narrow(-2, start, len);
-    parts.push_back(Weighted(torch::matmul(q.narrow(-2, start, len), kt) * scale, m, v));
+    parts.push_back(Weighted(scores(q.narrow(-2, start, len)), m, v));
   }
   return torch::cat(parts, -2);
 }
@@ -158,6 +163,22 @@ torch::nn::Sequential MakeFfn(int dim) {
   return ffn;
 }
 
+torch::Tensor RunFfn(torch::nn::Sequential& ffn, const torch::Tensor& x) {
+  const torch::Tensor h = ffn[0]->as<torch::nn::LinearImpl>()->forward(x);
+  auto* norm = ffn[1]->as<torch::nn::LayerNormImpl>();
+  torch::Tensor normed;
+  if (h.scalar_type() == torch::kBFloat16) {
+    // libtorch's bf16 layer norm on the CPU is about 10x slower than converting to fp32 and back.
+    const auto& o = norm->options;
+    normed = torch::layer_norm(h.to(torch::kFloat32), o.normalized_shape(), norm->weight.to(torch::kFloat32),
+                               norm->bias.to(torch::kFloat32), o.eps())
+                 .to(torch::kBFloat16);
+  } else {
+    normed = norm->forward(h);
+  }
+  return ffn[3]->as<torch::nn::LinearImpl>()->forward(torch::gelu(normed));
+}
+
 SelfBlockImpl::SelfBlockImpl(int dim, int heads_) : heads(heads_) {
   Wqkv = register_module("Wqkv", torch::nn::Linear(dim, 3 * dim));
   out_proj = register_module("out_proj", torch::nn::Linear(dim, dim));
@@ -173,7 +194,7 @@ torch::Tensor SelfBlockImpl::Run(const torch::Tensor& x, const torch::Tensor& en
   const torch::Tensor v = qkv.select(-1, 2);
   const torch::Tensor context = attend(q, k, v);
   const torch::Tensor message = out_proj(context.transpose(1, 2).flatten(-2));
-  return x + ffn->forward(torch::cat({x, message}, -1));
+  return x + RunFfn(ffn, torch::cat({x, message}, -1));
 }
 
 torch::Tensor SelfBlockImpl::forward(const torch::Tensor& x, const torch::Tensor& encoding,
@@ -209,7 +230,7 @@ std::pair<torch::Tensor, torch::Tensor> CrossBlockImpl::forward(const torch::Ten
   const torch::Tensor m0 = ChunkedAttention(qk0, qk1, v1, mask01, 1.0);
   const torch::Tensor m1 = ChunkedAttention(qk1, qk0, v0, mask10, 1.0);
   auto merge = [this](const torch::Tensor& m) { return to_out(m.transpose(1, 2).flatten(-2)); };
-  return {x0 + ffn->forward(torch::cat({x0, merge(m0)}, -1)), x1 + ffn->forward(torch::cat({x1, merge(m1)}, -1))};
+  return {x0 + RunFfn(ffn, torch::cat({x0, merge(m0)}, -1)), x1 + RunFfn(ffn, torch::cat({x1, merge(m1)}, -1))};
 }
 
 TransformerLayerImpl::TransformerLayerImpl(int dim, int heads) {

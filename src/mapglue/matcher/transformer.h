@@ -55,6 +55,9 @@ torch::Tensor MaskToBias(const torch::Tensor& mask, torch::ScalarType dtype);
 
 // Linear(2d, 2d) -> LayerNorm -> GELU -> Linear(2d, d), named ffn.0 / ffn.1 / ffn.3.
 torch::nn::Sequential MakeFfn(int dim);
+// A MakeFfn network on x, its layer norm computed in fp32 when x is bf16 (the same result as
+// ffn->forward(x) up to bf16 rounding, and about 10x faster on the CPU).
+torch::Tensor RunFfn(torch::nn::Sequential& ffn, const torch::Tensor& x);
 
 class SelfBlockImpl : public torch::nn::Module {
  public:
