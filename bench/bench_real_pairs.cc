@@ -454,7 +454,7 @@ int Run(int argc, char** argv) {
       std::cout << "usage: " << argv[0] << " DIR... [--reference FILE] [--out DIR] [--repeats N] [--set NAME=VALUE]...\n";
       return 0;
     } else {
-      Require(a.rfind("--", 0) != 0, a, ": unknown option (usage: DIR... [--reference FILE] [--out DIR])");
+      Require(a.rfind("--", 0) != 0, a, ": unknown option (usage: DIR... [--reference FILE] [--out DIR] [--repeats N] [--set NAME=VALUE]...)");
       dirs.push_back(a);
     }
   }
