@@ -4,12 +4,16 @@
 
 #include <gtest/gtest.h>
 
+#include <sched.h>
+
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -216,6 +220,37 @@ TEST(ImageMatcher, SetsTheProcessThreads) {
   o.threads = -1;
   { ImageMatcher untouched(o); }
   EXPECT_EQ(torch_threads(), "2");
+}
+
+// The default thread count follows the CPU affinity (taskset, a container's cpuset), not the
+// machine's core count: more OpenMP threads than cores only wait on each other.
+TEST(Runtime, TheDefaultThreadsAreTheCoresThisProcessMayRunOn) {
+  cpu_set_t all;
+  CPU_ZERO(&all);
+  ASSERT_EQ(sched_getaffinity(0, sizeof(all), &all), 0);
+  EXPECT_EQ(UsableCores(), CPU_COUNT(&all));
+  const char* env = std::getenv("MAPGLUE_THREADS");
+  const std::string saved = env ? env : "";
+  unsetenv("MAPGLUE_THREADS");
+  int cores_seen = 0;
+  std::thread pinned([&] {
+    cpu_set_t one;
+    CPU_ZERO(&one);
+    for (int cpu = 0; cpu < CPU_SETSIZE; ++cpu)
+      if (CPU_ISSET(cpu, &all)) {
+        CPU_SET(cpu, &one);
+        break;
+      }
+    ASSERT_EQ(sched_setaffinity(0, sizeof(one), &one), 0);
+    cores_seen = UsableCores();
+    InitRuntime();
+  });
+  pinned.join();
+  EXPECT_EQ(cores_seen, 1);
+  EXPECT_EQ(Threads(), 1);
+  if (!saved.empty()) setenv("MAPGLUE_THREADS", saved.c_str(), 1);
+  InitRuntime();  // the process's own default again
+  EXPECT_EQ(Threads(), saved.empty() ? CPU_COUNT(&all) : std::stoi(saved));
 }
 
 TEST(ImageFromMat, ConvertsEveryLayoutLoadImageReads) {

@@ -91,7 +91,7 @@ struct MatchOptions {
   // What a success must show beyond RANSAC finding a model.
   VerifyOptions verify;
   // Threads of libtorch, OpenMP and OpenCV for the whole process, set when an ImageMatcher is
-  // built (InitRuntime): 0 takes $MAPGLUE_THREADS or every core, as the CLI and the Python module
+  // built (InitRuntime): 0 takes $MAPGLUE_THREADS or UsableCores(), as the CLI and the Python module
   // do (results depend a little on the thread count); N > 0 sets N; -1 leaves the process's settings.
   int threads = 0;
   void Check() const;

@@ -8,6 +8,7 @@
 #include <cstdlib>
 #include <fstream>
 #include <mutex>
+#include <sched.h>
 #include <opencv2/core.hpp>
 #include <opencv2/core/utility.hpp>
 #include <sstream>
@@ -22,6 +23,13 @@ namespace mapglue {
 
 std::string Version() { return MAPGLUE_VERSION; }
 
+int UsableCores() {
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  if (sched_getaffinity(0, sizeof(set), &set) == 0 && CPU_COUNT(&set) > 0) return CPU_COUNT(&set);
+  return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+}
+
 void InitRuntime(int threads) {
   InstallTensorCache();
   if (threads <= 0) {
@@ -32,10 +40,10 @@ void InitRuntime(int threads) {
       errno = 0;
       const long n = std::strtol(env, &end, 10);
       Require(*end == '\0' && errno == 0 && n >= 1 && n <= 4096, "MAPGLUE_THREADS must be a whole number of threads ",
-              "from 1 to 4096 (unset: every core), not '", env, "'");
+              "from 1 to 4096 (unset: every core this process may run on), not '", env, "'");
       threads = static_cast<int>(n);
     }
-    if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    if (threads <= 0) threads = UsableCores();
   }
   torch::set_num_threads(threads);
   // Inter-op threads can only be set once, before any inter-op work starts.
@@ -105,7 +113,8 @@ std::vector<std::pair<std::string, std::string>> RuntimeInfo() {
   info.emplace_back("libtorch", TORCH_VERSION);
   info.emplace_back("opencv", CV_VERSION);
   info.emplace_back("gdal", GDALVersionInfo("RELEASE_NAME"));
-  info.emplace_back("cores", std::to_string(std::thread::hardware_concurrency()));
+  info.emplace_back("cores", std::to_string(std::thread::hardware_concurrency()) + " (" +
+                                 std::to_string(UsableCores()) + " this process may run on)");
   info.emplace_back("torch threads", std::to_string(torch::get_num_threads()) + " intra-op, " +
                                          std::to_string(torch::get_num_interop_threads()) + " inter-op");
   info.emplace_back("opencv threads", std::to_string(cv::getNumThreads()));
