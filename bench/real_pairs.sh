@@ -7,7 +7,7 @@
 #   a=../shared/data/demo/mapglue-assets
 #   bench/real_pairs.sh $a/{map,sar,infrared,depth}-visible $a/day-night --reference $a/reference.json
 # Build folder: $BUILD_DIR (default build/ beside bench/). Threads: $MAPGLUE_THREADS (default: the
-# cores this process may run on, nproc, so that `taskset -c 0 bench/real_pairs.sh ...` runs one).
+# cores this process may run on, so `taskset -c 0 bench/real_pairs.sh ...` runs one).
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 build=${BUILD_DIR:-$here/build}
@@ -20,5 +20,4 @@ if [[ $# -eq 0 ]]; then
   echo "usage: bench/real_pairs.sh DIR... [--reference FILE] [--out DIR] [--repeats N] [--set NAME=VALUE]..." >&2
   exit 2
 fi
-export MAPGLUE_THREADS=${MAPGLUE_THREADS:-$(nproc)}
 exec "$program" "$@"
