@@ -38,6 +38,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
@@ -402,6 +403,18 @@ std::string Csv(const std::vector<Outcome>& outcomes) {
 
 // ---- main ----
 
+// The fastest wall time of `runs` (>= 1) calls of `call`.
+template <typename Call>
+double FastestOf(int runs, Call&& call) {
+  double best = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < runs; ++k) {
+    Stopwatch watch;
+    call();
+    best = std::min(best, watch.seconds());
+  }
+  return best;
+}
+
 // Applies "NAME=VALUE" (the --set option) to `o`; an unknown name or a bad value is an error.
 void SetOption(const std::string& assignment, MatchOptions* o, std::string* changed) {
   const size_t eq = assignment.find('=');
@@ -486,13 +499,8 @@ int Run(int argc, char** argv) {
     o.has_reference = ref != references.end();
     Stopwatch watch;
     try {
-      const MatchResult r = matcher.Match(o.pair.path0, o.pair.path1);
-      o.seconds = watch.seconds();
-      for (int k = 1; k < repeats; ++k) {  // the fastest of `repeats` runs
-        watch.reset();
-        matcher.Match(o.pair.path0, o.pair.path1);
-        o.seconds = std::min(o.seconds, watch.seconds());
-      }
+      MatchResult r;
+      o.seconds = FastestOf(repeats, [&] { r = matcher.Match(o.pair.path0, o.pair.path1); });
       threads = r.threads;
       o.success = r.success;
       o.failure = r.failure;
@@ -523,11 +531,7 @@ int Run(int argc, char** argv) {
   for (Outcome& o : outcomes) {
     if (o.error) continue;
     try {
-      for (int k = 0; k < repeats; ++k) {
-        Stopwatch watch;
-        sift.Match(o.pair.path0, o.pair.path1);
-        o.sift_seconds = k == 0 ? watch.seconds() : std::min(o.sift_seconds, watch.seconds());
-      }
+      o.sift_seconds = FastestOf(repeats, [&] { sift.Match(o.pair.path0, o.pair.path1); });
     } catch (const Error& e) {  // no baseline for this pair: it stays out of the ratios
       std::cerr << "bench_real_pairs: " << o.pair.name << ": SIFT's baseline failed (" << e.what() << ")\n";
       o.sift_seconds = 0;
