@@ -15,7 +15,7 @@ struct RegistrationFlags {
 
   void Add(CLI::App* sub, MatchOptions* options) {
     sub->add_option("--rotations", options->rotations,
-                    "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8); "
+                    "Rotation search: image0 turned by k * 360 / N (N = 1, 2, 4, 8), the quarter turns first; "
                     "default 8 for learned methods, 1 for classical ones. The best two orientations (the image "
                     "as given first when its evidence is within 80 % of the best) are re-matched, refined and "
                     "verified (the second only if its evidence reaches 60 % of a first that verified); the "

@@ -59,8 +59,8 @@ struct MatchOptions {
   // matches in bench_estimator) it doubles to triples AUC@5 for the shipped model and SIFT alike.
   // Oblique views need ransac.model = "homography".
   RansacOptions ransac = RegistrationRansac();
-  // Rotation search over k * 360 / rotations degrees (1, 2, 4 or 8); -1: 8 for learned methods,
-  // 1 for classical ones.
+  // Rotation search over k * 360 / rotations degrees (1, 2, 4 or 8; the quarter turns first); -1:
+  // 8 for learned methods, 1 for classical ones.
   int rotations = -1;
   // Early stop (RegistrationOptions::stop_nfa): a rotation candidate, or an ensemble member, whose
   // matches agree with its H at this log10 NFA or below ends the search; 0 tries everything. On

@@ -101,6 +101,22 @@ TEST(RegistrationOptions, RejectsBadRotationCounts) {
   EXPECT_THROW(o.Check(), Error);
 }
 
+TEST(RotationSearch, TriesTheQuarterTurnsFirst) {
+  EXPECT_EQ(SearchAngles(1), (std::vector<double>{0}));
+  EXPECT_EQ(SearchAngles(2), (std::vector<double>{0, 180}));
+  EXPECT_EQ(SearchAngles(4), (std::vector<double>{0, 90, 180, 270}));
+  EXPECT_EQ(SearchAngles(8), (std::vector<double>{0, 90, 180, 270, 45, 135, 225, 315}));
+  EXPECT_THROW(SearchAngles(0), Error);
+  // The search reports its candidates in that order.
+  const auto [image0, image1, truth] = AerialPair(11, SimilarityAboutCentre(SceneOptions{}.size, 20, 0.95, 6, -4));
+  auto sift = MakeMethod("sift", MethodOptions{});
+  RegistrationOptions o;
+  o.rotations = 8;
+  const PairResult r = RegisterPair(*sift, image0, image1, o);
+  ASSERT_EQ(r.rotations.size(), 8u);
+  for (size_t k = 0; k < r.rotations.size(); ++k) EXPECT_EQ(r.rotations[k].angle_deg, SearchAngles(8)[k]) << k;
+}
+
 // The shipped model at 1024 keypoints, with or without its fine matching head.
 std::unique_ptr<Method> ShippedModel(bool fine_matching = true) {
   MethodOptions mo;
@@ -423,7 +439,7 @@ TEST(Ensemble, AgreeingMembersKeepTheClassicalOneAndSupportEachOther) {
 // A real pair where the members disagree: NIR-VIS-RS validation position 60 (Desert/pair4), its
 // NIR image turned by 120 degrees. The learned model, not rotation invariant and searching one
 // rotation, returns a wrong homography from hundreds of matches; SIFT's few dozen agree with the
-// right one. The ensemble must keep SIFT's, with the learned member first.
+// right one. The ensemble must keep SIFT's.
 TEST(Ensemble, KeepsTheMemberWhoseMatchesAgreeOnARealPair) {
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
   MAPGLUE_REQUIRE_SHARED(dir, "nir-vis-rs");
@@ -453,21 +469,30 @@ TEST(Ensemble, KeepsTheMemberWhoseMatchesAgreeOnARealPair) {
   EXPECT_LT(MeanCornerError(e.best.homography.H, truth, image0.size()), 3.0);
   EXPECT_FALSE(e.candidates[0].skipped || e.candidates[1].skipped);
 
-  // With the early stop, SIFT (classical members run first) reaches it and the learned member
-  // is skipped; the answer is SIFT's, as above. A bar SIFT does not reach runs both again.
+  // With the early stop the learned member runs first. A bar it does not reach runs SIFT as well,
+  // and the answer is SIFT's, as above.
   std::vector<EnsembleMember> stopping = members;
   for (auto& m : stopping) m.options.stop_nfa = e.candidates[1].log10_nfa / 2;
-  const EnsembleResult s = RegisterEnsemble(stopping, image0, image1);
-  ASSERT_EQ(s.candidates.size(), 2u);
-  EXPECT_TRUE(s.candidates[0].skipped);
-  EXPECT_EQ(s.candidates[0].method, "fastmapglue");
-  EXPECT_FALSE(s.candidates[1].skipped);
-  EXPECT_EQ(s.winner, 1u);
-  EXPECT_LT(MeanCornerError(s.best.homography.H, e.best.homography.H, image0.size()), 1e-6);
-  for (auto& m : stopping) m.options.stop_nfa = e.candidates[1].log10_nfa * 2;
   const EnsembleResult both = RegisterEnsemble(stopping, image0, image1);
+  ASSERT_EQ(both.candidates.size(), 2u);
   EXPECT_FALSE(both.candidates[0].skipped || both.candidates[1].skipped);
   EXPECT_EQ(both.winner, 1u);
+  EXPECT_LT(MeanCornerError(both.best.homography.H, e.best.homography.H, image0.size()), 1e-6);
+  // A bar its wrong answer reaches ends the ensemble there, SIFT skipped...
+  for (auto& m : stopping) m.options.stop_nfa = e.candidates[0].log10_nfa / 2;
+  const EnsembleResult stopped = RegisterEnsemble(stopping, image0, image1);
+  EXPECT_FALSE(stopped.candidates[0].skipped);
+  EXPECT_TRUE(stopped.candidates[1].skipped);
+  EXPECT_EQ(stopped.winner, 0u);
+  // ...unless the verification refuses that answer, as match's default does: then it cannot
+  // stop the others, and SIFT's is kept.
+  for (auto& m : stopping) m.options.verify = true;
+  const EnsembleResult verified = RegisterEnsemble(stopping, image0, image1);
+  EXPECT_TRUE(verified.candidates[0].refused);
+  EXPECT_FALSE(verified.candidates[1].skipped);
+  EXPECT_EQ(verified.winner, 1u);
+  ASSERT_TRUE(verified.best.homography.success);
+  EXPECT_LT(MeanCornerError(verified.best.homography.H, truth, image0.size()), 3.0);
 }
 
 TEST(Ensemble, VerificationScoreSeparatesRightFromWrong) {

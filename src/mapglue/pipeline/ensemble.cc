@@ -62,13 +62,20 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     Require(members[i].method != nullptr, "ensemble member ", i, " has no method");
   EnsembleResult out;
   out.candidates.resize(members.size());
+  // The choice's order: classical members first (their sub-pixel keypoints are kept when the
+  // members agree). The run order: learned members first, since where one reaches its early stop
+  // the classical members it skips would cost as much again (SIFT's whole match is 0.2-0.4 s on
+  // 500 px pairs) and register few of the pairs the learned member does not.
   std::vector<size_t> order(members.size());
   std::iota(order.begin(), order.end(), size_t{0});
   std::stable_partition(order.begin(), order.end(),
                         [&](size_t i) { return !IsLearnedMethod(members[i].method->name()); });
+  std::vector<size_t> run_order = order;
+  std::stable_partition(run_order.begin(), run_order.end(),
+                        [&](size_t i) { return IsLearnedMethod(members[i].method->name()); });
   std::vector<PairResult> results(members.size());
   bool stopped = false;
-  for (const size_t i : order) {
+  for (const size_t i : run_order) {
     const EnsembleMember& m = members[i];
     EnsembleCandidate& c = out.candidates[i];
     c.method = m.method->name();

@@ -81,8 +81,8 @@ struct VerifyOptions {
 
 struct RegistrationOptions {
   // Rotation search: image0 is turned by k * 360 / rotations degrees (k = 0 .. rotations - 1,
-  // counter-clockwise as displayed) about its centre and each copy matched against image1's
-  // features. 1, 2, 4 or 8. The candidates are ranked by the log10 NFA of their matches under
+  // counter-clockwise as displayed, in SearchAngles' order: the quarter turns first) about its
+  // centre and each copy matched against image1's features. 1, 2, 4 or 8. The candidates are ranked by the log10 NFA of their matches under
   // their H (lowest first), except that the image as given (k = 0; most GIS pairs come north-up)
   // goes first while its log10 NFA is at least `upright_share` of the best one's. The first
   // `finalists` of that ranking are each re-matched, refined and verified (as the options below
@@ -111,8 +111,8 @@ struct RegistrationOptions {
   // AUC@5 on the Normal and Hard Optical-Map validation cells).
   int orientation_keypoints = 1024;
   // Early stop: a hypothesis whose matches agree with its H at least this strongly (log10 NFA at
-  // or below it) ends the search: the rotation search at that candidate (in the order k = 0, 1,
-  // ...), and an ensemble (RegisterEnsemble) at that member. 0 never stops early.
+  // or below it) ends the search: the rotation search at that candidate (in SearchAngles'
+  // order), and an ensemble (RegisterEnsemble) at that member. 0 never stops early.
   double stop_nfa = 0;
   RansacOptions ransac;
   // Re-match under the estimate, this many passes: image0 warped by the current H onto image1's
@@ -160,6 +160,12 @@ void CopySearchSettings(const From& from, To* to) {
 void MatchAgreement(const Homography& H, const std::vector<cv::Point2f>& points0,
                     const std::vector<cv::Point2f>& points1, double threshold, const cv::Size& size, int* agreeing,
                     double* log10_nfa);
+
+// The angles the rotation search tries, in its order (the early stop ends it at the first strong
+// one): k * 360 / rotations, the quarter turns first (0, 90, 180, 270, then 45, 135, 225, 315 for
+// 8), since scans, maps and satellite scenes that are not north-up are most often a quarter or a
+// half turn off.
+std::vector<double> SearchAngles(int rotations);
 
 // The rotation search's order of preference (RegistrationOptions): the usable candidates by
 // log10 NFA, strongest (lowest) first, except that candidate 0 (the image as given) goes first
@@ -249,10 +255,13 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
 // Registers the pair with every member (RegisterFeatures, refinement as each member's options
 // say) and keeps one registration. A member whose options.verify is set and whose registration
 // fails VerifyRegistration is out (`refused`): it cannot stop the others early or be kept, so a
-// refused choice falls to the next member. Classical members run first (they cost a fraction of a learned
-// one); one that reaches its options.stop_nfa is kept and the members after it are skipped. When
-// the successful members agree (every two H within twice the RANSAC threshold at image0's
-// corners), the first of them in that order is kept: a classical member's sub-pixel keypoints
+// refused choice falls to the next member. Learned members run first: one that reaches its
+// options.stop_nfa is kept and the members after it are skipped (where a learned member is that
+// strong a classical one rarely registers the pair at all, and costs as much again: SIFT's whole
+// match is 0.2-0.4 s on 500 px pairs); a classical member that reaches it skips the rest alike.
+// The choice below takes the members classical first. When the successful members agree (every
+// two H within twice the RANSAC threshold at image0's corners), the first of them in that order
+// is kept: a classical member's sub-pixel keypoints
 // are more precise than the learned model's 8 px lattice. When they disagree, ChooseEnsembleWinner
 // (below): the first when it is meaningful and the others' H are unsupported by its matches, else
 // the one with the strongest EnsembleCandidate::Evidence(): its matches' log10 NFA under its H, corrected by the
@@ -264,8 +273,8 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
 // members' order.
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1);
 
-// RegisterEnsemble's choice. `succeeded`: the successful candidates' indices in run order; `agree`:
-// their H agree. Without a success: 0. When they agree: the first. When they disagree:
+// RegisterEnsemble's choice. `succeeded`: the successful candidates' indices, classical members
+// first; `agree`: their H agree. Without a success: 0. When they agree: the first. When they disagree:
 //   - the first (a classical member when there is one) when its own registration is meaningful
 //     (log10 NFA <= kEnsembleFirstMeaningful) and, for every other member, none of the first's
 //     matches support its H (cross log10 NFA > kEnsembleMinCrossSupport) and its own evidence

@@ -122,6 +122,14 @@ PairResult MatchTurned(Method& method, const Image& image0, double angle, double
 
 }  // namespace
 
+std::vector<double> SearchAngles(int rotations) {
+  Require(rotations >= 1, "rotations must be >= 1, got ", rotations);
+  std::vector<double> quarter, other;
+  for (int k = 0; k < rotations; ++k) ((4 * k) % rotations == 0 ? quarter : other).push_back(360.0 * k / rotations);
+  quarter.insert(quarter.end(), other.begin(), other.end());
+  return quarter;
+}
+
 std::vector<size_t> RankByEvidence(const std::vector<double>& log10_nfa, const std::vector<bool>& usable,
                                    double upright_share) {
   Require(log10_nfa.size() == usable.size(), "RankByEvidence: ", log10_nfa.size(), " NFAs for ", usable.size(),
@@ -173,8 +181,9 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
   }
   std::vector<RotationCandidate> candidates;
   std::vector<PairResult> results;
-  for (int k = 0; k < options.rotations; ++k) {
-    PairResult r = MatchTurned(method, image0, 360.0 * k / options.rotations, scale,
+  const std::vector<double> angles = SearchAngles(options.rotations);
+  for (size_t k = 0; k < angles.size(); ++k) {
+    PairResult r = MatchTurned(method, image0, angles[k], scale,
                                cheap ? options.orientation_keypoints : 0, cheap ? small_features1 : get1(), S1, options);
     candidates.push_back(r.rotations.front());
     results.push_back(std::move(r));
