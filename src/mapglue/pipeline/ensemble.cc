@@ -63,9 +63,8 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
   EnsembleResult out;
   out.candidates.resize(members.size());
   // The choice's order: classical members first (their sub-pixel keypoints are kept when the
-  // members agree). The run order: learned members first, since where one reaches its early stop
-  // the classical members it skips would cost as much again (SIFT's whole match is 0.2-0.4 s on
-  // 500 px pairs) and register few of the pairs the learned member does not.
+  // members agree). The run order: learned members first, so that one at its early stop spares
+  // the classical ones (RegisterEnsemble's comment in pipeline.h).
   std::vector<size_t> order(members.size());
   std::iota(order.begin(), order.end(), size_t{0});
   std::stable_partition(order.begin(), order.end(),

@@ -82,8 +82,8 @@ struct VerifyOptions {
 struct RegistrationOptions {
   // Rotation search: image0 is turned by k * 360 / rotations degrees (k = 0 .. rotations - 1,
   // counter-clockwise as displayed, in SearchAngles' order: the quarter turns first) about its
-  // centre and each copy matched against image1's features. 1, 2, 4 or 8. The candidates are ranked by the log10 NFA of their matches under
-  // their H (lowest first), except that the image as given (k = 0; most GIS pairs come north-up)
+  // centre and each copy matched against image1's features. 1, 2, 4 or 8. The candidates are
+  // ranked by the log10 NFA of their matches under their H (lowest first), except that the image as given (k = 0; most GIS pairs come north-up)
   // goes first while its log10 NFA is at least `upright_share` of the best one's. The first
   // `finalists` of that ranking are each re-matched, refined and verified (as the options below
   // say), and the chosen one is the strongest after its re-match among those that verify (the
@@ -256,16 +256,16 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
 // say) and keeps one registration. A member whose options.verify is set and whose registration
 // fails VerifyRegistration is out (`refused`): it cannot stop the others early or be kept, so a
 // refused choice falls to the next member. Learned members run first: one that reaches its
-// options.stop_nfa is kept and the members after it are skipped (where a learned member is that
-// strong a classical one rarely registers the pair at all, and costs as much again: SIFT's whole
-// match is 0.2-0.4 s on 500 px pairs); a classical member that reaches it skips the rest alike.
-// The choice below takes the members classical first. When the successful members agree (every
-// two H within twice the RANSAC threshold at image0's corners), the first of them in that order
-// is kept: a classical member's sub-pixel keypoints
-// are more precise than the learned model's 8 px lattice. When they disagree, ChooseEnsembleWinner
-// (below): the first when it is meaningful and the others' H are unsupported by its matches, else
-// the one with the strongest EnsembleCandidate::Evidence(): its matches' log10 NFA under its H, corrected by the
-// member's own null (its wrong rotation candidates: the learned model's wrong matches cluster, so
+// options.stop_nfa is kept and the members after it are skipped (SIFT's whole match costs
+// 0.2-0.4 s on a 500 px pair, and skipping it there left every validation AUC within noise:
+// docs/benchmark.md); a classical member that reaches it skips the rest alike. The choice below
+// takes the members classical first: when the successful members agree (every two H within
+// twice the RANSAC threshold at image0's corners), the first of them in that order is kept, as
+// a classical member's sub-pixel keypoints are more precise than the learned model's 8 px
+// lattice. When they disagree, ChooseEnsembleWinner (below): the first when it is meaningful and
+// the others' H are unsupported by its matches, else the one with the strongest
+// EnsembleCandidate::Evidence(): its matches' log10 NFA under its H, corrected by the member's
+// own null (its wrong rotation candidates: the learned model's wrong matches cluster, so
 // a wrong H collects 50-90 of 700 matches, NFA -100 to -200, which the binomial calls strong) and
 // joined by what the other members' matches say about that H. The structure score
 // (VerificationScore, still reported) picked the learned member's wrong estimates at large
@@ -274,7 +274,8 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
 EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1);
 
 // RegisterEnsemble's choice. `succeeded`: the successful candidates' indices, classical members
-// first; `agree`: their H agree. Without a success: 0. When they agree: the first. When they disagree:
+// first; `agree`: their H agree. Without a success: 0. When they agree: the first. When they
+// disagree:
 //   - the first (a classical member when there is one) when its own registration is meaningful
 //     (log10 NFA <= kEnsembleFirstMeaningful) and, for every other member, none of the first's
 //     matches support its H (cross log10 NFA > kEnsembleMinCrossSupport) and its own evidence
