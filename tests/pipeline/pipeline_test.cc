@@ -107,14 +107,6 @@ TEST(RotationSearch, TriesTheQuarterTurnsFirst) {
   EXPECT_EQ(SearchAngles(4), (std::vector<double>{0, 90, 180, 270}));
   EXPECT_EQ(SearchAngles(8), (std::vector<double>{0, 90, 180, 270, 45, 135, 225, 315}));
   EXPECT_THROW(SearchAngles(0), Error);
-  // The search reports its candidates in that order.
-  const auto [image0, image1, truth] = AerialPair(11, SimilarityAboutCentre(SceneOptions{}.size, 20, 0.95, 6, -4));
-  auto sift = MakeMethod("sift", MethodOptions{});
-  RegistrationOptions o;
-  o.rotations = 8;
-  const PairResult r = RegisterPair(*sift, image0, image1, o);
-  ASSERT_EQ(r.rotations.size(), 8u);
-  for (size_t k = 0; k < r.rotations.size(); ++k) EXPECT_EQ(r.rotations[k].angle_deg, SearchAngles(8)[k]) << k;
 }
 
 // The shipped model at 1024 keypoints, with or without its fine matching head.
@@ -154,14 +146,16 @@ TEST(RotationSearch, RecoversAHalfTurnThatOneCandidateMisses) {
 
 // Every candidate's own estimate is reported in image0's pixels, with the NFA of its matches; the
 // early stop ends the search at the first candidate that reaches it. SIFT is rotation invariant,
-// so on an aerial image against its own turned copy every rotation finds the truth.
+// so on an aerial image against its own turned copy every rotation finds the truth. The
+// candidates come in SearchAngles' order.
 TEST(RotationSearch, CandidatesCarryTheirEstimateAndTheSearchStopsAtAStrongOne) {
   const auto [image0, image1, truth] = AerialPair(11, SimilarityAboutCentre(SceneOptions{}.size, 20, 0.95, 6, -4));
   auto sift = MakeMethod("sift", MethodOptions{});
   RegistrationOptions all;
-  all.rotations = 4;
+  all.rotations = 8;
   const PairResult full = RegisterPair(*sift, image0, image1, all);
-  ASSERT_EQ(full.rotations.size(), 4u);
+  ASSERT_EQ(full.rotations.size(), 8u);
+  for (size_t k = 0; k < full.rotations.size(); ++k) EXPECT_EQ(full.rotations[k].angle_deg, SearchAngles(8)[k]) << k;
   for (const RotationCandidate& c : full.rotations) {
     ASSERT_TRUE(c.success) << c.angle_deg;
     EXPECT_LT(MeanCornerError(c.H, truth, image0.size()), 2.0) << c.angle_deg;
@@ -176,7 +170,7 @@ TEST(RotationSearch, CandidatesCarryTheirEstimateAndTheSearchStopsAtAStrongOne) 
   EXPECT_LT(MeanCornerError(stopped.homography.H, truth, image0.size()), 2.0);
   // A bar no candidate reaches tries them all.
   early.stop_nfa = -1e6;
-  EXPECT_EQ(RegisterPair(*sift, image0, image1, early).rotations.size(), 4u);
+  EXPECT_EQ(RegisterPair(*sift, image0, image1, early).rotations.size(), 8u);
   early.stop_nfa = 1;
   EXPECT_THROW(early.Check(), Error);
 }
