@@ -83,12 +83,13 @@ struct RegistrationOptions {
   // Rotation search: image0 is turned by k * 360 / rotations degrees (k = 0 .. rotations - 1,
   // counter-clockwise as displayed, in SearchAngles' order: the quarter turns first) about its
   // centre and each copy matched against image1's features. 1, 2, 4 or 8. The candidates are
-  // ranked by the log10 NFA of their matches under their H (lowest first), except that the image as given (k = 0; most GIS pairs come north-up)
-  // goes first while its log10 NFA is at least `upright_share` of the best one's. The first
-  // `finalists` of that ranking are each re-matched, refined and verified (as the options below
-  // say), and the chosen one is the strongest after its re-match among those that verify (the
-  // upright one within the same share); a finalist that fails verification hands over to the
-  // next. When none verifies the first is returned (and fails the caller's verification).
+  // ranked by the log10 NFA of their matches under their H (lowest first), except that the image
+  // as given (k = 0; most GIS pairs come north-up) goes first while its log10 NFA is at least
+  // `upright_share` of the best one's. The first `finalists` of that ranking are each
+  // re-matched, refined and verified (as the options below say), and the chosen one is the
+  // strongest after its re-match among those that verify (the upright one within the same
+  // share); a finalist that fails verification hands over to the next. When none verifies the
+  // first is returned (and fails the caller's verification).
   // A finalist whose H is an earlier one's (within twice the RANSAC threshold at image0's corners,
   // at the pass's resolution) is not re-matched again; one that verifies at stop_nfa ends the list,
   // and so does one that verifies with evidence far ahead of the next (finalist_share).
