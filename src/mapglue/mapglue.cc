@@ -220,7 +220,7 @@ MatchResult ImageMatcher::Run(Load load, const std::pair<cv::Size, cv::Size>* gi
         return f;
       };
   }
-  const EnsembleResult ensemble = RegisterEnsemble(members, image0, image1);
+  const EnsembleResult ensemble = RegisterEnsemble(members, image0, image1, options_.classical_first);
   PairResult r = ensemble.best;
   const RegistrationOptions& registration = members_[ensemble.winner].options;
 

@@ -90,6 +90,11 @@ struct MatchOptions {
   bool refine_points = true;
   // What a success must show beyond RANSAC finding a model.
   VerifyOptions verify;
+  // The ensemble's run order (RegisterEnsemble): learned members first (false), which spares SIFT
+  // where the learned member is strong (map, SAR, thermal against a photo), or classical first
+  // (true), which spares the learned member where SIFT is strong (same-modality imagery; what
+  // `register` uses for its many windows and tiles). Either way the choice is the same rule.
+  bool classical_first = false;
   // Threads of libtorch, OpenMP and OpenCV for the whole process, set when an ImageMatcher is
   // built (InitRuntime): 0 takes $MAPGLUE_THREADS or UsableCores(), as the CLI and the Python module
   // do (results depend a little on the thread count); N > 0 sets N; -1 leaves the process's settings.

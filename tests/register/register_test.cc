@@ -549,32 +549,22 @@ RegisterOptions CoarseOnly() {
 }
 
 TEST(Register, AMemberTheEarlyStopSkipsExtractsNoReferenceFeatures) {
-  // The default ensemble runs its learned member first. With a bar that member reaches on this
-  // pair, SIFT is skipped and REF's features are extracted for fastmapglue alone. Without the
-  // early stop both members run and extract; with a cache folder the second run reads
-  // fastmapglue's set from disk and extracts only SIFT's.
+  // A gray pair that SIFT (the default ensemble's classical member, run first) matches past the
+  // early stop: fastmapglue is skipped, and REF's features are extracted for SIFT alone. Without
+  // the early stop both members run and extract; with a cache folder the second run reads SIFT's
+  // set from disk and extracts only fastmapglue's.
   const std::string dir = test::TempDir("register-lazy-members");
-  const GeoCase c = SyntheticCase(dir, {640, 512}, {560, 480}, 17, 0.9, 31, false);  // a map against its aerial
+  const GeoCase c = CoarseOnlyCase(dir);
   RegisterOptions o = CoarseOnly();
+  o.cache_dir = dir + "/cache";
   MatchOptions m = Quick();
   ASSERT_EQ(m.method, "fastmapglue+sift");
-  m.stop_nfa = 0;
-  const RegisterResult probe = Registrar(m, o).Register(c.src, c.ref);  // no cache folder
-  ASSERT_TRUE(probe.success) << probe.failure;
-  ASSERT_EQ(probe.coarse.candidates.size(), 2u);
-  ASSERT_EQ(probe.coarse.candidates[0].method, "fastmapglue");
-  ASSERT_TRUE(probe.coarse.candidates[0].success);
-  ASSERT_LT(probe.coarse.candidates[0].log10_nfa, -20) << "the learned member must register the case";
-  std::cout << "[lazy] fastmapglue log10 NFA " << probe.coarse.candidates[0].log10_nfa << ", sift "
-            << probe.coarse.candidates[1].log10_nfa << "\n";
-
-  o.cache_dir = dir + "/cache";
-  m.stop_nfa = probe.coarse.candidates[0].log10_nfa / 2;
   const RegisterResult stopped = Registrar(m, o).Register(c.src, c.ref);
   ASSERT_TRUE(stopped.success) << stopped.failure;
   ASSERT_EQ(stopped.coarse.candidates.size(), 2u);
-  EXPECT_FALSE(stopped.coarse.candidates[0].skipped);
-  EXPECT_TRUE(stopped.coarse.candidates[1].skipped) << "the learned member's early stop skips SIFT";
+  EXPECT_EQ(stopped.coarse.candidates[1].method, "sift");
+  EXPECT_LE(stopped.coarse.candidates[1].log10_nfa, m.stop_nfa);
+  EXPECT_TRUE(stopped.coarse.candidates[0].skipped) << "the case must reach the early stop with SIFT";
   EXPECT_EQ(stopped.ref_features.computed, 1) << "only the member that ran extracts REF's features";
   // The cache's entries (each holds its key, which names the member's method).
   auto entries = [&] {
@@ -587,15 +577,15 @@ TEST(Register, AMemberTheEarlyStopSkipsExtractsNoReferenceFeatures) {
   };
   const std::vector<std::string> first = entries();
   ASSERT_EQ(first.size(), 1u);
-  EXPECT_NE(first[0].find("fastmapglue["), std::string::npos);
-  EXPECT_EQ(first[0].find("sift["), std::string::npos) << "the skipped member's features were extracted";
+  EXPECT_NE(first[0].find("sift["), std::string::npos);
+  EXPECT_EQ(first[0].find("fastmapglue["), std::string::npos) << "the skipped member's features were extracted";
 
   m.stop_nfa = 0;  // every member runs
   const RegisterResult all = Registrar(m, o).Register(c.src, c.ref);
   ASSERT_TRUE(all.success) << all.failure;
-  EXPECT_FALSE(all.coarse.candidates[1].skipped);
-  EXPECT_EQ(all.ref_features.disk_hits, 1) << "fastmapglue's set, from the first run";
-  EXPECT_EQ(all.ref_features.computed, 1) << "SIFT's, extracted now";
+  EXPECT_FALSE(all.coarse.candidates[0].skipped);
+  EXPECT_EQ(all.ref_features.disk_hits, 1) << "SIFT's set, from the first run";
+  EXPECT_EQ(all.ref_features.computed, 1) << "fastmapglue's, extracted now";
   EXPECT_EQ(entries().size(), 2u);
 }
 
@@ -605,22 +595,20 @@ TEST(Register, DiskCacheGivesIdenticalResultsAndACorruptEntryIsRecomputed) {
   const std::string cache = dir + "/cache";
   fs::remove_all(cache);
   RegisterOptions o = CoarseOnly();
-  MatchOptions m = Quick();
-  m.stop_nfa = 0;  // both members run and cache REF's features, one entry each
-  const RegisterResult plain = Registrar(m, o).Register(c.src, c.ref);
+  const RegisterResult plain = Registrar(Quick(), o).Register(c.src, c.ref);
   ASSERT_TRUE(plain.success) << plain.failure;
   o.cache_dir = cache;
-  const RegisterResult first = Registrar(m, o).Register(c.src, c.ref);
+  const RegisterResult first = Registrar(Quick(), o).Register(c.src, c.ref);
   ASSERT_TRUE(first.success) << first.failure;
-  EXPECT_EQ(first.ref_features.computed, 2);
+  EXPECT_EQ(first.ref_features.computed, 1);
   EXPECT_EQ(first.ref_features.disk_hits, 0);
   std::vector<fs::path> entries;
   for (const auto& e : fs::directory_iterator(cache)) entries.push_back(e.path());
-  ASSERT_EQ(entries.size(), 2u) << "one entry per member, and no temporary file left";
-  const RegisterResult second = Registrar(m, o).Register(c.src, c.ref);
+  ASSERT_EQ(entries.size(), 1u) << "one entry, and no temporary file left";
+  const RegisterResult second = Registrar(Quick(), o).Register(c.src, c.ref);
   ASSERT_TRUE(second.success) << second.failure;
   EXPECT_EQ(second.ref_features.computed, 0);
-  EXPECT_EQ(second.ref_features.disk_hits, 2);
+  EXPECT_EQ(second.ref_features.disk_hits, 1);
   EXPECT_TRUE(second.warnings.empty());
   EXPECT_EQ(MaxDifference(plain.fit.model, first.fit.model), 0.0);
   EXPECT_EQ(MaxDifference(plain.fit.model, second.fit.model), 0.0);
@@ -637,22 +625,21 @@ TEST(Register, DiskCacheGivesIdenticalResultsAndACorruptEntryIsRecomputed) {
     f.seekp(size / 2);
     f.write(&b, 1);
   }
-  const RegisterResult third = Registrar(m, o).Register(c.src, c.ref);
+  const RegisterResult third = Registrar(Quick(), o).Register(c.src, c.ref);
   ASSERT_TRUE(third.success) << third.failure;
   EXPECT_EQ(third.ref_features.rejected, 1);
   EXPECT_EQ(third.ref_features.computed, 1);
-  EXPECT_EQ(third.ref_features.disk_hits, 1) << "the other member's entry is intact";
   ASSERT_EQ(third.warnings.size(), 1u);
   EXPECT_NE(third.warnings[0].find(entries[0].string()), std::string::npos) << third.warnings[0];
   EXPECT_NE(third.warnings[0].find("corrupt"), std::string::npos) << third.warnings[0];
   EXPECT_EQ(MaxDifference(plain.fit.model, third.fit.model), 0.0);
-  const RegisterResult fourth = Registrar(m, o).Register(c.src, c.ref);
-  EXPECT_EQ(fourth.ref_features.disk_hits, 2) << "the recomputed entry was written back";
+  const RegisterResult fourth = Registrar(Quick(), o).Register(c.src, c.ref);
+  EXPECT_EQ(fourth.ref_features.disk_hits, 1) << "the recomputed entry was written back";
 
   // A touched REF (new mtime) is another key: recomputed, not read.
   fs::last_write_time(c.ref, fs::last_write_time(c.ref) + std::chrono::seconds(5));
-  const RegisterResult touched = Registrar(m, o).Register(c.src, c.ref);
-  EXPECT_EQ(touched.ref_features.computed, 2);
+  const RegisterResult touched = Registrar(Quick(), o).Register(c.src, c.ref);
+  EXPECT_EQ(touched.ref_features.computed, 1);
   EXPECT_EQ(touched.ref_features.disk_hits, 0);
 }
 

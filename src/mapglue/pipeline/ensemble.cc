@@ -56,22 +56,24 @@ size_t ChooseEnsembleWinner(const std::vector<EnsembleCandidate>& candidates, co
   return winner;
 }
 
-EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1) {
+EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1,
+                                bool classical_first) {
   Require(!members.empty(), "an ensemble needs at least one method");
   for (size_t i = 0; i < members.size(); ++i)
     Require(members[i].method != nullptr, "ensemble member ", i, " has no method");
   EnsembleResult out;
   out.candidates.resize(members.size());
   // The choice's order: classical members first (their sub-pixel keypoints are kept when the
-  // members agree). The run order: learned members first, so that one at its early stop spares
-  // the classical ones (RegisterEnsemble's comment in pipeline.h).
+  // members agree). The run order: learned members first unless `classical_first`, so that one
+  // at its early stop spares the others (RegisterEnsemble's comment in pipeline.h).
   std::vector<size_t> order(members.size());
   std::iota(order.begin(), order.end(), size_t{0});
   std::stable_partition(order.begin(), order.end(),
                         [&](size_t i) { return !IsLearnedMethod(members[i].method->name()); });
   std::vector<size_t> run_order = order;
-  std::stable_partition(run_order.begin(), run_order.end(),
-                        [&](size_t i) { return IsLearnedMethod(members[i].method->name()); });
+  if (!classical_first)
+    std::stable_partition(run_order.begin(), run_order.end(),
+                          [&](size_t i) { return IsLearnedMethod(members[i].method->name()); });
   std::vector<PairResult> results(members.size());
   bool stopped = false;
   for (const size_t i : run_order) {

@@ -256,10 +256,12 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
 // Registers the pair with every member (RegisterFeatures, refinement as each member's options
 // say) and keeps one registration. A member whose options.verify is set and whose registration
 // fails VerifyRegistration is out (`refused`): it cannot stop the others early or be kept, so a
-// refused choice falls to the next member. Learned members run first: one that reaches its
-// options.stop_nfa is kept and the members after it are skipped (SIFT's whole match costs
-// 0.2-0.4 s on a 500 px pair, and skipping it there left every validation AUC within noise:
-// docs/benchmark.md); a classical member that reaches it skips the rest alike. The choice below
+// refused choice falls to the next member. Learned members run first (classical ones with
+// `classical_first`): one that reaches its options.stop_nfa is kept and the members after it are
+// skipped. Learned first spares SIFT's whole match (0.2-0.4 s on a 500 px pair) where the
+// learned member is strong, and left every validation AUC within noise (docs/benchmark.md);
+// classical first spares the learned member (about 5x SIFT's cost) where SIFT is strong, as on
+// the same-modality windows `register` matches by the hundred. The choice below
 // takes the members classical first: when the successful members agree (every two H within
 // twice the RANSAC threshold at image0's corners), the first of them in that order is kept, as
 // a classical member's sub-pixel keypoints are more precise than the learned model's 8 px
@@ -272,7 +274,8 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
 // (VerificationScore, still reported) picked the learned member's wrong estimates at large
 // rotations. Validation cells in the README (Registration). Candidates are reported in the
 // members' order.
-EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1);
+EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, const Image& image0, const Image& image1,
+                                bool classical_first = false);
 
 // RegisterEnsemble's choice. `succeeded`: the successful candidates' indices, classical members
 // first; `agree`: their H agree. Without a success: 0. When they agree: the first. When they

@@ -39,13 +39,19 @@ void RegisterOptions::Check() const {
 
 namespace {
 
+// The ensemble runs SIFT first on REF's windows and tiles: where it is strong (a panchromatic or
+// optical source) the learned member is never run. Learned first was 2.5x slower there
+// (bench/bench_register.sh 4000 1200, pan: 14.3 s against 5.8 s, one thread) and saved 6 % on a
+// map source (21.4 s against 22.6 s).
 MatchOptions CoarseMatchOptions(MatchOptions m, const RegisterOptions& o) {
   m.max_side = o.coarse_side;
+  m.classical_first = true;
   return m;
 }
 
 MatchOptions FineMatchOptions(MatchOptions m, const RegisterOptions& o) {
   m.max_side = o.tile_size;
+  m.classical_first = true;
   m.rotations = 1;  // the REF window is warped into the tile's frame by the coarse model
   return m;
 }
