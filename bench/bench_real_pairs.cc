@@ -527,7 +527,7 @@ int Run(int argc, char** argv) {
 
   // SIFT's baseline after the default's runs, each pair its fastest of `repeats`: timed right after
   // a learned call, SIFT's whole match took up to 2x longer, depending on what that call left
-  // behind (its heap, its threads), so it runs after SIFT only.
+  // behind (its heap, its threads), so every SIFT run but the first follows another SIFT run.
   for (Outcome& o : outcomes) {
     if (o.error) continue;
     try {
