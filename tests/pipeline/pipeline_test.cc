@@ -536,6 +536,54 @@ TEST(Verify, EmptyAndUnrelatedPairsCannotReportASuccess) {
   EXPECT_TRUE(good.homography.success) << good.homography.failure;
 }
 
+TEST(Verify, AMarginalScoreNeedsMatchesThatSingleOutItsOrientation) {
+  // The numbers of the asset pair map-visible L2/R2's false success: a finalist at 180 deg with
+  // log10 NFA -21.4 after its re-match, another orientation's H backed at -37.5 in the pass, a
+  // structure NCC of 0.070.
+  RotationCandidate c;
+  c.angle_deg = 180;
+  c.finalist = true;
+  c.final_log10_nfa = -21.4;
+  c.null_log10_nfa = -37.5;
+  const VerifyOptions o;
+  const std::string refused = AmbiguityFailure(0.070, c, o);
+  EXPECT_NE(refused.find("another orientation"), std::string::npos) << refused;
+  EXPECT_NE(refused.find("-21.4"), std::string::npos) << refused;
+  EXPECT_EQ(AmbiguityFailure(0.2, c, o), "");  // the images agree clearly
+  c.final_log10_nfa = -76;                     // 2.03x its null
+  EXPECT_EQ(AmbiguityFailure(0.070, c, o), "");
+  c.final_log10_nfa = -74;  // 1.97x
+  EXPECT_NE(AmbiguityFailure(0.070, c, o), "");
+  c.null_log10_nfa = 0;  // no other orientation found an H
+  EXPECT_EQ(AmbiguityFailure(0.070, c, o), "");
+
+  // Through VerifyRegistration: the rule applies to the finalist the result came from.
+  const auto [warped, map, truth] = MapAerialPair(8, SimilarityAboutCentre({640, 480}, 10, 1.0, 5, 5));
+  PairResult r;
+  r.homography.success = true;
+  r.homography.H = truth;
+  r.homography.num_inliers = 40;
+  const double score = VerificationScore(r, warped, map);
+  ASSERT_GT(score, 0.2);
+  VerifyOptions strict;
+  strict.sure_score = score + 0.1;  // this pair's clear score counts as marginal
+  c.angle_deg = 90;
+  c.null_log10_nfa = -37.5;
+  r.rotation_deg = 90;
+  r.rotations = {c};
+  PairResult ambiguous = r;
+  VerifyRegistration(&ambiguous, warped, map, strict);
+  EXPECT_FALSE(ambiguous.homography.success);
+  EXPECT_NE(ambiguous.homography.failure.find("another orientation"), std::string::npos);
+  PairResult clear = r;  // the same under the default bar
+  VerifyRegistration(&clear, warped, map);
+  EXPECT_TRUE(clear.homography.success) << clear.homography.failure;
+  PairResult other = r;  // the rule reads the candidate the result came from, not another one
+  other.rotation_deg = 0;
+  VerifyRegistration(&other, warped, map, strict);
+  EXPECT_TRUE(other.homography.success) << other.homography.failure;
+}
+
 TEST(Refinement, RegisterPairRefinesAndReportsIt) {
   // SIFT on a same-modality pair (the aerial render against another exposure of itself), with the
   // refinement on: it runs, keeps the estimate within a pixel of the truth, and says what it did.

@@ -108,6 +108,20 @@ TEST(TurnedRegistration, AssetPairsRegisterWithTheDefault) {
   }
 }
 
+// Asset pair map-visible L2/R2, a map turned 180 deg that the model does not register: under
+// every H it finds, the map's main road lies 60-200 px from the photo's. Its best answer verified
+// at a structure NCC of 0.070 while its matches backed another orientation more strongly; the
+// default refuses it (and the other finalist, which the structure check refuses) rather than
+// report a false success.
+TEST(TurnedRegistration, AnAmbiguousMapRegistrationIsRefused) {
+  if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
+  MAPGLUE_REQUIRE_SHARED(dir, "demo/mapglue-assets");
+  const MatchResult r = ImageMatcher().Match(dir + "/map-visible/L2.png", dir + "/map-visible/R2.png");
+  std::cout << "[assets] map-visible-L2: " << (r.success ? "registered" : r.failure) << "\n";
+  EXPECT_FALSE(r.success);
+  EXPECT_NE(r.failure.find("not verified"), std::string::npos) << r.failure;
+}
+
 // Asset pair day-night L1/R1: every orientation is weak at the pass (log10 NFA -58 for the image
 // as given, the next about -34), so no candidate stops it. The upright finalist verifies after
 // its re-match; the second one, under finalist_share of its evidence, is not re-matched, and the

@@ -97,7 +97,7 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     c.score = members.size() > 1 || verify ? VerificationScore(r, image0, image1) : (c.success ? 0.0 : -1.0);
     // A registration the verification would refuse is not a candidate: it cannot be chosen, stop
     // the others, or win over one that verifies.
-    if (verify && !VerificationFailure(r.homography, c.score, m.options.verify_options).empty()) {
+    if (verify && !VerificationFailure(r, c.score, m.options.verify_options).empty()) {
       c.success = false;
       c.refused = true;
     }

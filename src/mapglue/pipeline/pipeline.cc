@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <numeric>
@@ -51,7 +52,7 @@ nlohmann::json ToJson(const RotationCandidate& c) {
           {"agreeing", c.agreeing},   {"log10_nfa", c.log10_nfa},
           {"success", c.success},     {"finalist", c.finalist},
           {"verified", c.verified},   {"final_log10_nfa", c.final_log10_nfa},
-          {"scale", c.scale},
+          {"null_log10_nfa", c.null_log10_nfa}, {"scale", c.scale},
           {"estimate", c.success ? HomographyJson(c.H) : nlohmann::json(nullptr)}};
 }
 
@@ -199,6 +200,7 @@ double VerificationScore(const PairResult& result, const Image& image0, const Im
 void VerifyOptions::Check() const {
   Require(min_inliers >= 4, "min inliers must be >= 4, got ", min_inliers);
   Require(min_score > -1 && min_score < 1, "min verification score must be in (-1, 1), got ", min_score);
+  Require(distinct_share >= 0, "distinct share must be >= 0, got ", distinct_share);
 }
 
 std::string VerificationFailure(const HomographyResult& h, double score, const VerifyOptions& options) {
@@ -212,20 +214,34 @@ std::string VerificationFailure(const HomographyResult& h, double score, const V
   return "";
 }
 
+std::string AmbiguityFailure(double score, const RotationCandidate& chosen, const VerifyOptions& options) {
+  if (score >= options.sure_score || chosen.null_log10_nfa >= 0 ||
+      chosen.final_log10_nfa <= options.distinct_share * chosen.null_log10_nfa)
+    return "";
+  char text[256];
+  std::snprintf(text, sizeof text,
+                "not verified: another orientation's matches back a different H about as strongly (log10 NFA %.1f "
+                "against %.1f; under a structure NCC of %.2f, at %.3f, it needs %.1fx)",
+                chosen.final_log10_nfa, chosen.null_log10_nfa, options.sure_score, score, options.distinct_share);
+  return text;
+}
+
+std::string VerificationFailure(const PairResult& result, double score, const VerifyOptions& options) {
+  std::string failure = VerificationFailure(result.homography, score, options);
+  if (!failure.empty()) return failure;
+  for (const RotationCandidate& c : result.rotations)
+    if (c.finalist && c.angle_deg == result.rotation_deg) return AmbiguityFailure(score, c, options);
+  return "";
+}
+
 double VerifyRegistration(PairResult* result, const Image& image0, const Image& image1, const VerifyOptions& options) {
   options.Check();
   HomographyResult& h = result->homography;
   if (!h.success) return -1;
   const double score = VerificationScore(*result, image0, image1);
-  const std::string failure = VerificationFailure(h, score, options);
+  const std::string failure = VerificationFailure(*result, score, options);
   if (!failure.empty()) h.success = false, h.failure = failure;
   return score;
-}
-
-bool PassesVerification(const PairResult& result, const Image& image0, const Image& image1,
-                        const VerifyOptions& options) {
-  return result.homography.success &&
-         VerificationFailure(result.homography, VerificationScore(result, image0, image1), options).empty();
 }
 
 }  // namespace mapglue

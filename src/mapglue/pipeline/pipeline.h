@@ -33,6 +33,9 @@ struct RotationCandidate {
   // and its log10 NFA after the re-match (its `log10_nfa` when nothing was re-matched).
   bool finalist = false, verified = false;
   double final_log10_nfa = 0;
+  // A finalist's null: the strongest log10 NFA in the orientation pass of a candidate whose H is
+  // another (0 when none): how strongly the matcher's matches back a different answer here.
+  double null_log10_nfa = 0;
   double scale = 1;  // the resolution it was matched at, relative to the images given
 };
 
@@ -73,9 +76,19 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
 
 // What a reported success must show, beyond RANSAC finding a model: enough inliers, and images
 // that agree under H (VerificationScore; two empty images, or unrelated ones, score about 0).
+// A registration of the rotation search whose score is marginal, under `sure_score`, must also
+// be singled out by its matches: its log10 NFA after the re-match (RotationCandidate::
+// final_log10_nfa) at least `distinct_share` times its null (null_log10_nfa), the strongest
+// orientation of the pass that found another H. On the validation cells all 16 registrations
+// that score under 0.1 are wrong; the 8 of them with a null have 0.2-1.9x it (10-514 px off),
+// and this refuses them. The one right registration under 0.1 among the asset pairs
+// (sar-visible L2/R2, 0.099) has 6.8x; map-visible L2/R2, a map turned 180 deg that the model
+// does not register, verified at 0.070 with 0.57x and was a false success (docs/benchmark.md).
 struct VerifyOptions {
   int min_inliers = 10;
   double min_score = 0.05;
+  double sure_score = 0.1;
+  double distinct_share = 2.0;
   void Check() const;
 };
 
@@ -178,9 +191,14 @@ std::vector<size_t> RankByEvidence(const std::vector<double>& log10_nfa, const s
 // message), or "" when it passes.
 std::string VerificationFailure(const HomographyResult& h, double score, const VerifyOptions& options);
 
-// Whether `result` would pass VerifyRegistration (nothing is changed).
-bool PassesVerification(const PairResult& result, const Image& image0, const Image& image1,
-                        const VerifyOptions& options);
+// Why the rotation search's finalist `chosen`, scored `score`, is not singled out by its matches
+// (VerifyOptions::sure_score and distinct_share), or "" when it is.
+std::string AmbiguityFailure(double score, const RotationCandidate& chosen, const VerifyOptions& options);
+
+// Both checks on a registration: its H, and the rotation candidate it came from (the finalist at
+// result.rotation_deg, when result.rotations holds one).
+std::string VerificationFailure(const PairResult& result, double score, const VerifyOptions& options);
+
 
 // Image0 turned by angle_deg counter-clockwise (as displayed) about its centre, on a canvas that
 // holds all of it (multiples of 90 degrees are exact pixel permutations); *rotated_from_image

@@ -229,8 +229,18 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
     int agreeing = 0;
     MatchAgreement(r.homography.H, r.points0, r.points1, options.ransac.threshold, image1.size(), &agreeing,
                    &final_nfa[k]);
-    verified[k] = !options.verify || PassesVerification(r, image0, image1, options.verify_options);
-    c.finalist = true, c.verified = verified[k], c.final_log10_nfa = final_nfa[k];
+    c.finalist = true, c.final_log10_nfa = final_nfa[k];
+    for (size_t j = 0; j < candidates.size(); ++j)
+      if (j != k && candidates[j].success && MeanCornerError(candidates[j].H, r.homography.H, image0.size()) >= same_px)
+        c.null_log10_nfa = std::min(c.null_log10_nfa, nfa[j]);
+    if (options.verify) {
+      const double score = VerificationScore(r, image0, image1);
+      verified[k] = r.homography.success && VerificationFailure(r.homography, score, options.verify_options).empty() &&
+                    AmbiguityFailure(score, c, options.verify_options).empty();
+    } else {
+      verified[k] = true;
+    }
+    c.verified = verified[k];
     finalists.push_back(k);
     if (verified[k] && options.stop_nfa < 0 && final_nfa[k] <= options.stop_nfa) break;
   }
