@@ -98,7 +98,8 @@ MatchOptions MakeOptions(const std::string& method, const py::object& model, con
                          std::optional<int> rotations, bool refine, int refine_max_side, double ransac_threshold,
                          int ransac_iterations, double ransac_confidence, const std::string& ransac_sampler,
                          const std::string& ransac_model, double ransac_refit, int min_inliers,
-                         double min_verification, double stop_nfa, int rematch, bool refine_points) {
+                         double min_verification, double sure_verification, double stop_nfa, int rematch,
+                         bool refine_points) {
   MatchOptions o;
   o.method = method;
   if (!model.is_none()) o.model.weights = PathOf(model);
@@ -118,6 +119,7 @@ MatchOptions MakeOptions(const std::string& method, const py::object& model, con
   o.ransac.refit_scale = ransac_refit;
   o.verify.min_inliers = min_inliers;
   o.verify.min_score = min_verification;
+  o.verify.sure_score = sure_verification;
   o.stop_nfa = stop_nfa;
   o.rematch = rematch;
   o.refine_points = refine_points;
@@ -301,7 +303,8 @@ PYBIND11_MODULE(_core, m) {
                            py::arg("ransac_sampler") = d.ransac.sampler,
                            py::arg("ransac_model") = d.ransac.model, py::arg("ransac_refit") = d.ransac.refit_scale,
                            py::arg("min_inliers") = d.verify.min_inliers,
-                           py::arg("min_verification") = d.verify.min_score, py::arg("stop_nfa") = d.stop_nfa,
+                           py::arg("min_verification") = d.verify.min_score,
+                           py::arg("sure_verification") = d.verify.sure_score, py::arg("stop_nfa") = d.stop_nfa,
                            py::arg("rematch") = d.rematch, py::arg("refine_points") = d.refine_points);
   };
   auto define = [](auto& scope, const char* name, auto&& f, const char* doc, auto args) {
@@ -318,13 +321,13 @@ PYBIND11_MODULE(_core, m) {
                                 const std::string& precision, std::optional<int> rotations, bool refine, int refine_max_side,
                                 double ransac_threshold, int ransac_iterations, double ransac_confidence,
                                 const std::string& ransac_sampler, const std::string& ransac_model, double ransac_refit,
-                                int min_inliers, double min_verification, double stop_nfa, int rematch,
-                                bool refine_points) {
+                                int min_inliers, double min_verification, double sure_verification, double stop_nfa,
+                                int rematch, bool refine_points) {
                       return std::make_unique<PyMatcher>(MakeOptions(
                           method, model, semantic, max_keypoints, max_side, device, precision, rotations, refine,
                           refine_max_side, ransac_threshold, ransac_iterations, ransac_confidence, ransac_sampler,
-                          ransac_model, ransac_refit, min_inliers, min_verification, stop_nfa, rematch,
-                          refine_points));
+                          ransac_model, ransac_refit, min_inliers, min_verification, sure_verification, stop_nfa,
+                          rematch, refine_points));
                     }),
                     a...);
       },
@@ -347,12 +350,12 @@ PYBIND11_MODULE(_core, m) {
             int max_keypoints, int max_side, const std::string& device, const std::string& precision,
             std::optional<int> rotations, bool refine, int refine_max_side, double ransac_threshold, int ransac_iterations,
             double ransac_confidence, const std::string& ransac_sampler, const std::string& ransac_model,
-            double ransac_refit, int min_inliers, double min_verification, double stop_nfa, int rematch,
-            bool refine_points) {
+            double ransac_refit, int min_inliers, double min_verification, double sure_verification, double stop_nfa,
+            int rematch, bool refine_points) {
            PyMatcher p(MakeOptions(method, model, semantic, max_keypoints, max_side, device, precision, rotations,
                                    refine, refine_max_side, ransac_threshold, ransac_iterations, ransac_confidence,
                                    ransac_sampler, ransac_model, ransac_refit, min_inliers, min_verification,
-                                   stop_nfa, rematch, refine_points));
+                                   sure_verification, stop_nfa, rematch, refine_points));
            return p.Extract(image);
          },
          "Features of one image (array or path) with a method: a dict of NumPy arrays (Matcher.extract)",

@@ -61,6 +61,10 @@ struct RegistrationFlags {
     sub->add_option("--min-verification", options->verify.min_score,
                     "A success needs the images' structure NCC under H to reach this")
         ->capture_default_str();
+    sub->add_option("--sure-verification", options->verify.sure_score,
+                    "Under this structure NCC, a rotation search's registration also needs its matches to back it "
+                    "at least twice as strongly (log10 NFA) as any other orientation's H (-1: off)")
+        ->capture_default_str();
   }
   // The flags that are not bound directly, into `options`.
   void Apply(MatchOptions* options) const {

@@ -73,6 +73,9 @@ class ModuleTest(unittest.TestCase):
         self.assertEqual(options["device"], "cpu")
         self.assertEqual(options["stop_nfa"], -300.0)
         self.assertEqual(mapglue.Matcher(method="sift", stop_nfa=0).options["stop_nfa"], 0.0)
+        self.assertEqual(options["verify"]["min_score"], 0.05)
+        self.assertEqual(options["verify"]["sure_score"], 0.1)
+        self.assertEqual(mapglue.Matcher(method="sift", sure_verification=-1).options["verify"]["sure_score"], -1.0)
 
 
 class ArrayTest(unittest.TestCase):

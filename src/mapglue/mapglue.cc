@@ -113,7 +113,12 @@ nlohmann::json ToJson(const MatchResult& r) {
         {"rematch", o.rematch},
         {"refine", o.refine},
         {"refine_points", o.refine_points},
-        {"refine_max_side", o.refine_max_side}}}};
+        {"refine_max_side", o.refine_max_side},
+        {"verify",
+         {{"min_inliers", o.verify.min_inliers},
+          {"min_score", o.verify.min_score},
+          {"sure_score", o.verify.sure_score},
+          {"distinct_share", o.verify.distinct_share}}}}}};
   if (!r.success) j["failure"] = r.failure;
   return j;
 }
