@@ -99,6 +99,11 @@ class EvalCommand : public Command {
                         "match's verification: a refused estimate is a failed cell (off: the paper's protocol)")
             ->check(CLI::IsMember({"on", "off"}))
             ->capture_default_str();
+    sub->add_option("--sure-verification", options_.verify_options.sure_score,
+                    "With --verify on: under this structure NCC a rotation search's registration also needs its "
+                    "matches to back it twice as strongly as any other orientation's H (match's "
+                    "--sure-verification; -1: off)")
+        ->capture_default_str();
     sub->add_option("--preset", preset_,
                     "match: every registration setting of `mapglue match`'s defaults (method, estimator, "
                     "rotation search, re-match, refinements, verification); flags given explicitly override it")
@@ -173,7 +178,9 @@ class EvalCommand : public Command {
     if (!Given("orientation_scale")) options_.orientation_scale = p.orientation_scale;
     if (!Given("orientation_keypoints")) options_.orientation_keypoints = p.orientation_keypoints;
     if (!Given("verify")) verify_ = p.verify ? "on" : "off";
+    const double sure_score = options_.verify_options.sure_score;  // the flag's value, or its default
     options_.verify_options = p.verify_options;
+    options_.verify_options.sure_score = sure_score;
     options_.preset = p.preset;
   }
 

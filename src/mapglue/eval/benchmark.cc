@@ -329,6 +329,8 @@ nlohmann::json ReportToJson(const EvalReport& report) {
                   {"verify", o.verify},
                   {"verify_min_inliers", o.verify_options.min_inliers},
                   {"verify_min_score", o.verify_options.min_score},
+                  {"verify_sure_score", o.verify_options.sure_score},
+                  {"verify_distinct_share", o.verify_options.distinct_share},
                   {"preset", o.preset.empty() ? json(nullptr) : json(o.preset)}};
   json summary = json::object();
   for (const auto& s : report.summary) {
