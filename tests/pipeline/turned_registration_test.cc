@@ -89,13 +89,15 @@ Homography ReferenceH(const nlohmann::json& entry) {
 // rotation search and the ensemble used to lose: map-visible L1/R1 (north-up; a weak wrong quarter
 // turn out-scored the upright candidate), day-night L2/R2 (a SIFT estimate with too few inliers
 // was kept over the learned member's) and sar-visible L3/R3 (a right 90 deg candidate refused by
-// a structure check that did not turn). Each within the reference's 8 px tolerance.
+// a structure check that did not turn), and sar-visible L2/R2, turned 180 deg, whose right
+// registration scores 0.099, under VerifyOptions::sure_score, with matches 6.8x as strong as any
+// other orientation's. Each within the reference's 8 px tolerance.
 TEST(TurnedRegistration, AssetPairsRegisterWithTheDefault) {
   if (DefaultModelPath("fastmapglue").empty()) GTEST_SKIP() << "weights/fastmapglue.safetensors is absent; skipped";
   MAPGLUE_REQUIRE_SHARED(dir, "demo/mapglue-assets");
   const nlohmann::json ref = test::ReadJson(dir + "/reference.json")["pairs"];
   ImageMatcher matcher;
-  for (const char* name : {"map-visible-L1", "day-night-L2", "sar-visible-L3"}) {
+  for (const char* name : {"map-visible-L1", "day-night-L2", "sar-visible-L3", "sar-visible-L2"}) {
     const nlohmann::json& e = ref[name];
     const std::string path0 = dir + "/" + e["image0"].get<std::string>();
     const std::string path1 = dir + "/" + e["image1"].get<std::string>();
