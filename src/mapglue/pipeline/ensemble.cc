@@ -127,10 +127,9 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
                      &agreeing, &nfa);
       c.cross_log10_nfa += nfa;
     }
-    // The member's own null: the strongest of its rotation candidates that found another H.
+    // The member's own null: that of the rotation search's finalist it kept.
     for (const RotationCandidate& k : results[i].rotations)
-      if (k.success && !same(k.H, results[i].homography.H, threshold))
-        c.null_log10_nfa = std::min(c.null_log10_nfa, k.log10_nfa);
+      if (k.finalist && k.angle_deg == results[i].rotation_deg) c.null_log10_nfa = k.null_log10_nfa;
   }
   std::vector<size_t> succeeded;
   for (const size_t i : order)

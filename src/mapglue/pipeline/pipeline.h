@@ -79,11 +79,12 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
 // A registration of the rotation search whose score is marginal, under `sure_score`, must also
 // be singled out by its matches: its log10 NFA after the re-match (RotationCandidate::
 // final_log10_nfa) at least `distinct_share` times its null (null_log10_nfa), the strongest
-// orientation of the pass that found another H. On the validation cells all 16 registrations
-// that score under 0.1 are wrong; the 8 of them with a null have 0.2-1.9x it (10-514 px off),
-// and this refuses them. The one right registration under 0.1 among the asset pairs
-// (sar-visible L2/R2, 0.099) has 6.8x; map-visible L2/R2, a map turned 180 deg that the model
-// does not register, verified at 0.070 with 0.57x and was a false success (docs/benchmark.md).
+// orientation of the pass that found another H. On the validation cells the 8 registrations
+// that verified under 0.1 were all wrong (10-512 px off) with 0.2-1.9x their null, and this
+// refuses them (one hands over to its right second finalist). The one right registration under
+// 0.1 among the asset pairs (sar-visible L2/R2, 0.099) has 6.8x; map-visible L2/R2, a map
+// turned 180 deg that the model does not register, verified at 0.070 with 0.57x and was a false
+// success (docs/benchmark.md).
 struct VerifyOptions {
   int min_inliers = 10;
   double min_score = 0.05;
@@ -250,8 +251,8 @@ struct EnsembleCandidate {
   // The sum over the other members that ran of Log10MatchNfa of their matches under this H (0
   // without H): what the other members' matches say about it.
   double cross_log10_nfa = 0;
-  // The member's own null: the lowest log10 NFA among its rotation candidates whose H is not this
-  // one (0 when none): how strongly this matcher's matches agree with a wrong H on this pair.
+  // The member's own null: its kept finalist's (RotationCandidate::null_log10_nfa, 0 without a
+  // rotation search): how strongly this matcher's matches agree with a wrong H on this pair.
   double null_log10_nfa = 0;
   // What the ensemble ranks members by when they disagree (lower is stronger).
   double Evidence() const { return log10_nfa - null_log10_nfa + cross_log10_nfa; }
