@@ -79,12 +79,12 @@ PairResult MatchFeatures(Method& method, Features features0, Features features1,
 // A registration of the rotation search whose score is marginal, under `sure_score`, must also
 // be singled out by its matches: its log10 NFA after the re-match (RotationCandidate::
 // final_log10_nfa) at least `distinct_share` times its null (null_log10_nfa), the strongest
-// orientation of the pass that found another H. On the validation cells the 8 registrations
-// that verified under 0.1 were all wrong (10-512 px off) with 0.2-1.9x their null, and this
-// refuses them (one hands over to its right second finalist). The one right registration under
-// 0.1 among the asset pairs (sar-visible L2/R2, 0.099) has 6.8x; map-visible L2/R2, a map
-// turned 180 deg that the model does not register, verified at 0.070 with 0.57x and was a false
-// success (docs/benchmark.md).
+// orientation of the pass that found another H. Without it, 8 registrations on the validation
+// cells verify under 0.1, all wrong (10-512 px off) with 0.2-1.9x their null; it refuses them
+// (one hands over to its right second finalist). The one right registration under 0.1 among the
+// asset pairs (sar-visible L2/R2, 0.099) has 6.8x; map-visible L2/R2, a map turned 180 deg that
+// the model does not register, reaches 0.070 with 0.57x: a false success without it
+// (docs/benchmark.md).
 struct VerifyOptions {
   int min_inliers = 10;
   double min_score = 0.05;
