@@ -117,6 +117,19 @@ TEST(Benchmark, SavedMatchesReproduceTheCellsError) {
     EXPECT_EQ(again.num_inliers, cell.inliers);
     EXPECT_NEAR(MeanCornerError(again.H, c.truth, c.size), cell.error, 1e-3);
   }
+  // A cell the verification refuses is saved as refused, with the reason (its H kept to inspect).
+  EvalOptions strict = o;
+  strict.verify = true;
+  strict.verify_options.min_inliers = 1000000;
+  strict.matches_dir = dir + "/refused";
+  const EvalReport refused = RunBenchmark(d, "test:synthetic", *sift, strict);
+  for (const CellRecord& cell : refused.cells) {
+    ASSERT_FALSE(cell.success);
+    const nlohmann::json j =
+        test::ReadJson(strict.matches_dir + "/synthetic_0_" + DifficultyName(cell.difficulty) + "_0.json");
+    EXPECT_FALSE(j["success"].get<bool>());
+    EXPECT_NE(j["failure"].get<std::string>().find("not verified"), std::string::npos) << j["failure"];
+  }
   const std::string broken = dir + "/broken.json";
   WriteTextAtomically(broken, "{\"pair\": \"x\"}");
   try {

@@ -66,7 +66,7 @@ void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Siz
                             {"repeat", c.repeat},
                             {"size", {size.width, size.height}},
                             {"truth", HomographyJson(truth)},
-                            {"success", r.homography.success},
+                            {"success", c.success},  // the cell's verdict, the verification's included
                             {"estimate", HomographyJson(r.homography.H)},
                             {"points0", points0},
                             {"points1", points1},
@@ -75,7 +75,9 @@ void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Siz
                             {"rotations", rotations},
                             {"rematch", ToJson(r.rematch)},
                             {"ensemble", EnsembleJson(ensemble.candidates, ensemble.winner)}};
-  WriteTextAtomically((std::filesystem::path(dir) / CellFileName(c)).string(), j.dump() + "\n");
+  nlohmann::json out = j;
+  if (!c.success) out["failure"] = c.failure;
+  WriteTextAtomically((std::filesystem::path(dir) / CellFileName(c)).string(), out.dump() + "\n");
 }
 
 // One cell: warp the source, register it against the reference with every method (features of

@@ -110,7 +110,7 @@ struct CellMatches {
   int repeat = 0;
   cv::Size size;                   // the warped source image (image0 of the cell)
   Homography truth, estimate;      // image1 from the warped image0; estimate: identity on failure
-  bool success = false;
+  bool success = false;            // the cell's verdict (with EvalOptions::verify, after the verification)
   std::vector<cv::Point2f> points0, points1;
   std::vector<float> scores;
   std::vector<bool> inliers;
