@@ -483,6 +483,8 @@ TEST(Ensemble, KeepsTheMemberWhoseMatchesAgreeOnARealPair) {
   for (auto& m : stopping) m.options.verify = true;
   const EnsembleResult verified = RegisterEnsemble(stopping, image0, image1);
   EXPECT_TRUE(verified.candidates[0].refused);
+  EXPECT_NE(verified.candidates[0].failure.find("not verified"), std::string::npos) << verified.candidates[0].failure;
+  EXPECT_TRUE(verified.candidates[1].failure.empty()) << verified.candidates[1].failure;
   EXPECT_FALSE(verified.candidates[1].skipped);
   EXPECT_EQ(verified.winner, 1u);
   ASSERT_TRUE(verified.best.homography.success);

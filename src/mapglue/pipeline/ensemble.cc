@@ -28,6 +28,7 @@ nlohmann::json EnsembleJson(const std::vector<EnsembleCandidate>& candidates, si
                     {"null_log10_nfa", c.null_log10_nfa},
                     {"skipped", c.skipped},
                     {"refused", c.refused},
+                    {"failure", c.success ? nlohmann::json(nullptr) : nlohmann::json(c.failure)},
                     {"seconds", c.seconds},
                     {"estimate", c.success ? HomographyJson(c.H) : nlohmann::json(nullptr)}});
   return {{"winner", candidates[winner].method}, {"candidates", list}};
@@ -89,6 +90,7 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     r = m.features1 ? RegisterFeatures(*m.method, image0, image1, m.features1, m.options)
                     : RegisterPair(*m.method, image0, image1, m.options);
     c.success = r.homography.success;
+    c.failure = r.homography.failure;
     c.matches = static_cast<int>(r.matches.size());
     c.inliers = r.homography.num_inliers;
     c.rotation_deg = r.rotation_deg;
@@ -97,9 +99,9 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
     c.score = members.size() > 1 || verify ? VerificationScore(r, image0, image1) : (c.success ? 0.0 : -1.0);
     // A registration the verification would refuse is not a candidate: it cannot be chosen, stop
     // the others, or win over one that verifies.
-    if (verify && !VerificationFailure(r, c.score, m.options.verify_options).empty()) {
-      c.success = false;
-      c.refused = true;
+    if (verify) {
+      const std::string failure = VerificationFailure(r, c.score, m.options.verify_options);
+      if (!failure.empty()) c.success = false, c.refused = true, c.failure = failure;
     }
     if (c.success) {
       MatchAgreement(r.homography.H, r.points0, r.points1, m.options.ransac.threshold, image1.rgb.size(), &c.agreeing,

@@ -259,6 +259,7 @@ struct EnsembleCandidate {
   double seconds = 0;
   bool skipped = false;              // not run: an earlier member reached its early stop
   bool refused = false;              // it registered the pair, but its H failed the verification
+  std::string failure;               // why it did not succeed (the verification's reason when refused)
   Homography H = Homography::eye();  // the member's registration (meaningful when success)
 };
 
