@@ -61,23 +61,22 @@ void WriteCellMatches(const std::string& dir, const CellRecord& c, const cv::Siz
   std::vector<int> inliers(r.homography.inliers.begin(), r.homography.inliers.end());
   nlohmann::json rotations = nlohmann::json::array();
   for (const auto& k : r.rotations) rotations.push_back(ToJson(k));
-  const nlohmann::json j = {{"pair", c.pair},
-                            {"difficulty", DifficultyName(c.difficulty)},
-                            {"repeat", c.repeat},
-                            {"size", {size.width, size.height}},
-                            {"truth", HomographyJson(truth)},
-                            {"success", c.success},  // the cell's verdict, the verification's included
-                            {"estimate", HomographyJson(r.homography.H)},
-                            {"points0", points0},
-                            {"points1", points1},
-                            {"scores", r.matches.scores},
-                            {"inliers", inliers},
-                            {"rotations", rotations},
-                            {"rematch", ToJson(r.rematch)},
-                            {"ensemble", EnsembleJson(ensemble.candidates, ensemble.winner)}};
-  nlohmann::json out = j;
-  if (!c.success) out["failure"] = c.failure;
-  WriteTextAtomically((std::filesystem::path(dir) / CellFileName(c)).string(), out.dump() + "\n");
+  nlohmann::json j = {{"pair", c.pair},
+                      {"difficulty", DifficultyName(c.difficulty)},
+                      {"repeat", c.repeat},
+                      {"size", {size.width, size.height}},
+                      {"truth", HomographyJson(truth)},
+                      {"success", c.success},  // the cell's verdict, the verification's included
+                      {"estimate", HomographyJson(r.homography.H)},
+                      {"points0", points0},
+                      {"points1", points1},
+                      {"scores", r.matches.scores},
+                      {"inliers", inliers},
+                      {"rotations", rotations},
+                      {"rematch", ToJson(r.rematch)},
+                      {"ensemble", EnsembleJson(ensemble.candidates, ensemble.winner)}};
+  if (!c.success) j["failure"] = c.failure;
+  WriteTextAtomically((std::filesystem::path(dir) / CellFileName(c)).string(), j.dump() + "\n");
 }
 
 // One cell: warp the source, register it against the reference with every method (features of

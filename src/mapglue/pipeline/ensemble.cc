@@ -130,8 +130,7 @@ EnsembleResult RegisterEnsemble(const std::vector<EnsembleMember>& members, cons
       c.cross_log10_nfa += nfa;
     }
     // The member's own null: that of the rotation search's finalist it kept.
-    for (const RotationCandidate& k : results[i].rotations)
-      if (k.finalist && k.angle_deg == results[i].rotation_deg) c.null_log10_nfa = k.null_log10_nfa;
+    if (const RotationCandidate* kept = KeptFinalist(results[i])) c.null_log10_nfa = kept->null_log10_nfa;
   }
   std::vector<size_t> succeeded;
   for (const size_t i : order)

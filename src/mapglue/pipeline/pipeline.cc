@@ -226,12 +226,16 @@ std::string AmbiguityFailure(double score, const RotationCandidate& chosen, cons
   return text;
 }
 
-std::string VerificationFailure(const PairResult& result, double score, const VerifyOptions& options) {
-  std::string failure = VerificationFailure(result.homography, score, options);
-  if (!failure.empty()) return failure;
+const RotationCandidate* KeptFinalist(const PairResult& result) {
   for (const RotationCandidate& c : result.rotations)
-    if (c.finalist && c.angle_deg == result.rotation_deg) return AmbiguityFailure(score, c, options);
-  return "";
+    if (c.finalist && c.angle_deg == result.rotation_deg) return &c;
+  return nullptr;
+}
+
+std::string VerificationFailure(const PairResult& result, double score, const VerifyOptions& options) {
+  const std::string failure = VerificationFailure(result.homography, score, options);
+  const RotationCandidate* chosen = KeptFinalist(result);
+  return !failure.empty() || chosen == nullptr ? failure : AmbiguityFailure(score, *chosen, options);
 }
 
 double VerifyRegistration(PairResult* result, const Image& image0, const Image& image1, const VerifyOptions& options) {

@@ -196,8 +196,11 @@ std::string VerificationFailure(const HomographyResult& h, double score, const V
 // (VerifyOptions::sure_score and distinct_share), or "" when it is.
 std::string AmbiguityFailure(double score, const RotationCandidate& chosen, const VerifyOptions& options);
 
-// Both checks on a registration: its H, and the rotation candidate it came from (the finalist at
-// result.rotation_deg, when result.rotations holds one).
+// The rotation search's finalist that `result` came from (the one at result.rotation_deg), or
+// null when result.rotations holds none.
+const RotationCandidate* KeptFinalist(const PairResult& result);
+
+// Both checks on a registration: its H, and the rotation candidate it came from (KeptFinalist).
 std::string VerificationFailure(const PairResult& result, double score, const VerifyOptions& options);
 
 

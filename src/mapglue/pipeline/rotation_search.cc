@@ -235,7 +235,7 @@ PairResult RegisterFeatures(Method& method, const Image& image0, const Image& im
         c.null_log10_nfa = std::min(c.null_log10_nfa, nfa[j]);
     if (options.verify) {
       const double score = VerificationScore(r, image0, image1);
-      verified[k] = r.homography.success && VerificationFailure(r.homography, score, options.verify_options).empty() &&
+      verified[k] = VerificationFailure(r.homography, score, options.verify_options).empty() &&
                     AmbiguityFailure(score, c, options.verify_options).empty();
     } else {
       verified[k] = true;
